@@ -38,8 +38,8 @@ SIGMA_PX = 2.5
 PRESETS = ("glove-suturing", "prostatectomy")
 EXACT = {"sigma_px": SIGMA_PX}
 """The synthetic rig's kinematics are exact: its residual scale is the detector's 2.5 px."""
-SYNTHETIC_WINDOW = {**EXACT, "nominal_roll_deg": 0.0, "motion_model": "smooth"}
-"""The synthetic rig has no ISI 180-deg roll (its nominal rig has roll 0) and a true smooth drift."""
+SYNTHETIC_WINDOW = {**EXACT, "motion_model": "smooth"}
+"""The synthetic drifting rig drifts smoothly: the window runs the smooth model there."""
 
 
 def rms(values: np.ndarray) -> float:

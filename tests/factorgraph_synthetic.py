@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from handeye_opt.camera import Camera
-from handeye_opt.geometry import inverse, make_transform, se3_exp, so3_exp, transform_points
+from handeye_opt.geometry import T_CAM_ISI, inverse, make_transform, se3_exp, so3_exp, transform_points
 from handeye_opt.recording import Keypoint, Recording, Truth
 
 DVRK_HD = Camera(
@@ -24,11 +24,12 @@ DRIFT_TRANS_M = 2.15e-3
 
 
 def true_hand_eye(n: int, rng: np.random.Generator, drift: bool) -> np.ndarray:
-    """``T_cam_ecm (n, 4, 4)``: a 1.5-deg tilt and a few-mm offset, optionally drifting smoothly."""
+    """``T_cam_ecm (n, 4, 4)``: the dVRK nominal rig (``T_CAM_ISI``) with a 1.5-deg tilt and a few-mm offset,
+    optionally drifting smoothly."""
     axis = rng.normal(size=3)
     axis[2] = 0.0
     R0 = so3_exp(axis / np.linalg.norm(axis) * np.radians(1.5))
-    T0 = make_transform(R0, rng.uniform(-0.005, 0.005, 3) + np.array([0.0, 0.0, 0.004]))
+    T0 = make_transform(T_CAM_ISI[:3, :3] @ R0, rng.uniform(-0.005, 0.005, 3) + np.array([0.0, 0.0, 0.004]))
     if not drift:
         return np.repeat(T0[None], n, axis=0)
     s = np.linspace(0.0, 1.0, n)

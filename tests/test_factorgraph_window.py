@@ -172,7 +172,7 @@ def test_nominal_initialisation_smooth_model_and_batch_smoother_run(constant) ->
     short = recording.slice(0, 200)
     T_true = short.truth.T_cam_ecm[-1:]
     for params in (
-        {"init": "nominal", "nominal_roll_deg": 0.0},
+        {"init": "nominal"},
         {"motion_model": "smooth"},
         {"smoother": "batch", "window": 10},
     ):

@@ -17,24 +17,27 @@ from handeye_opt.geometry import so3_log
 
 def quat_from_matrix(R: NDArray[np.float64]) -> NDArray[np.float64]:
     """Canonical unit quaternions ``(..., 4)`` ``[w, x, y, z]`` (``w >= 0``) of rotations ``(..., 3, 3)``."""
-    rotvec = so3_log(R)
-    theta = np.linalg.norm(rotvec, axis=-1, keepdims=True)
-    # sin(theta/2)/theta written with np.sinc (sinc(x) = sin(pi x)/(pi x)) stays exact at theta = 0.
-    vec = 0.5 * np.sinc(theta / (2.0 * np.pi)) * rotvec
+    return quat_from_rotvec(so3_log(R))
+
+
+def quat_from_rotvec(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Canonical unit quaternions ``(..., 4)`` of rotation vectors ``(..., 3)`` (rad, angle in ``[0, pi]``)."""
+    theta = np.sqrt(np.sum(rotvec * rotvec, axis=-1, keepdims=True))
+    # sin(theta/2) / theta, which tends to 1/2 at theta = 0.
+    half_sinc = np.sin(0.5 * theta) / np.where(theta > 0.0, theta, 1.0)
+    vec = np.where(theta > 0.0, half_sinc, 0.5) * rotvec
     return np.concatenate([np.cos(0.5 * theta), vec], axis=-1)
 
 
 def matrix_from_quat(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation matrices ``(..., 3, 3)`` of quaternions ``(..., 4)`` ``[w, x, y, z]`` (normalised first)."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
+    """The rotation matrix ``(3, 3)`` of a quaternion ``(4,)`` ``[w, x, y, z]`` (normalised first)."""
+    w, x, y, z = (q / np.sqrt(q @ q)).tolist()
+    return np.array(
         [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
     )
 
 
@@ -47,37 +50,42 @@ def quat_multiply(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.
     return np.concatenate([w, v], axis=-1)
 
 
-def left_matrix(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Matrices ``(..., 4, 4)`` with ``left_matrix(p) @ q = p q``."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([w, -x, -y, -z], axis=-1),
-            np.stack([x, w, -z, y], axis=-1),
-            np.stack([y, z, w, -x], axis=-1),
-            np.stack([z, -y, x, w], axis=-1),
-        ],
-        axis=-2,
-    )
+# L(p) - R(q) = [[d_w, -d_v^T], [d_v, d_w I + skew(s_v)]] with d = p - q, s = p + q, row-major, as
+# signed picks from [d_w, d_x, d_y, d_z, s_w, s_x, s_y, s_z].
+_LMR_PICK = np.array([0, 1, 2, 3, 1, 0, 7, 6, 2, 7, 0, 5, 3, 6, 5, 0])
+_LMR_SIGN = np.array([1, -1, -1, -1, 1, 1, -1, 1, 1, 1, 1, -1, 1, -1, 1, 1], dtype=np.float64)
+# [p - q | skew(p + q)] row-major, as signed picks from [d_x, d_y, d_z, s_x, s_y, s_z, 0].
+_VEC_PICK = np.array([0, 6, 5, 4, 1, 5, 6, 3, 2, 4, 3, 6])
+_VEC_SIGN = np.array([1, 1, -1, 1, 1, 1, 1, -1, 1, -1, 1, 1], dtype=np.float64)
 
 
-def right_matrix(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Matrices ``(..., 4, 4)`` with ``right_matrix(q) @ p = p q``."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([w, -x, -y, -z], axis=-1),
-            np.stack([x, w, z, -y], axis=-1),
-            np.stack([y, -z, w, x], axis=-1),
-            np.stack([z, y, -x, w], axis=-1),
-        ],
-        axis=-2,
-    )
+def left_minus_right_matrix(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Matrices ``(K, 4, 4)`` ``L(p) - R(q)`` of quaternions ``(K, 4)``, with ``L(p) u = p u``, ``R(q) u = u q``.
+
+    With ``d = p - q`` and ``s = p + q`` this is ``[[d_w, -d_v^T], [d_v, d_w I + skew(s_v)]]``.
+    """
+    ds = np.concatenate([p - q, p + q], axis=-1)
+    return (ds[:, _LMR_PICK] * _LMR_SIGN).reshape(-1, 4, 4)
 
 
-def dual_quat_from_transform(T: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Unit dual quaternions ``(q, q')`` of transforms ``(..., 4, 4)``: ``q' = (1/2) [0, t] q``, ``w >= 0``."""
-    q = quat_from_matrix(T[..., :3, :3])
+def vector_equation_matrix(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Matrices ``(K, 3, 4)`` ``[p - q | skew(p + q)]`` of vector parts ``p, q`` ``(K, 3)``.
+
+    ``[p - q | skew(p + q)] [w, v]`` is the vector part of ``(0, p) (w, v) - (w, v) (0, q)``.
+    """
+    ds = np.concatenate([p - q, p + q, np.zeros((p.shape[0], 1))], axis=-1)
+    return (ds[:, _VEC_PICK] * _VEC_SIGN).reshape(-1, 3, 4)
+
+
+def dual_quat_from_transform(
+    T: NDArray[np.float64], q: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Unit dual quaternions ``(q, q')`` of transforms ``(..., 4, 4)``: ``q' = (1/2) [0, t] q``, ``w >= 0``.
+
+    ``q`` (..., 4), the canonical quaternions of the rotations, is computed unless given.
+    """
+    if q is None:
+        q = quat_from_matrix(T[..., :3, :3])
     t = np.concatenate([np.zeros(T.shape[:-2] + (1,)), T[..., :3, 3]], axis=-1)
     return q, 0.5 * quat_multiply(t, q)
 

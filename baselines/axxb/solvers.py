@@ -28,14 +28,28 @@ from handeye_opt.geometry import make_transform, project_to_so3, skew, so3_log
 
 from ._quaternion import (
     dual_quat_from_transform,
-    left_matrix,
+    left_minus_right_matrix,
     matrix_from_quat,
-    quat_from_matrix,
-    right_matrix,
+    quat_from_rotvec,
     transform_from_dual_quat,
+    vector_equation_matrix,
 )
 
-Solver = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+Solver = Callable[..., NDArray[np.float64]]
+"""``solver(A, B, log_A=None, log_B=None) -> X``: motions ``(K, 4, 4)``, optional rotation logs ``(K, 3)``."""
+
+
+def rotation_logs(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    log_A: NDArray[np.float64] | None,
+    log_B: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The rotation vectors ``(K, 3)`` of ``R_A`` and ``R_B``: the given ones, or both from one batched log."""
+    if log_A is not None and log_B is not None:
+        return log_A, log_B
+    logs = so3_log(np.stack([A[:, :3, :3], B[:, :3, :3]]))
+    return logs[0], logs[1]
 
 
 def solve_translation(A: NDArray[np.float64], B: NDArray[np.float64], R_X: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -63,7 +77,12 @@ def _smallest_eigenvectors(S: NDArray[np.float64], count: int) -> NDArray[np.flo
     return np.linalg.eigh(S)[1][:, :count]
 
 
-def solve_tsai(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+def solve_tsai(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    log_A: NDArray[np.float64] | None = None,
+    log_B: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
     """Tsai-Lenz (1989): rotation from the modified Rodrigues vectors, then translation.
 
     Notes
@@ -75,8 +94,9 @@ def solve_tsai(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.flo
     and ``R_X`` from ``P_X``. The canonical sign keeps ``P_A`` and ``P_B`` on the same side for every
     motion under 180 degrees; a sign mismatch there is what broke OpenCV's Tsai (its issue 24871).
     """
-    P_A = 2.0 * quat_from_matrix(A[:, :3, :3])[:, 1:]
-    P_B = 2.0 * quat_from_matrix(B[:, :3, :3])[:, 1:]
+    log_A, log_B = rotation_logs(A, B, log_A, log_B)
+    P_A = 2.0 * quat_from_rotvec(log_A)[:, 1:]
+    P_B = 2.0 * quat_from_rotvec(log_B)[:, 1:]
     M = skew(P_A + P_B).reshape(-1, 3)
     P_prime = np.linalg.lstsq(M, (P_B - P_A).reshape(-1), rcond=None)[0]
     # P_X / 2 is the quaternion's vector part; its real part is 1 / sqrt(1 + |P'|^2) > 0.
@@ -85,7 +105,12 @@ def solve_tsai(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.flo
     return make_transform(R_X, solve_translation(A, B, R_X))
 
 
-def solve_park(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+def solve_park(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    log_A: NDArray[np.float64] | None = None,
+    log_B: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
     """Park-Martin (1994): rotation by orthogonal Procrustes on the log rotations, then translation.
 
     Notes
@@ -94,15 +119,19 @@ def solve_park(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.flo
     ``M = sum_k beta_k alpha_k^T``, Park's ``R_X = (M^T M)^(-1/2) M^T``; we take the same minimiser of
     ``sum_k |alpha_k - R_X beta_k|^2`` by SVD, which stays a proper rotation when ``M`` is rank 2.
     """
-    alpha = so3_log(A[:, :3, :3])
-    beta = so3_log(B[:, :3, :3])
+    alpha, beta = rotation_logs(A, B, log_A, log_B)
     U, _, Vt = np.linalg.svd(beta.T @ alpha)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
     R_X = Vt.T @ D @ U.T
     return make_transform(R_X, solve_translation(A, B, R_X))
 
 
-def solve_horaud(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+def solve_horaud(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    log_A: NDArray[np.float64] | None = None,
+    log_B: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
     """Horaud-Dornaika (1995): rotation as the quaternion minimising ``sum |q_A q_X - q_X q_B|^2``.
 
     Notes
@@ -112,13 +141,19 @@ def solve_horaud(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.f
     ``sum_k (L - R)^T (L - R)``. Both quaternions must carry the same sign convention (``w >= 0``),
     otherwise a motion contributes ``L(q_A) + R(q_B)``, which OpenCV fixed for its issue 24871.
     """
-    D = left_matrix(quat_from_matrix(A[:, :3, :3])) - right_matrix(quat_from_matrix(B[:, :3, :3]))
-    S = np.einsum("kji,kjl->il", D, D)
+    log_A, log_B = rotation_logs(A, B, log_A, log_B)
+    D = left_minus_right_matrix(quat_from_rotvec(log_A), quat_from_rotvec(log_B)).reshape(-1, 4)
+    S = D.T @ D
     R_X = matrix_from_quat(_smallest_eigenvectors(S, 1)[:, 0])
     return make_transform(R_X, solve_translation(A, B, R_X))
 
 
-def solve_andreff(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+def solve_andreff(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    log_A: NDArray[np.float64] | None = None,
+    log_B: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
     """Andreff-Horaud-Espiau (1999): the linear Kronecker formulation, rotation then translation.
 
     Notes
@@ -131,8 +166,9 @@ def solve_andreff(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.
     (OpenCV's variant) is not.
     """
     R_A, R_B = A[:, :3, :3], B[:, :3, :3]
-    M = np.eye(9) - np.einsum("kij,kab->kiajb", R_A, R_B).reshape(-1, 9, 9)
-    S = np.einsum("kji,kjl->il", M, M)
+    # (R_A (x) R_B)[(i, a), (j, b)] = R_A[i, j] R_B[a, b], one broadcast product.
+    M = (np.eye(9) - (R_A[:, :, None, :, None] * R_B[:, None, :, None, :]).reshape(-1, 9, 9)).reshape(-1, 9)
+    S = M.T @ M
     R = _smallest_eigenvectors(S, 1)[:, 0].reshape(3, 3)
     det = np.linalg.det(R)
     R_X = project_to_so3(np.sign(det) * R)
@@ -158,7 +194,12 @@ def _daniilidis_combination(u1, v1, u2, v2) -> NDArray[np.float64]:
     return max(candidates, key=lambda lam: np.linalg.norm(lam[0] * u1 + lam[1] * u2) / np.linalg.norm(lam))
 
 
-def solve_daniilidis(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+def solve_daniilidis(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    log_A: NDArray[np.float64] | None = None,
+    log_B: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
     """Daniilidis (1999): rotation and translation together as a unit dual quaternion.
 
     Notes
@@ -172,18 +213,16 @@ def solve_daniilidis(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[
     The two smallest right singular vectors span the solutions; the unit dual quaternion in their span
     (``|q| = 1``, ``q . q' = 0``) is ``X``.
     """
-    q_A, qd_A = dual_quat_from_transform(A)
-    q_B, qd_B = dual_quat_from_transform(B)
-    a, ad, b, bd = q_A[:, 1:], qd_A[:, 1:], q_B[:, 1:], qd_B[:, 1:]
-    K = A.shape[0]
-    T = np.zeros((K, 6, 8))
-    T[:, :3, 0] = a - b
-    T[:, :3, 1:4] = skew(a + b)
-    T[:, 3:, 0] = ad - bd
-    T[:, 3:, 1:4] = skew(ad + bd)
-    T[:, 3:, 4] = a - b
-    T[:, 3:, 5:8] = skew(a + b)
-    S = np.einsum("kji,kjl->il", T, T)
+    log_A, log_B = rotation_logs(A, B, log_A, log_B)
+    q_A, qd_A = dual_quat_from_transform(A, quat_from_rotvec(log_A))
+    q_B, qd_B = dual_quat_from_transform(B, quat_from_rotvec(log_B))
+    rotation_rows = vector_equation_matrix(q_A[:, 1:], q_B[:, 1:])
+    T = np.zeros((A.shape[0], 6, 8))
+    T[:, :3, :4] = rotation_rows
+    T[:, 3:, :4] = vector_equation_matrix(qd_A[:, 1:], qd_B[:, 1:])
+    T[:, 3:, 4:] = rotation_rows
+    T = T.reshape(-1, 8)
+    S = T.T @ T
     V = _smallest_eigenvectors(S, 2)
     u1, v1, u2, v2 = V[:4, 0], V[4:, 0], V[:4, 1], V[4:, 1]
     lam = _daniilidis_combination(u1, v1, u2, v2)

@@ -13,6 +13,7 @@ Two solvers over the same ``gtsam.NonlinearFactorGraph``:
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any
@@ -25,7 +26,7 @@ from ..errors import DegenerateMotionError
 from ..recording import Recording
 from .factors import CallbackCounters, LeanCamera, axis_prior, offset_prior, pose_prior, velocity_prior
 from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, usable_detections
-from .initialise import pnp_initialisation
+from .initialise import nominal_transform, pnp_initialisation
 from .motion_model import RandomWalk, pose_key, velocity_key
 from .selection import candidate_configs, choose, heldout_cost, poses
 from .time_offset import OFFSET_KEY, central_velocities
@@ -36,6 +37,8 @@ SOLVERS = ("lm", "gtsam-lm")
 CONTINUATION_Q_ROT = 1e-3
 CONTINUATION_Q_TRANS = 1e-4
 """Random-walk noise (rad/sqrt(s), m/sqrt(s)) of the continuation stage that starts the batch solve."""
+REL_TOL = 1e-7
+"""Levenberg-Marquardt stops when an iteration lowers the error by less than this fraction."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,8 @@ class BatchConfig:
 
     ``select_drift``: choose the smooth model's acceleration noise among
     :data:`~handeye_opt.factorgraph.selection.SCALES` times the configured one by held-out cost.
+    ``nominal_roll_rad``, ``nominal_tolerance_rad``: the nominal rig the PnP initialisation is checked
+    against (see :func:`~handeye_opt.factorgraph.initialise.pnp_initialisation`).
     """
 
     graph: GraphConfig
@@ -51,6 +56,8 @@ class BatchConfig:
     max_iterations: int = 100
     covariance: bool = True
     select_drift: bool = True
+    nominal_roll_rad: float = math.pi
+    nominal_tolerance_rad: float = math.radians(30.0)
 
 
 @dataclass(frozen=True)
@@ -118,7 +125,7 @@ def build_graph(
 
 
 def levenberg_marquardt(
-    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int, *, rel_tol: float = 1e-7
+    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int, *, rel_tol: float = REL_TOL
 ) -> tuple[gtsam.Values, dict[str, Any]]:
     """LM with GTSAM's linearisation and elimination; damping ``lambda I`` as gtsam's LM (diagonal off).
 
@@ -173,7 +180,7 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     g = config.graph
     n = recording.n_frames
     counts, counters = FrameCounts(), CallbackCounters()
-    T_start = np.repeat(_initial_pose(recording, g)[None], n, axis=0)
+    T_start = np.repeat(_initial_pose(recording, config)[None], n, axis=0)
     # continuation: a loose random walk first lets every frame follow the data (a stiff drift model
     # started from one constant pose leaves the far frames in the robust kernel's tails for many
     # iterations); its solution starts the solve with the requested model
@@ -223,8 +230,9 @@ def _select_drift(
     scale, _, chosen, T = results[index]
     info = {
         "drift_scale": scale,
-        "a_rot": chosen.motion.a_rot,
-        "a_trans": chosen.motion.a_trans,
+        "drift_model": "static" if scale == 0 else "smooth",
+        "a_rot": getattr(chosen.motion, "a_rot", 0.0),
+        "a_trans": getattr(chosen.motion, "a_trans", 0.0),
         "heldout_costs": {f"{r[0]:g}": round(float(r[1].sum()), 3) for r in results},
     }
     return chosen, T, info
@@ -244,22 +252,33 @@ def _solve(
     if config.solver == "gtsam-lm":
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(config.max_iterations)
+        params.setRelativeErrorTol(REL_TOL)  # the same stopping rule as ``levenberg_marquardt``
+        params.setAbsoluteErrorTol(0.0)
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
         solution = optimizer.optimize()
         return solution, {"iterations": int(optimizer.iterations()), "final_error": float(optimizer.error())}
     return levenberg_marquardt(graph, values, config.max_iterations)
 
 
-def _initial_pose(recording: Recording, g: GraphConfig) -> NDArray[np.float64]:
+def _initial_pose(recording: Recording, config: BatchConfig) -> NDArray[np.float64]:
+    """Robust PnP over every usable detection, checked against the nominal rig (no acceptance limit:
+    the graph that follows sees the same detections)."""
+    g = config.graph
     names = tuple(recording.keypoints)
     points = np.concatenate([recording.points_ecm(k) for k in names])
     pixels = np.concatenate([recording.keypoints[k].pixels for k in names])
     confidence = np.concatenate([recording.keypoints[k].confidence for k in names])
     use = usable_detections(points, pixels, confidence, g.min_confidence, FrameCounts())
-    init = pnp_initialisation(points[use], pixels[use], detection_sigmas(g, confidence[use]), recording.camera)
-    if init is None or not init.accepted:
+    T_nominal = nominal_transform(recording.scope_axis_ecm, config.nominal_roll_rad)
+    init = pnp_initialisation(
+        points[use], pixels[use], detection_sigmas(g, confidence[use]), recording.camera,
+        T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad,
+    )  # fmt: skip
+    if init is None:
         raise DegenerateMotionError(
-            f"recording {recording.name!r}: {int(use.sum())} usable detections do not fix a hand-eye (PnP "
-            "failed); record more frames with the instruments moving through the view, or lower min_confidence"
+            f"recording {recording.name!r}: no PnP pose of the hand-eye fits its {int(use.sum())} usable "
+            f"detections within {np.degrees(config.nominal_tolerance_rad):.0f} deg of the nominal rig; record "
+            "more frames with the instruments moving through the view, lower min_confidence, or set "
+            "nominal_roll_deg / nominal_tolerance_deg for a camera mounted differently"
         )
     return init.T_cam_ecm

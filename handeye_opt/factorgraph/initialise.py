@@ -9,9 +9,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..camera import Camera
-from ..geometry import make_transform, skew, so3_exp
+from ..geometry import make_transform, rotation_error, skew, so3_exp, so3_log
 
 _MIN_POINTS = 6
+_RANSAC_IMAGE_FRACTION = 0.006  # RANSAC threshold cap, of the image diagonal (about 13 px at 1920x1080)
 _REFERENCE_GRID = (0.2, 0.5, 0.8)  # as handeye_opt.scoring.reference_points_cam
 
 
@@ -54,58 +55,109 @@ def pnp_initialisation(
     sigmas_px: NDArray[np.float64],
     camera: Camera,
     *,
+    T_nominal: NDArray[np.float64] | None = None,
+    max_deviation_rad: float = np.pi,
     threshold_sigmas: float = 4.0,
     max_std_px: float = 10.0,
 ) -> Initialisation | None:
-    """RANSAC PnP on ``points_ecm (M, 3)`` / ``pixels (M, 2)``, then inliers re-selected and refined.
+    """Robust PnP on ``points_ecm (M, 3)`` / ``pixels (M, 2)``: the best of two starts, each refined.
 
-    Returns ``None`` when there is no pose: fewer than 6 inliers, a failed solve, points behind the
-    camera. A pose so poorly determined that its projected std on reference points spread over the
-    image exceeds ``max_std_px`` comes back with ``accepted=False`` (the caller waits for more frames).
+    The starts are RANSAC (SQPnP minimal sets, threshold the smaller of ``threshold_sigmas`` detection
+    sigmas and 0.6 % of the image diagonal, as :mod:`baselines.pnp`) and, when given, the nominal rig
+    ``T_nominal (4, 4)``. Each is refined by :func:`refine_pose` (inliers re-selected, LM re-solved) and
+    the pose with the most inliers wins (then the lower RMS). If its rotation is more than
+    ``max_deviation_rad`` from the nominal rig's, there is no pose: on few frames that is a flipped PnP
+    solution (it fits a few points and is hundreds of pixels off elsewhere; wait for more frames), on
+    many a camera mounted other than the nominal rig says. A worse-fitting pose is never chosen for
+    being nearer the nominal.
+
+    Returns ``None`` when there is no pose: fewer than 6 inliers, failed solves, points behind the
+    camera, or the best pose too far from the nominal rig. A pose so poorly determined that its
+    projected std on reference points spread over the image exceeds ``max_std_px`` comes back with
+    ``accepted=False`` (an online caller waits for more frames).
     """
     if len(points_ecm) < _MIN_POINTS:
         return None
     obj = np.ascontiguousarray(points_ecm, dtype=np.float64)
     img = np.ascontiguousarray(pixels, dtype=np.float64)
-    threshold = float(threshold_sigmas * np.median(sigmas_px))
+    starts = []
+    ransac_px = min(
+        float(threshold_sigmas * np.median(sigmas_px)), _RANSAC_IMAGE_FRACTION * float(np.hypot(*camera.image_size))
+    )
     try:
         ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-            obj, img, camera.K, camera.dist, reprojectionError=threshold, iterationsCount=200,
+            obj, img, camera.K, camera.dist, reprojectionError=ransac_px, iterationsCount=200,
             confidence=0.999, flags=cv2.SOLVEPNP_SQPNP,
         )  # fmt: skip
     except cv2.error:
+        ok = False
+    if ok and inliers is not None and len(inliers) >= _MIN_POINTS:
+        starts.append(make_transform(so3_exp(rvec.ravel()), tvec.ravel()))
+    if T_nominal is not None:
+        starts.append(np.asarray(T_nominal, dtype=np.float64))
+    refined = [
+        r for r in (refine_pose(obj, img, sigmas_px, camera, T, threshold_sigmas=threshold_sigmas) for T in starts) if r
+    ]
+    if not refined:
         return None
-    if not ok or inliers is None or len(inliers) < _MIN_POINTS:
+    best = max(refined, key=lambda r: (r[1].sum(), -r[2]))
+    if T_nominal is not None and rotation_error(best[0], T_nominal) > max_deviation_rad:
         return None
-    mask = np.zeros(len(obj), dtype=bool)
-    mask[inliers.ravel()] = True
-    for _ in range(3):  # re-select inliers with the refined pose and re-solve (RANSAC alone is 4x the bound)
-        if mask.sum() < _MIN_POINTS:
-            return None
-        rvec, tvec = cv2.solvePnPRefineLM(obj[mask], img[mask], camera.K, camera.dist, rvec, tvec)
-        T = make_transform(so3_exp(rvec.ravel()), tvec.ravel())
-        p_cam = obj @ T[:3, :3].T + T[:3, 3]
-        if (p_cam[mask, 2] <= 0).any():
-            return None
-        residual = np.linalg.norm(camera.project(p_cam) - img, axis=1)
-        new_mask = np.isfinite(residual) & (residual < threshold_sigmas * sigmas_px)
-        if np.array_equal(new_mask, mask):
-            break
-        mask = new_mask
-    if mask.sum() < _MIN_POINTS:
-        return None
-    info = pose_information(T, obj[mask], camera, sigmas_px[mask])
+    T, mask, rms = best
     try:
-        cov = np.linalg.inv(info)
+        cov = np.linalg.inv(pose_information(T, obj[mask], camera, sigmas_px[mask]))
     except np.linalg.LinAlgError:
         return None
-    depth = float(np.median(p_cam[mask, 2]))
     if not np.isfinite(cov).all():
         return None
+    depth = float(np.median((obj[mask] @ T[:3, :3].T + T[:3, 3])[:, 2]))
     std_px = reference_std_px(T, cov, camera, depth)
-    rms = float(np.sqrt(np.mean(residual[mask] ** 2)))
     accepted = bool(np.isfinite(std_px) and std_px <= max_std_px)
     return Initialisation(T, 0.5 * (cov + cov.T), int(mask.sum()), rms, std_px, accepted)
+
+
+def refine_pose(
+    points_ecm: NDArray[np.float64],
+    pixels: NDArray[np.float64],
+    sigmas_px: NDArray[np.float64],
+    camera: Camera,
+    T_start: NDArray[np.float64],
+    *,
+    threshold_sigmas: float = 4.0,
+    max_rounds: int = 12,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], float] | None:
+    """LM on re-selected inliers from ``T_start (4, 4)``: ``(T_cam_ecm, inlier mask (M,), RMS px)`` or None.
+
+    Each round keeps the detections within a gate of ``max(threshold_sigmas, 3 median(|r| / sigma))``
+    sigmas of the current pose and re-solves (``cv2.solvePnPRefineLM``); the gate anneals to
+    ``threshold_sigmas`` as the pose improves, so a start a few degrees off (the nominal rig) converges
+    as a RANSAC start does. Re-selection is what brings RANSAC to the bound (RANSAC alone is ~4x off).
+    ``None``: fewer than 6 inliers, or inliers behind the camera.
+    """
+    rvec = so3_log(T_start[:3, :3]).reshape(3, 1)
+    tvec = np.asarray(T_start[:3, 3], dtype=np.float64).reshape(3, 1).copy()
+    T, mask = T_start, None
+    for _ in range(max_rounds):
+        p_cam = points_ecm @ T[:3, :3].T + T[:3, 3]
+        in_front = p_cam[:, 2] > 1e-6
+        u = np.linalg.norm(camera.project(p_cam) - pixels, axis=1) / sigmas_px
+        u = np.where(in_front & np.isfinite(u), u, np.inf)
+        gate = max(threshold_sigmas, 3.0 * float(np.median(u[np.isfinite(u)]))) if np.isfinite(u).any() else 0.0
+        new_mask = u < gate
+        if new_mask.sum() < _MIN_POINTS:
+            return None
+        if mask is not None and np.array_equal(new_mask, mask) and gate == threshold_sigmas:
+            break
+        mask = new_mask
+        rvec, tvec = cv2.solvePnPRefineLM(points_ecm[mask], pixels[mask], camera.K, camera.dist, rvec, tvec)
+        T = make_transform(so3_exp(rvec.ravel()), tvec.ravel())
+    p_cam = points_ecm @ T[:3, :3].T + T[:3, 3]
+    if (p_cam[mask, 2] <= 0).any():
+        return None
+    residual = np.linalg.norm(camera.project(p_cam[mask]) - pixels[mask], axis=1)
+    if not np.isfinite(residual).all():
+        return None
+    return T, mask, float(np.sqrt(np.mean(residual**2)))
 
 
 def reference_std_px(

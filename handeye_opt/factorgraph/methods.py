@@ -41,6 +41,10 @@ COMMON_PARAMS: dict[str, Param] = {
     "v_trans": Param(1e-3, "smooth-drift prior on the initial translation rate, m/s", float, minimum=1e-9),
     "prior_deg": Param(10.0, "weak prior on the first pose: rotation sigma, deg", float, minimum=1e-6),
     "prior_mm": Param(50.0, "weak prior on the first pose: translation sigma, mm", float, minimum=1e-6),
+    "nominal_roll_deg": Param(180.0, "nominal rig's roll about the optical axis, deg (180: dVRK ISI camera)", float),
+    "nominal_tolerance_deg": Param(30.0, "a PnP initialisation further than this from the nominal rig's rotation is "
+                                   "rejected (a flipped solution), deg; 180 = no check", float, minimum=0.0,
+                                   maximum=180.0),
     "time_offset": Param(False, "estimate a constant video-to-kinematics time offset", parse_bool),
     "offset_sigma_ms": Param(100.0, "prior sigma of the time offset, ms", float, minimum=1e-3),
 }  # fmt: skip
@@ -50,7 +54,6 @@ WINDOW_PARAMS: dict[str, Param] = {
     "smoother": Param("isam2", "fixed-lag smoother: isam2 (incremental) or batch (LM over the window)", str,
                       choices=SMOOTHERS),
     "init": Param("pnp", "initialisation: pnp over the first frames, or the nominal rig", str, choices=INITIALISERS),
-    "nominal_roll_deg": Param(180.0, "nominal rig's roll about the optical axis, deg (180: dVRK ISI camera)", float),
     "gate_sigmas": Param(0.0, "drop detections whose innovation exceeds this many sigmas; 0 = off", float,
                          minimum=0.0),
     "relinearize": Param(1e-3, "iSAM2 relinearisation threshold (tangent units)", float, minimum=0.0),
@@ -125,6 +128,7 @@ class GtsamWindowMethod(OnlineMethod):
             relinearize_threshold=params["relinearize"],
             factorization=params["factorization"],
             nominal_roll_rad=math.radians(params["nominal_roll_deg"]),
+            nominal_tolerance_rad=math.radians(params["nominal_tolerance_deg"]),
         )
         return WindowSession(spec, config)
 
@@ -145,6 +149,8 @@ class GtsamBatchMethod(Method):
             max_iterations=params["max_iterations"],
             covariance=params["covariance"],
             select_drift=params["select_drift"],
+            nominal_roll_rad=math.radians(params["nominal_roll_deg"]),
+            nominal_tolerance_rad=math.radians(params["nominal_tolerance_deg"]),
         )
         result = solve_batch(recording, config)
         n = recording.n_frames

@@ -21,10 +21,14 @@ from numpy.typing import NDArray
 from ..recording import Recording
 from .factors import DEFAULT_ROBUST_K
 from .graph import GraphConfig, detection_sigmas
-from .motion_model import SmoothDrift, pose_key
+from .motion_model import RandomWalk, SmoothDrift, pose_key
 
-SCALES = (0.2, 1.0, 5.0)
-"""Candidate multipliers of the configured acceleration noise."""
+SCALES = (0.0, 0.2, 1.0, 5.0)
+"""Candidate multipliers of the configured acceleration noise; 0 is the static hand-eye (:data:`STATIC`)."""
+STATIC = RandomWalk(q_rot=1e-8, q_trans=1e-9)
+"""The static candidate: a random walk of 1e-8 rad/sqrt(s) and 1e-9 m/sqrt(s), under 1e-6 rad and 1e-7 m in
+an hour, far below any Cramer-Rao bound. A smooth-drift model, however stiff, is no stand-in: its velocity
+state leaves a linear trend over the recording nearly free (only the first velocity's prior holds it)."""
 
 
 def robust_loss(u: NDArray[np.float64], robust: str, k: float | None) -> NDArray[np.float64]:
@@ -71,12 +75,20 @@ def choose(scales: list[float], losses: list[NDArray[np.float64]]) -> int:
 
 
 def candidate_configs(config: GraphConfig) -> list[tuple[float, GraphConfig]]:
-    """``(scale, config)`` for each candidate multiplier of the acceleration noise (smooth model only)."""
+    """``(scale, config)`` for each candidate multiplier of the acceleration noise (smooth model only).
+
+    Scale 0 is the static hand-eye (:data:`STATIC`), the stiffest candidate.
+    """
     motion = config.motion
     if not isinstance(motion, SmoothDrift):
         return [(1.0, config)]
     return [
-        (scale, replace(config, motion=replace(motion, a_rot=motion.a_rot * scale, a_trans=motion.a_trans * scale)))
+        (
+            scale,
+            replace(config, motion=replace(motion, a_rot=motion.a_rot * scale, a_trans=motion.a_trans * scale))
+            if scale > 0
+            else replace(config, motion=STATIC),
+        )
         for scale in SCALES
     ]
 

@@ -53,6 +53,7 @@ class WindowConfig:
     relinearize_threshold: float = 1e-3
     factorization: str = "auto"
     nominal_roll_rad: float = math.pi
+    nominal_tolerance_rad: float = math.radians(30.0)
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,8 @@ class WindowSession:
         self._counts = FrameCounts()
         self._nominal_dt = 1.0 / spec.rate_hz if spec.rate_hz and spec.rate_hz > 0 else 1.0 / 30.0
         self._prior_cov = np.diag(np.asarray(self._g.prior_sigmas, dtype=np.float64) ** 2)
-        self._T = nominal_transform(spec.scope_axis_ecm, config.nominal_roll_rad)
+        self._T_nominal = nominal_transform(spec.scope_axis_ecm, config.nominal_roll_rad)
+        self._T = self._T_nominal
         self._cov = self._prior_cov.copy()
         self._V = np.zeros(6) if self._g.motion.has_velocity else None
         self._offset = (0.0, self._g.offset_sigma_s)
@@ -166,7 +168,10 @@ class WindowSession:
                 return False
             pixels = np.concatenate([f.pixels for f in frames])
             sigmas = detection_sigmas(self._g, np.concatenate([f.confidence for f in frames]))
-            init = pnp_initialisation(points, pixels, sigmas, self.spec.camera)
+            init = pnp_initialisation(
+                points, pixels, sigmas, self.spec.camera,
+                T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
+            )  # fmt: skip
             if init is None:
                 return False
             if not init.accepted:

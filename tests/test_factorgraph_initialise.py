@@ -1,0 +1,98 @@
+"""The graph's starting pose: robust PnP from RANSAC and from the nominal rig, checked against the nominal."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from factorgraph_synthetic import synthetic_recording
+
+from handeye_opt.errors import DegenerateMotionError
+from handeye_opt.factorgraph.graph import FrameCounts, usable_detections
+from handeye_opt.factorgraph.initialise import nominal_transform, pnp_initialisation, refine_pose
+from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
+from handeye_opt.geometry import inverse, rotation_error, se3_log, so3_exp
+
+SIGMA_PX = 2.5  # the synthetic rig's detector noise (exact kinematics)
+
+
+def pooled(recording, frames: slice = slice(None), sigma_px: float = SIGMA_PX):
+    """Usable detections of ``frames``, pooled: points (M, 3), pixels (M, 2), sigmas (M,)."""
+    names = tuple(recording.keypoints)
+    points = np.concatenate([recording.points_ecm(k)[frames] for k in names])
+    pixels = np.concatenate([recording.keypoints[k].pixels[frames] for k in names])
+    confidence = np.concatenate([recording.keypoints[k].confidence[frames] for k in names])
+    use = usable_detections(points, pixels, confidence, 0.1, FrameCounts())
+    sigmas = sigma_px / np.sqrt(confidence[use])  # as graph.detection_sigmas
+    return points[use], pixels[use], sigmas
+
+
+@pytest.fixture(scope="module")
+def recording():
+    return synthetic_recording(200, seed=4)[0]
+
+
+def test_the_pose_lies_within_its_covariance_of_the_truth(recording) -> None:
+    points, pixels, sigmas = pooled(recording)
+    nominal = nominal_transform(recording.scope_axis_ecm)
+    init = pnp_initialisation(points, pixels, sigmas, recording.camera, T_nominal=nominal,
+                              max_deviation_rad=math.radians(30))  # fmt: skip
+    assert init is not None and init.accepted
+    xi = se3_log(inverse(init.T_cam_ecm) @ recording.truth.T_cam_ecm[0])
+    # Mahalanobis distance of the truth: chi2_6, 99.9 % quantile 22.5 (plus 5 % outliers re-selected away)
+    assert float(xi @ np.linalg.solve(init.covariance, xi)) < 22.5
+    assert init.inliers > 0.9 * len(points) * 0.95  # 5 % outliers; a few inliers beyond 4 sigma
+
+
+def test_refinement_from_the_nominal_rig_reaches_the_ransac_pose(recording) -> None:
+    # the nominal rig is 1.5 deg and ~5 mm off the truth (tens of px): the annealed gate still converges
+    points, pixels, sigmas = pooled(recording)
+    nominal = nominal_transform(recording.scope_axis_ecm)
+    assert math.degrees(rotation_error(nominal, recording.truth.T_cam_ecm[0])) > 1.0
+    ransac = pnp_initialisation(points, pixels, sigmas, recording.camera)
+    T, mask, rms = refine_pose(points, pixels, sigmas, recording.camera, nominal)
+    assert mask.sum() == ransac.inliers
+    # the same LM minimum on the same inliers, to OpenCV LM's stopping rule (~1e-6); the pose std is ~1e-3
+    np.testing.assert_allclose(T, ransac.T_cam_ecm, atol=1e-5)
+    assert rms < 2 * SIGMA_PX
+
+
+def test_a_pose_far_from_the_nominal_rig_is_refused(recording) -> None:
+    points, pixels, sigmas = pooled(recording)
+    turned = nominal_transform(recording.scope_axis_ecm, roll_rad=math.pi / 2)  # camera mounted 90 deg off
+    init = pnp_initialisation(points, pixels, sigmas, recording.camera, T_nominal=turned,
+                              max_deviation_rad=math.radians(30))  # fmt: skip
+    assert init is None
+    with pytest.raises(DegenerateMotionError, match="nominal rig.*nominal_roll_deg"):
+        GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, nominal_roll_deg=90.0)
+    # with the check off the same data give the pose
+    assert GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, nominal_tolerance_deg=180.0).n_frames == 200
+
+
+def test_a_flipped_solution_is_refused_and_the_window_waits() -> None:
+    # the mirror of the truth about the optical axis, 180 deg from the nominal: never accepted
+    recording, _ = synthetic_recording(120, seed=1)
+    points, pixels, sigmas = pooled(recording)
+    nominal = nominal_transform(recording.scope_axis_ecm)
+    flipped = nominal.copy()
+    flipped[:3, :3] = so3_exp(np.array([math.pi, 0.0, 0.0])) @ nominal[:3, :3]
+    init = pnp_initialisation(points, pixels, sigmas, recording.camera, T_nominal=flipped,
+                              max_deviation_rad=math.radians(30))  # fmt: skip
+    assert init is None
+    estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, nominal_roll_deg=0.0)
+    # nominal roll 0 is 180 deg from this rig: the window never starts and says so
+    assert estimate.diagnostics["init_frame"] is None
+
+
+def test_batch_starts_from_a_pose_the_window_would_still_wait_on() -> None:
+    # 40 frames at a residual scale of 20 px: the pose's reference std exceeds the window's 10 px
+    # acceptance, but the batch sees the same detections and must solve (it raised before)
+    recording, _ = synthetic_recording(40, seed=2)
+    points, pixels, sigmas = pooled(recording, sigma_px=20.0)
+    init = pnp_initialisation(points, pixels, sigmas, recording.camera)
+    assert init is not None and not init.accepted
+    estimate = GtsamBatchMethod().solve(recording, sigma_px=20.0)
+    errors_deg = np.degrees(rotation_error(estimate.T_cam_ecm, recording.truth.T_cam_ecm))
+    # reference std of the init ~ its rotation std: a few tenths of a degree at most on 40 frames
+    assert errors_deg.max() < 1.0
