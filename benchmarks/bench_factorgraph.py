@@ -9,7 +9,8 @@ Prints four tables:
    for pnp, gtsam-window (causal) and gtsam-batch;
 3. ratios to the physical limits on the synthetic rig: gtsam-batch / Cramer-Rao bound (constant), causal
    gtsam-window / smooth-drift posterior bound (drifting);
-4. the fraction of frames whose truth lies inside the 95 % marginal ellipsoid, over seeds.
+4. consistency of the covariances: the fraction of frames whose truth lies inside the 95 % marginal
+   ellipsoid and the mean normalised error (ANEES), where the model matches the truth and where not.
 
 Usage: ``python benchmarks/bench_factorgraph.py [--seeds 3] [--frames 2000] [--preset-frames 3000]``
 """
@@ -23,12 +24,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from factorgraph_synthetic import synthetic_recording  # noqa: E402
 
 from handeye_opt.factorgraph import bounds  # noqa: E402
+from handeye_opt.factorgraph.methods import WINDOW_PARAMS  # noqa: E402
 from handeye_opt.geometry import inverse, se3_log  # noqa: E402
 from handeye_opt.methods import StreamSpec, get_method  # noqa: E402
 from handeye_opt.scoring import frame_errors, reference_errors_px, score  # noqa: E402
@@ -38,6 +41,7 @@ SIGMA_PX = 2.5
 PRESETS = ("glove-suturing", "prostatectomy")
 EXACT = {"sigma_px": SIGMA_PX}
 """The synthetic rig's kinematics are exact: its residual scale is the detector's 2.5 px."""
+WINDOW_DEFAULTS = {name: param.default for name, param in WINDOW_PARAMS.items()}
 SYNTHETIC_WINDOW = {**EXACT, "motion_model": "smooth"}
 """The synthetic drifting rig drifts smoothly: the window runs the smooth model there."""
 
@@ -119,16 +123,19 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
             print(f"| {name} | {seed} | {' | '.join(cells)} | {times[1]:.1f} | {times[2]:.1f} |")
 
 
-def bound_table(seeds: int, frames: int) -> tuple[list, list]:
+def bound_table(seeds: int, frames: int) -> None:
     print(f"\n## 3. Ratios to the physical limits (synthetic rig, {frames} frames, sigma 2.5 px, 5 % outliers)")
-    print("| seed | batch ref px | CRB px | batch/CRB | window causal px (N/4:) | posterior bound px | window/bound |")
-    print("|---|---|---|---|---|---|---|")
+    print("one realisation's error is ~bound * sqrt(chi2_6 / 6): a single seed's ratio spreads 0.4-1.9x; the")
+    print("RMS over seeds is the estimate of the ratio (its standard error ~0.29 / sqrt(seeds))")
+    print(
+        "| seed | batch ref px | CRB px | batch/CRB | batch model | window causal px (N/4:) | bound px | window/bound |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     batch_sq, crb_sq, window_sq, bound_sq = [], [], [], []
-    coverage: dict[str, list] = {"window-constant": [], "window-drift": [], "batch-constant": [], "batch-drift": []}
     for seed in range(seeds):
         constant, inliers_c = synthetic_recording(frames, seed)
         drift, inliers_d = synthetic_recording(frames, seed, drift=True)
-        batch = get_method("gtsam-batch").solve(constant, **EXACT)
+        batch = get_method("gtsam-batch").solve(constant, **EXACT, covariance=False)
         crb = bounds.constant_bound(constant, SIGMA_PX, inliers_c).reference_px
         batch_err = rms(reference_errors_px(batch.T_cam_ecm, constant.truth.T_cam_ecm, constant))
         window = get_method("gtsam-window").solve(drift, **SYNTHETIC_WINDOW)
@@ -140,35 +147,59 @@ def bound_table(seeds: int, frames: int) -> tuple[list, list]:
         window_sq.append(window_err**2)
         bound_sq.append(bound**2)
         print(
-            f"| {seed} | {batch_err:.3f} | {crb:.3f} | {batch_err / crb:.2f} | {window_err:.3f} | {bound:.3f} | "
-            f"{window_err / bound:.2f} |"
+            f"| {seed} | {batch_err:.3f} | {crb:.3f} | {batch_err / crb:.2f} | {batch.diagnostics['drift_model']} | "
+            f"{window_err:.3f} | {bound:.3f} | {window_err / bound:.2f} |"
         )
-        coverage["batch-constant"].append(_inside(batch, constant))
-        coverage["window-drift"].append(_inside(window, drift))
-        coverage["window-constant"].append(
-            _inside(get_method("gtsam-window").solve(constant, **SYNTHETIC_WINDOW), constant)
-        )
-        coverage["batch-drift"].append(_inside(get_method("gtsam-batch").solve(drift, **EXACT), drift))
     print(
         f"| all (RMS) | {np.sqrt(np.mean(batch_sq)):.3f} | {np.sqrt(np.mean(crb_sq)):.3f} | "
-        f"{np.sqrt(np.mean(batch_sq) / np.mean(crb_sq)):.2f} | {np.sqrt(np.mean(window_sq)):.3f} | "
+        f"{np.sqrt(np.mean(batch_sq) / np.mean(crb_sq)):.2f} | | {np.sqrt(np.mean(window_sq)):.3f} | "
         f"{np.sqrt(np.mean(bound_sq)):.3f} | {np.sqrt(np.mean(window_sq) / np.mean(bound_sq)):.2f} |"
     )
-    print("\n## 4. 95 % ellipsoid coverage (fraction of frames with the truth inside, all seeds)")
-    print("| estimate | coverage | frames |")
-    print("|---|---|---|")
-    for name, parts in coverage.items():
-        inside = np.concatenate(parts)
-        print(f"| {name} | {inside.mean():.3f} | {inside.size} |")
-    return batch_sq, window_sq
 
 
-def _inside(estimate, recording, skip: int = 100) -> np.ndarray:
-    """Whether ``Log(T_hat^-1 T_true)`` is within the 95 % ellipsoid of the covariance, per frame (after ``skip``)."""
+def coverage_table(seeds: int, frames: int) -> None:
+    """Coverage of the 95 % marginal ellipsoid and the mean normalised error (ANEES), per estimator and truth.
+
+    Consistency (Bar-Shalom's NEES test) is a property of a model on the process it models: the batch's
+    static model on a constant truth (one sample per seed: its frames share one error) and the window's
+    random walk on a truth that is that random walk. On a truth the model does not describe (a constant
+    truth under a random walk, a deterministic ramp under the smooth model) the covariance is the model's
+    posterior and is conservative by design (a Kalman filter's error on a constant truth has variance
+    ``K R / (2 - K)`` against its ``K R``: half).
+    """
+    print("\n## 4. 95 % ellipsoid coverage and mean d^2 / 6 (ANEES; 1 = consistent, from frame 100)")
+    print("the interval is chi2's for independent samples: frames of one run are correlated, so it is optimistic")
+    print(
+        "| estimate | truth | model matches truth | frames x seeds | coverage | ANEES | ANEES 95 % interval | samples |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    walk = (WINDOW_DEFAULTS["q_rot"], WINDOW_DEFAULTS["q_trans"])
+    rows = (  # one sample per seed for a static estimate (its frames share one error): many short seeds
+        ("gtsam-batch", "constant", {}, EXACT, True, (600, seeds), "one"),
+        ("gtsam-window", "random walk (window's q)", {"walk": walk}, EXACT, True, (frames, 5), "frames"),
+        ("gtsam-window", "constant", {}, EXACT, False, (frames, 5), "frames"),
+        ("gtsam-window smooth", "smooth ramp", {"drift": True}, SYNTHETIC_WINDOW, False, (frames, 5), "frames"),
+        ("gtsam-batch", "smooth ramp", {"drift": True}, EXACT, False, (frames, 5), "frames"),
+    )
+    for label, truth, make, params, matched, (n_frames, n_seeds), samples in rows:
+        d2 = []
+        for seed in range(n_seeds):
+            recording, _ = synthetic_recording(n_frames, seed, **make)
+            values = _nees(get_method(label.split()[0]).solve(recording, **params), recording)
+            d2.append(values[len(values) // 2 : len(values) // 2 + 1] if samples == "one" else values)
+        d2 = np.concatenate(d2)
+        low, high = (chi2.ppf(q, 6 * d2.size) / (6 * d2.size) for q in (0.025, 0.975))
+        print(
+            f"| {label} | {truth} | {'yes' if matched else 'no'} | {n_frames} x {n_seeds} | "
+            f"{np.mean(d2 <= CHI2_6_95):.3f} | {d2.mean() / 6:.2f} | {low:.2f}-{high:.2f} | {d2.size} ({samples}) |"
+        )
+
+
+def _nees(estimate, recording, skip: int = 100) -> np.ndarray:
+    """``d^2`` of ``Log(T_hat^-1 T_true)`` under the estimate's covariance, per frame (after ``skip``)."""
     T_hat, cov = estimate.T_cam_ecm[skip:], estimate.covariance[skip:]
     xi = se3_log(inverse(T_hat) @ recording.truth.T_cam_ecm[skip:])
-    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(cov), xi)
-    return d2 <= CHI2_6_95
+    return np.einsum("ni,nij,nj->n", xi, np.linalg.inv(cov), xi)
 
 
 def main() -> None:
@@ -176,7 +207,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--frames", type=int, default=2000, help="frames of the synthetic recordings")
     parser.add_argument("--preset-frames", type=int, default=3000, help="frames of the simulator presets")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["latency", "accuracy", "bounds"])
+    parser.add_argument("--coverage-seeds", type=int, default=40, help="seeds of the batch's constant-truth row")
+    parser.add_argument("--skip", nargs="*", default=[], choices=["latency", "accuracy", "bounds", "coverage"])
     parser.add_argument("--cases", nargs="*", default=None, help="accuracy rows to run (default: all)")
     args = parser.parse_args()
     if "latency" not in args.skip:
@@ -185,6 +217,8 @@ def main() -> None:
         accuracy_table(args.seeds, args.frames, args.preset_frames, args.cases)
     if "bounds" not in args.skip:
         bound_table(args.seeds, args.frames)
+    if "coverage" not in args.skip:
+        coverage_table(args.coverage_seeds, args.frames)
 
 
 if __name__ == "__main__":

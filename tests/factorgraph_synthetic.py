@@ -65,13 +65,25 @@ def synthetic_recording(
     miss_rate: float = 0.10,
     rate_hz: float = 30.0,
     time_offset_s: float = 0.0,
+    walk: tuple[float, float] | None = None,
 ) -> tuple[Recording, np.ndarray]:
     """A recording and its inlier mask ``(frames, 2)`` (detected and not an outlier).
 
     ``time_offset_s``: the video shows the tips where the kinematics put them ``time_offset_s`` later.
+    ``walk``: ``(q_rot, q_trans)`` in rad/sqrt(s), m/sqrt(s): the hand-eye is then a random walk of that
+    density from the constant rig, ``X_t = X_{t-1} Exp(w)``, ``w ~ N(0, dt q^2)``: the random-walk
+    model's own process, on which its covariances can be checked (drawn from its own generator, so the
+    tips and detections are those of the constant recording of the same seed).
     """
     rng = np.random.default_rng(seed)
     T_cam_ecm = true_hand_eye(frames, rng, drift)
+    if walk is not None:
+        steps = np.random.default_rng([seed, 1]).normal(size=(frames, 6)) * np.sqrt(1.0 / rate_hz)
+        steps[:, :3] *= walk[0]
+        steps[:, 3:] *= walk[1]
+        steps[0] = 0.0
+        for t in range(1, frames):
+            T_cam_ecm[t] = T_cam_ecm[t - 1] @ se3_exp(steps[t])
     T_ecm_cam = inverse(T_cam_ecm)
     T_ecm_psm, keypoints, clean, inlier = {}, {}, {}, np.zeros((frames, 2), dtype=bool)
     for j, (psm, cx) in enumerate((("psm1", -0.025), ("psm2", 0.025))):
@@ -98,6 +110,6 @@ def synthetic_recording(
         T_ecm_psm=T_ecm_psm,
         keypoints=keypoints,
         truth=Truth(T_cam_ecm=T_cam_ecm, T_ecm_psm=T_ecm_psm, keypoints=clean),
-        name=f"synthetic-{'drift' if drift else 'constant'}-{seed}",
+        name=f"synthetic-{'walk' if walk else 'drift' if drift else 'constant'}-{seed}",
     )
     return recording.validate(), inlier

@@ -10,8 +10,11 @@ from factorgraph_synthetic import synthetic_recording
 
 from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph import bounds
-from handeye_opt.factorgraph.initialise import pose_information
+from handeye_opt.factorgraph.factors import robust_covariance_scale
+from handeye_opt.factorgraph.initialise import pose_information, reference_std_px
 from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
+from handeye_opt.factorgraph.selection import choose
+from handeye_opt.geometry import transform_points
 from handeye_opt.recording import Keypoint
 from handeye_opt.scoring import frame_errors, reference_errors_px
 
@@ -23,15 +26,52 @@ def rms(values: np.ndarray) -> float:
 
 
 def test_batch_recovers_a_constant_hand_eye_near_the_cramer_rao_bound() -> None:
-    # one realisation: the reference error of an efficient estimator is ~CRB * sqrt(chi2_6 / 6); measured
-    # 1.4-2.0x on seeds 0-2 with the default (drift-capable) motion model; 3x is far outside chi2_6 tails
+    # one realisation: the reference error of an efficient estimator is ~CRB * sqrt(chi2_6 / 6), whose
+    # 99.9 % quantile is 1.93; the Cauchy kernel's 95 % efficiency adds 3 %: 2x is the bound's tail
     recording, inliers = synthetic_recording(600, seed=0)
     estimate = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX)
+    assert estimate.diagnostics["drift_model"] == "static"  # held-out data show no drift on a constant truth
     errors = reference_errors_px(estimate.T_cam_ecm, recording.truth.T_cam_ecm, recording)
-    crb = bounds.constant_bound(recording, SIGMA_PX, inliers).reference_px
-    assert rms(errors) < 3.0 * crb
+    bound = bounds.constant_bound(recording, SIGMA_PX, inliers)
+    assert rms(errors) < 2.0 * bound.reference_px
     assert estimate.covariance is not None and estimate.covariance.shape == (600, 6, 6)
     assert np.all(np.linalg.eigvalsh(estimate.covariance) > 0)
+    # its covariance is the estimator's: the CRB / 0.95 efficiency (1.03x in std) up to the outliers and
+    # the linearisation at the estimate; the uncorrected GTSAM marginal would be 1.13x
+    depth = float(np.median(transform_points(recording.truth.T_cam_ecm[0], recording.points_ecm("psm1_tip"))[:, 2]))
+    std_px = reference_std_px(estimate.T_cam_ecm[300], estimate.covariance[300], recording.camera, depth)
+    assert 0.95 * bound.reference_px < std_px < 1.10 * bound.reference_px
+
+
+def test_drift_selection_keeps_the_stiffest_candidate_the_held_out_data_cannot_reject() -> None:
+    # paired losses of 4000 held-out detections: equal up to noise -> static (scale 0); a looser model
+    # better by 5 standard errors -> that one; better by 1 standard error -> still static
+    rng = np.random.default_rng(0)
+    base = rng.chisquare(2, 4000) / 2
+    noise = rng.normal(0.0, 0.1, 4000)
+    se = float(noise.std() * np.sqrt(noise.size))
+    scales = [0.0, 1.0]
+    assert choose(scales, [base, base + noise]) == 0
+    assert choose(scales, [base, base + noise - 5 * se / noise.size]) == 1
+    assert choose(scales, [base, base + noise - 1 * se / noise.size]) == 0
+
+
+def test_robust_covariance_scale_is_the_m_estimators_variance_over_gtsams_marginal() -> None:
+    # Monte Carlo of a 2-D location M-estimate (J = I): its variance times N is B / A^2, and GTSAM's
+    # marginal is 1 / (N E[w]); 2000 trials give the variance to 3 % (sqrt(2 / 2000))
+    k = 2.3849
+    rng = np.random.default_rng(1)
+    z = rng.normal(size=(2000, 200, 2))
+    mu = np.zeros((2000, 2))
+    for _ in range(30):  # IRLS with GTSAM's Cauchy weight w(s) = 1 / (1 + s^2 / k^2)
+        w = 1.0 / (1.0 + np.sum((z - mu[:, None]) ** 2, axis=2) / k**2)
+        mu = np.einsum("tn,tnd->td", w, z) / w.sum(axis=1)[:, None]
+    w = 1.0 / (1.0 + np.sum((z - mu[:, None]) ** 2, axis=2) / k**2)
+    estimator_variance = mu.var(axis=0).mean() * 200
+    gtsam_variance = 1.0 / w.mean()
+    assert robust_covariance_scale("cauchy") == pytest.approx(estimator_variance / gtsam_variance, rel=0.08)
+    assert robust_covariance_scale("cauchy", 1e6) == pytest.approx(1.0, abs=1e-9)  # least squares
+    assert robust_covariance_scale("huber") == pytest.approx(0.959, abs=1e-3)
 
 
 def test_batch_tracks_a_drift_at_least_as_well_as_the_causal_window() -> None:

@@ -24,7 +24,15 @@ from numpy.typing import NDArray
 
 from ..errors import DegenerateMotionError
 from ..recording import Recording
-from .factors import CallbackCounters, LeanCamera, axis_prior, offset_prior, pose_prior, velocity_prior
+from .factors import (
+    CallbackCounters,
+    LeanCamera,
+    axis_prior,
+    offset_prior,
+    pose_prior,
+    robust_covariance_scale,
+    velocity_prior,
+)
 from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, usable_detections
 from .initialise import nominal_transform, pnp_initialisation
 from .motion_model import RandomWalk, pose_key, velocity_key
@@ -203,7 +211,9 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
         marginals = linear.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(linear), gtsam.EliminateQR)
         if config.covariance:
             covariance = np.stack([_marginal_covariance(marginals, pose_key(t)) for t in range(n)])
-            covariance = 0.5 * (covariance + np.swapaxes(covariance, 1, 2))
+            covariance = (
+                0.5 * (covariance + np.swapaxes(covariance, 1, 2)) * robust_covariance_scale(g.robust, g.robust_k)
+            )
         if g.estimate_offset:
             offset = float(values.atVector(OFFSET_KEY)[0])
             offset_sigma = float(np.sqrt(_marginal_covariance(marginals, OFFSET_KEY)[0, 0]))

@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
+from scipy import integrate
 
 from ..camera import Camera
 
@@ -97,6 +99,37 @@ def robust_model(base: gtsam.noiseModel.Base, robust: str, k: float | None = Non
     else:
         raise ValueError(f"robust kernel {robust!r}; choose one of {', '.join(ROBUST_KERNELS)}")
     return gtsam.noiseModel.Robust.Create(kernel, base)
+
+
+@lru_cache(maxsize=16)
+def robust_covariance_scale(robust: str, k: float | None = None) -> float:
+    """Factor taking a marginal covariance of robust 2-D factors to the M-estimator's covariance.
+
+    GTSAM linearises a robust factor with its IRLS weight ``w(s) = rho'(s) / s`` at the whitened residual
+    norm ``s``, so marginals are ``(sum w J^T J)^-1 ~ (J^T J)^-1 / E[w]``. The estimator's own covariance is
+    the sandwich ``A^-1 B A^-1``; for a 2-D isotropic Gaussian residual (``s`` Rayleigh) ``A = E[w + w'(s)
+    s / 2] J^T J`` and ``B = E[w^2 s^2 / 2] J^T J``. The ratio of the two, ``E[w] B / A^2``, depends on the
+    kernel only: 0.826 for Cauchy at 2.3849 (the GTSAM marginal is 1.29x the estimator's variance, which
+    is 1.06x least squares', its 95 % efficiency), 0.959 for Huber at 1.345. Exact where the detections
+    dominate the pose; the motion-model part of a covariance is scaled too, a few-percent approximation.
+    """
+    width = DEFAULT_ROBUST_K[robust] if k is None else float(k)
+    if robust == "cauchy":
+        w = lambda s: 1.0 / (1.0 + (s / width) ** 2)  # noqa: E731
+        dw = lambda s: -2.0 * s / width**2 / (1.0 + (s / width) ** 2) ** 2  # noqa: E731
+    elif robust == "huber":
+        w = lambda s: 1.0 if s <= width else width / s  # noqa: E731
+        dw = lambda s: 0.0 if s <= width else -width / s**2  # noqa: E731
+    else:
+        raise ValueError(f"robust kernel {robust!r}; choose one of {', '.join(ROBUST_KERNELS)}")
+
+    def expect(f) -> float:
+        # the Rayleigh density beyond 40 sigmas is below 1e-340: a finite range with the kink as break point
+        return integrate.quad(lambda s: f(s) * s * math.exp(-0.5 * s * s), 0.0, 40.0, points=[min(width, 40.0)])[0]
+
+    A = expect(lambda s: w(s) + 0.5 * s * dw(s))
+    B = expect(lambda s: 0.5 * (w(s) * s) ** 2)
+    return expect(w) * B / A**2
 
 
 def detection_model(sigma_px: float, confidence: float, robust: str, k: float | None = None) -> gtsam.noiseModel.Base:

@@ -3,11 +3,11 @@
 The smooth-drift model's acceleration noise trades following a drift against averaging the noise: too
 stiff and a real drift is smoothed away, too loose and every frame fits its own noise. The detections of
 odd frames are held out, the graph is solved on the even frames for each candidate scale of
-``(a_rot, a_trans)``, and each held-out detection is scored at its frame's pose with the factors' own
-robust loss (Cauchy or Huber, in sigmas). The stiffest candidate within one standard error of the
-smallest total wins (the one-standard-error rule). A held-out frame's pose comes from its neighbours
-through the motion model only, so a model that wiggles with the noise or lags the drift pays for it on
-data it did not fit.
+``(a_rot, a_trans)`` and for a static hand-eye, and each held-out detection is scored at its frame's pose
+with the factors' own robust loss (Cauchy or Huber, in sigmas). The stiffest candidate within two
+standard errors of the smallest total wins. A held-out frame's pose comes from its neighbours through the
+motion model only, so a model that wiggles with the noise or lags the drift pays for it on data it did
+not fit.
 """
 
 from __future__ import annotations
@@ -23,6 +23,12 @@ from .factors import DEFAULT_ROBUST_K
 from .graph import GraphConfig, detection_sigmas
 from .motion_model import RandomWalk, SmoothDrift, pose_key
 
+STANDARD_ERRORS = 2.0
+"""A looser candidate must beat the stiffest by this many paired standard errors of the held-out loss.
+
+The one-standard-error rule of cross-validation (k = 1) let a constant hand-eye be taken for a drift on
+1 of 20 seeds (2000 frames: 2.4x the Cramer-Rao bound there); k = 2 is a one-sided test at ~2 %. A real
+drift clears it by far: static against smooth on the drifting rig differs by ~45 standard errors."""
 SCALES = (0.0, 0.2, 1.0, 5.0)
 """Candidate multipliers of the configured acceleration noise; 0 is the static hand-eye (:data:`STATIC`)."""
 STATIC = RandomWalk(q_rot=1e-8, q_trans=1e-9)
@@ -58,9 +64,9 @@ def heldout_cost(
 
 
 def choose(scales: list[float], losses: list[NDArray[np.float64]]) -> int:
-    """Index of the stiffest candidate within one standard error of the least total held-out loss.
+    """Index of the stiffest candidate within :data:`STANDARD_ERRORS` standard errors of the least total loss.
 
-    The one-standard-error rule of cross-validation, with the paired standard error of each candidate's
+    The k-standard-error rule of cross-validation, with the paired standard error of each candidate's
     difference to the best over the same held-out detections, ``std(l_c - l_best) sqrt(M)``: candidates
     the held-out data cannot tell apart from the best are settled in favour of the smoother model.
     """
@@ -69,7 +75,7 @@ def choose(scales: list[float], losses: list[NDArray[np.float64]]) -> int:
     within = []
     for i, loss in enumerate(losses):
         diff = loss - losses[best]
-        if totals[i] - totals[best] <= float(diff.std() * np.sqrt(diff.size)):
+        if totals[i] - totals[best] <= STANDARD_ERRORS * float(diff.std() * np.sqrt(diff.size)):
             within.append(i)
     return min(within, key=lambda i: scales[i])
 
