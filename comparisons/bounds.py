@@ -29,18 +29,12 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from handeye_opt.errors import ValidationError
-from handeye_opt.geometry import inverse, rotation_error, skew, transform_points, translation_error
+from handeye_opt.factorgraph import bounds as limits
+from handeye_opt.geometry import point_jacobian, rotation_error, transform_points, translation_error
 from handeye_opt.recording import Recording
-from handeye_opt.scoring import reference_points_cam
 
 OUTLIER_QUANTILE = 0.999
 _MAD_TO_SIGMA = 1.4826
-
-
-def _pose_jacobian(R_true: NDArray[np.float64], p_ecm: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``d p_cam / d xi`` ``(N, 3, 6)`` for ``p_cam = T Exp(xi) p_ecm`` at ``xi = 0``."""
-    rotation_part = -R_true @ skew(p_ecm)
-    return np.concatenate([rotation_part, np.broadcast_to(R_true, rotation_part.shape)], axis=-1)
 
 
 def detection_noise(recording: Recording) -> tuple[float, dict[str, NDArray[np.bool_]]]:
@@ -68,23 +62,28 @@ def detection_noise(recording: Recording) -> tuple[float, dict[str, NDArray[np.b
 
 
 def frame_information(recording: Recording) -> tuple[NDArray[np.float64], float, int]:
-    """Per-frame Fisher information ``(N, 6, 6)`` of the inlier detections, ``sigma`` px and inlier count."""
+    """Per-frame Fisher information ``(N, 6, 6)`` of the inlier detections, ``sigma`` px and inlier count.
+
+    The information itself is :func:`handeye_opt.factorgraph.bounds.frame_information`'s, with the
+    noise and inliers measured here from the truth.
+    """
     recording.require("truth", "keypoints", "kinematics", by="the Cramer-Rao bound")
     sigma, masks = detection_noise(recording)
-    T_true = recording.truth.T_cam_ecm
-    info = np.zeros((recording.n_frames, 6, 6))
+    inliers = np.stack(
+        [masks.get(name, np.zeros(recording.n_frames, dtype=bool)) for name in recording.keypoints], axis=1
+    )
+    info = limits.frame_information(recording, sigma, inliers)
+    return info, sigma, _usable_count(recording, inliers)
+
+
+def _usable_count(recording: Recording, inliers: NDArray[np.bool_]) -> int:
+    """Inlier detections in front of the true camera (those that carry information)."""
+    T = recording.truth.T_cam_ecm
     count = 0
-    for name, inlier in masks.items():
-        kp = recording.keypoints[name]
-        p_ecm = recording.points_ecm(name, truth=True)
-        p_cam = transform_points(T_true, p_ecm)
-        _, d_pixel = recording.camera.project_with_jacobian(p_cam)
-        J = d_pixel @ _pose_jacobian(T_true[:, :3, :3], p_ecm)  # (N, 2, 6)
-        use = inlier & np.isfinite(J).all(axis=(1, 2))
-        weight = np.where(use, kp.confidence, 0.0) / sigma**2
-        info += weight[:, None, None] * np.einsum("nki,nkj->nij", np.nan_to_num(J), np.nan_to_num(J))
-        count += int(use.sum())
-    return info, sigma, count
+    for k, name in enumerate(recording.keypoints):
+        p_cam = transform_points(T, recording.points_ecm(name, truth=True))
+        count += int((inliers[:, k] & np.isfinite(p_cam).all(axis=1) & (p_cam[:, 2] > 0)).sum())
+    return count
 
 
 def _metric_maps(recording: Recording) -> dict[str, NDArray[np.float64]]:
@@ -96,12 +95,9 @@ def _metric_maps(recording: Recording) -> dict[str, NDArray[np.float64]]:
     rot, trans = np.zeros((n, 1, 3, 6)), np.zeros((n, 1, 3, 6))
     rot[:, 0, :, :3], trans[:, 0, :, 3:] = np.eye(3), np.eye(3)
     maps["rotation_rad"], maps["translation_m"] = rot, trans
-    p_ref_cam = reference_points_cam(recording)  # (9, 3)
-    p_ref_ecm = transform_points(inverse(T_true)[:, None], p_ref_cam[None])  # (N, 9, 3)
-    _, d_ref = recording.camera.project_with_jacobian(p_ref_cam)  # (9, 2, 3)
-    maps["reference_px"] = d_ref[None] @ _pose_jacobian(R[:, None], p_ref_ecm)
+    maps["reference_px"] = limits.reference_jacobians(recording)
     tips = [
-        _pose_jacobian(R, recording.points_ecm(name, truth=True))
+        point_jacobian(R, recording.points_ecm(name, truth=True))
         for name, kp in recording.keypoints.items()
         if kp.psm in recording.truth.T_ecm_psm
     ]

@@ -109,6 +109,16 @@ def skew(v: ArrayLike) -> NDArray[np.float64]:
     return S
 
 
+def point_jacobian(R: ArrayLike, p: ArrayLike) -> NDArray[np.float64]:
+    """``d (T Exp(xi) p) / d xi = [-R [p]_x, R]`` ``(..., 3, 6)`` at ``xi = 0``, GTSAM's ``[omega, v]`` tangent.
+
+    ``R (..., 3, 3)`` is the rotation of ``T``, ``p (..., 3)`` the point in ``T``'s source frame (broadcast).
+    """
+    R = np.asarray(R, dtype=np.float64)
+    rotation_part = -R @ skew(p)
+    return np.concatenate([rotation_part, np.broadcast_to(R, rotation_part.shape)], axis=-1)
+
+
 def _left_jacobian_coeffs(theta: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
     """Coefficients a, b of ``V = I + a W + b W^2`` for ``W = skew(omega)``, ``theta = |omega|``."""
     small = theta < _SMALL_ANGLE

@@ -112,3 +112,23 @@ def test_check_transforms_messages(rng):
     bad[0, 3, 0] = 0.5
     with pytest.raises(ValidationError, match="bottom row"):
         g.check_transforms(bad, "x")
+
+
+def test_point_jacobian_matches_finite_differences() -> None:
+    # central differences of T Exp(xi) p at h = 1e-6: truncation ~h^2 |p| ~1e-13, rounding ~1e-10
+    rng = np.random.default_rng(7)
+    T = g.se3_exp(rng.normal(size=6))
+    p = rng.normal(size=3)
+    J = g.point_jacobian(T[:3, :3], p)
+    h = 1e-6
+    numeric = np.stack(
+        [
+            (g.transform_points(T @ g.se3_exp(h * e), p) - g.transform_points(T @ g.se3_exp(-h * e), p)) / (2 * h)
+            for e in np.eye(6)
+        ],
+        axis=1,
+    )
+    np.testing.assert_allclose(J, numeric, atol=1e-8)
+    # broadcasting: a batch of rotations against a batch of points
+    Rs, ps = np.stack([T[:3, :3]] * 4), rng.normal(size=(4, 3))
+    np.testing.assert_allclose(g.point_jacobian(Rs, ps)[2], g.point_jacobian(T[:3, :3], ps[2]))

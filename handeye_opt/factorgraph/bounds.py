@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import MissingStreamError
-from ..geometry import inverse, se3_log, skew
+from ..geometry import inverse, point_jacobian, se3_log
 from ..recording import Recording, Truth
 from ..scoring import reference_points_cam
 
@@ -92,8 +92,7 @@ def frame_information(
         if not use.any():
             continue
         _, J_pi = recording.camera.project_with_jacobian(p_cam[use])
-        J_pose = np.concatenate([-R[use] @ skew(p_ecm[use]), R[use]], axis=2)
-        J = J_pi @ J_pose
+        J = J_pi @ point_jacobian(R[use], p_ecm[use])
         w = np.maximum(kp.confidence[use], 1e-6) / sigma_px**2
         info[use] += np.einsum("n,nki,nkj->nij", w, J, J)
     return info
@@ -106,9 +105,7 @@ def reference_jacobians(recording: Recording) -> NDArray[np.float64]:
     T = truth.T_cam_ecm
     q_ecm = np.einsum("nji,nmj->nmi", T[:, :3, :3], p_cam[None] - T[:, None, :3, 3])  # R^T (p - t)
     _, J_pi = recording.camera.project_with_jacobian(p_cam)  # (9, 2, 3)
-    R = T[:, None, :3, :3]
-    J_pose = np.concatenate([-R @ skew(q_ecm), np.broadcast_to(R, q_ecm.shape[:2] + (3, 3))], axis=3)
-    return J_pi[None] @ J_pose
+    return J_pi[None] @ point_jacobian(T[:, None, :3, :3], q_ecm)
 
 
 def reference_px(covariance: NDArray[np.float64], G: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..camera import Camera
-from ..geometry import make_transform, rotation_error, skew, so3_exp, so3_log
+from ..geometry import make_transform, point_jacobian, rotation_error, so3_exp, so3_log
 
 _MIN_POINTS = 6
 _RANSAC_IMAGE_FRACTION = 0.006  # RANSAC threshold cap, of the image diagonal (about 13 px at 1920x1080)
@@ -42,8 +42,7 @@ def pose_information(
     R, t = T_cam_ecm[:3, :3], T_cam_ecm[:3, 3]
     p_cam = points_ecm @ R.T + t
     _, J_pi = camera.project_with_jacobian(p_cam)
-    J_pose = np.concatenate([-R @ skew(points_ecm), np.broadcast_to(R, (len(points_ecm), 3, 3))], axis=2)
-    J = J_pi @ J_pose  # (M, 2, 6)
+    J = J_pi @ point_jacobian(R, points_ecm)  # (M, 2, 6)
     ok = np.isfinite(J).all(axis=(1, 2))
     w = 1.0 / sigmas_px[ok] ** 2
     return np.einsum("m,mki,mkj->ij", w, J[ok], J[ok])
@@ -184,8 +183,7 @@ def reference_jacobians(T_cam_ecm: NDArray[np.float64], camera: Camera, depth_m:
     R, t = T_cam_ecm[:3, :3], T_cam_ecm[:3, 3]
     q_ecm = (p_cam - t) @ R
     _, J_pi = camera.project_with_jacobian(p_cam)
-    J_pose = np.concatenate([-R @ skew(q_ecm), np.broadcast_to(R, (len(q_ecm), 3, 3))], axis=2)
-    return J_pi @ J_pose
+    return J_pi @ point_jacobian(R, q_ecm)
 
 
 def nominal_transform(scope_axis_ecm: NDArray[np.float64], roll_rad: float = np.pi) -> NDArray[np.float64]:
