@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from factorgraph_synthetic import synthetic_recording  # noqa: E402
 
+from comparisons.bounds import case_bound  # noqa: E402
 from handeye_opt.factorgraph import bounds  # noqa: E402
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS  # noqa: E402
 from handeye_opt.geometry import inverse, se3_log  # noqa: E402
@@ -94,10 +95,12 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
 
     print("\n## 2. Accuracy per recording and seed (causal for gtsam-window)")
     print("clean px / tip mm / reference px [reference px from frame 100] (RMS over frames; causal scoring")
-    print("includes the first frames, before the window has initialised)")
-    print("| recording | seed | pnp | gtsam-window | gtsam-batch | window s | batch s |")
-    print("|---|---|---|---|---|---|---|")
-    # presets: the defaults; the synthetic rig (exact kinematics, no ISI roll): the detector's noise and roll 0
+    print("includes the first frames, before the window has initialised). CRB: the constant hand-eye's reference-px")
+    print("bound, static (all frames: pnp's and the batch's yardstick) / causal from frame 100 (frames < t: the")
+    print("window's); on the presets it takes the kinematics as exact, so their errors are far above it")
+    print("| recording | seed | pnp | gtsam-window | gtsam-batch | CRB static / causal | window s | batch s |")
+    print("|---|---|---|---|---|---|---|---|")
+    # presets: the defaults; the synthetic rig (exact kinematics): the detector's noise
     presets = [(p, lambda seed, p=p: simulate(p, frames=preset_frames, seed=seed), {}, {}) for p in PRESETS]
     synthetic = [
         ("synthetic-constant", lambda seed: synthetic_recording(frames, seed)[0], EXACT, SYNTHETIC_WINDOW),
@@ -120,7 +123,10 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
                 times.append(time.perf_counter() - start)
                 clean, tip, ref, ref_late = _scores(recording, estimate)
                 cells.append(f"{clean:.2f} / {tip:.2f} / {ref:.2f} [{ref_late:.2f}]")
-            print(f"| {name} | {seed} | {' | '.join(cells)} | {times[1]:.1f} | {times[2]:.1f} |")
+            bound = case_bound(recording)
+            causal = np.sqrt(np.nanmean(np.asarray(bound["reference_px_causal_per_frame"])[100:] ** 2))
+            crb = f"{bound['static']['reference_px']:.2f} / {causal:.2f}"
+            print(f"| {name} | {seed} | {' | '.join(cells)} | {crb} | {times[1]:.1f} | {times[2]:.1f} |")
 
 
 def bound_table(seeds: int, frames: int) -> None:
