@@ -9,6 +9,8 @@ and the best-of-repeats time per solve of
 - ``core``: the solver alone on prebuilt motions — what ``cv2.calibrateHandEye`` does;
 - ``cv``: ``cv2.calibrateHandEye`` through the adapter.
 
+The three are timed in turns (see :func:`best_times`); the last line names the slowest ``api/cv``.
+
 Run: ``python benchmarks/bench_axxb.py [--seeds 10]``.
 """
 
@@ -31,16 +33,22 @@ from handeye_opt.geometry import rotation_error, translation_error
 NOISE = {"noise_rot_deg": 0.2, "noise_trans_m": 1e-3, "hand_noise_rot_deg": 0.05, "hand_noise_trans_m": 2e-4}
 
 
-def best_time(fn: Callable[[], object], budget_s: float = 0.2, repeats: int = 5) -> float:
-    """Best-of-``repeats`` mean time (s) of ``fn`` over loops filling ``budget_s / repeats`` each."""
-    fn()
-    best = np.inf
+def best_times(fns: tuple[Callable[[], object], ...], budget_s: float = 0.2, repeats: int = 5) -> list[float]:
+    """Best-of-``repeats`` mean time (s) of each of ``fns``, over loops filling ``budget_s / repeats`` each.
+
+    The functions take turns within every repeat, so a burst of load on the shared machine hits all
+    of them alike instead of the one that happened to be running.
+    """
+    for fn in fns:
+        fn()
+    best = [np.inf] * len(fns)
     for _ in range(repeats):
-        loops, start = 0, time.perf_counter()
-        while (elapsed := time.perf_counter() - start) < budget_s / repeats or loops == 0:
-            fn()
-            loops += 1
-        best = min(best, elapsed / loops)
+        for k, fn in enumerate(fns):
+            loops, start = 0, time.perf_counter()
+            while (elapsed := time.perf_counter() - start) < budget_s / repeats or loops == 0:
+                fn()
+                loops += 1
+            best[k] = min(best[k], elapsed / loops)
     return best
 
 
@@ -54,6 +62,7 @@ def main() -> None:
     )
     print(header)
     print("-" * len(header))
+    worst = (0.0, 0, "")
     for n in (10, 20, 50, 100):
         scenes = [synthetic_scene(n, seed=seed, **NOISE) for seed in range(args.seeds)]
         for method in METHODS:
@@ -72,15 +81,21 @@ def main() -> None:
             rot_o, rot_c, tr_o, tr_c = np.median(err, axis=0)
             s = scenes[0]
             motions = relative_motions(s.T_base_hand, s.T_cam_target)
-            t_api = best_time(partial(calibrate_hand_eye, s.T_base_hand, s.T_cam_target, method))
-            t_core = best_time(partial(SOLVERS[method], motions.A, motions.B))
-            t_cv = best_time(partial(opencv_calibrate_hand_eye, s.T_base_hand, s.T_cam_target, method))
+            t_api, t_core, t_cv = best_times(
+                (
+                    partial(calibrate_hand_eye, s.T_base_hand, s.T_cam_target, method),
+                    partial(SOLVERS[method], motions.A, motions.B),
+                    partial(opencv_calibrate_hand_eye, s.T_base_hand, s.T_cam_target, method),
+                )
+            )
+            worst = max(worst, (t_api / t_cv, n, method))
             print(
                 f"{n:>4} {method:<10} | {rot_o:8.4f} {rot_c:8.4f} {rot_o / rot_c:5.2f} | {tr_o:8.3f} {tr_c:8.3f} "
                 f"{tr_o / tr_c:5.2f} | {1e3 * t_api:7.3f} {1e3 * t_core:7.3f} {1e3 * t_cv:7.3f} "
                 f"{t_api / t_cv:6.2f} {t_core / t_cv:7.2f}"
             )
     print("rot: median rotation error (deg); mm: median translation error; times best-of-5 per solve (ms)")
+    print(f"slowest api/cv: {worst[0]:.2f} (N = {worst[1]}, {worst[2]})")
 
 
 if __name__ == "__main__":

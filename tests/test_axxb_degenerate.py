@@ -50,6 +50,12 @@ def test_fewer_than_two_informative_motions(pairs: str) -> None:
         calibrate_hand_eye(scene.T_base_hand, scene.T_cam_target, pairs=pairs)
 
 
+def test_no_poses() -> None:
+    scene = synthetic_scene(3, seed=4)
+    with pytest.raises(DegenerateMotionError, match="fewer than two informative motions"):
+        calibrate_hand_eye(scene.T_base_hand[:0], scene.T_cam_target[:0])
+
+
 def test_one_informative_motion_among_small_ones() -> None:
     rng = np.random.default_rng(5)
     rotvec = 0.002 * rng.standard_normal((6, 3))

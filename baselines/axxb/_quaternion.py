@@ -9,29 +9,40 @@ sign gives that for every motion whose angle is below pi, which is the fix OpenC
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_opt.geometry import so3_log
+
+def _half_angle(rotvec: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Half angles ``(..., 1)`` and ``sin(theta / 2) / theta`` ``(..., 1)`` (1/2 at 0) of rotation vectors."""
+    theta = np.sqrt((rotvec * rotvec).sum(axis=-1, keepdims=True))
+    half = 0.5 * theta
+    rotating = theta > 0.0
+    return half, np.where(rotating, np.sin(half) / np.where(rotating, theta, 1.0), 0.5)
 
 
-def quat_from_matrix(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Canonical unit quaternions ``(..., 4)`` ``[w, x, y, z]`` (``w >= 0``) of rotations ``(..., 3, 3)``."""
-    return quat_from_rotvec(so3_log(R))
+def half_angle_sine_vector(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``sin(theta / 2) n`` ``(..., 3)``, the canonical quaternions' vector parts, of rotation vectors ``(..., 3)``."""
+    return _half_angle(rotvec)[1] * rotvec
 
 
 def quat_from_rotvec(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
     """Canonical unit quaternions ``(..., 4)`` of rotation vectors ``(..., 3)`` (rad, angle in ``[0, pi]``)."""
-    theta = np.sqrt(np.sum(rotvec * rotvec, axis=-1, keepdims=True))
-    # sin(theta/2) / theta, which tends to 1/2 at theta = 0.
-    half_sinc = np.sin(0.5 * theta) / np.where(theta > 0.0, theta, 1.0)
-    vec = np.where(theta > 0.0, half_sinc, 0.5) * rotvec
-    return np.concatenate([np.cos(0.5 * theta), vec], axis=-1)
+    half, half_sinc = _half_angle(rotvec)
+    return np.concatenate([np.cos(half), half_sinc * rotvec], axis=-1)
 
 
-def matrix_from_quat(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The rotation matrix ``(3, 3)`` of a quaternion ``(4,)`` ``[w, x, y, z]`` (normalised first)."""
-    w, x, y, z = (q / np.sqrt(q @ q)).tolist()
+def matrix_from_quat(q: Sequence[float] | NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation matrix ``(3, 3)`` of a quaternion ``(4,)`` ``[w, x, y, z]`` (normalised first).
+
+    One quaternion, so in Python floats.
+    """
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -41,22 +52,43 @@ def matrix_from_quat(q: NDArray[np.float64]) -> NDArray[np.float64]:
     )
 
 
-def quat_multiply(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Hamilton products ``p q`` of quaternions ``(..., 4)`` ``[w, x, y, z]`` (broadcasting)."""
-    pw, pv = p[..., :1], p[..., 1:]
-    qw, qv = q[..., :1], q[..., 1:]
-    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    v = pw * qv + qw * pv + np.cross(pv, qv)
-    return np.concatenate([w, v], axis=-1)
+_NEXT = np.array([1, 2, 0])
+_PREVIOUS = np.array([2, 0, 1])
+
+
+def cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cross products ``a x b`` of vectors ``(..., 3)`` (``np.cross``'s formula, in four gathers)."""
+    return a[..., _NEXT] * b[..., _PREVIOUS] - a[..., _PREVIOUS] * b[..., _NEXT]
 
 
 # L(p) - R(q) = [[d_w, -d_v^T], [d_v, d_w I + skew(s_v)]] with d = p - q, s = p + q, row-major, as
 # signed picks from [d_w, d_x, d_y, d_z, s_w, s_x, s_y, s_z].
 _LMR_PICK = np.array([0, 1, 2, 3, 1, 0, 7, 6, 2, 7, 0, 5, 3, 6, 5, 0])
 _LMR_SIGN = np.array([1, -1, -1, -1, 1, 1, -1, 1, 1, 1, 1, -1, 1, -1, 1, 1], dtype=np.float64)
-# [p - q | skew(p + q)] row-major, as signed picks from [d_x, d_y, d_z, s_x, s_y, s_z, 0].
-_VEC_PICK = np.array([0, 6, 5, 4, 1, 5, 6, 3, 2, 4, 3, 6])
-_VEC_SIGN = np.array([1, 1, -1, 1, 1, 1, 1, -1, 1, -1, 1, 1], dtype=np.float64)
+# The six Daniilidis rows of one motion, row-major (6, 8), as signed picks from
+# [d_x, d_y, d_z, s_x, s_y, s_z, d'_x, d'_y, d'_z, s'_x, s'_y, s'_z, 0] with d = a - b, s = a + b and
+# d', s' the same of the dual parts: [[d | skew(s) | 0 | 0], [d' | skew(s') | d | skew(s)]].
+_DANIILIDIS_PICK = np.array(
+    [
+        [0, 12, 5, 4, 12, 12, 12, 12],
+        [1, 5, 12, 3, 12, 12, 12, 12],
+        [2, 4, 3, 12, 12, 12, 12, 12],
+        [6, 12, 11, 10, 0, 12, 5, 4],
+        [7, 11, 12, 9, 1, 5, 12, 3],
+        [8, 10, 9, 12, 2, 4, 3, 12],
+    ]
+).ravel()
+_DANIILIDIS_SIGN = np.array(
+    [
+        [1, 1, -1, 1, 1, 1, 1, 1],
+        [1, 1, 1, -1, 1, 1, 1, 1],
+        [1, -1, 1, 1, 1, 1, 1, 1],
+        [1, 1, -1, 1, 1, 1, -1, 1],
+        [1, 1, 1, -1, 1, 1, 1, -1],
+        [1, -1, 1, 1, 1, -1, 1, 1],
+    ],
+    dtype=np.float64,
+).ravel()
 
 
 def left_minus_right_matrix(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -68,32 +100,42 @@ def left_minus_right_matrix(p: NDArray[np.float64], q: NDArray[np.float64]) -> N
     return (ds[:, _LMR_PICK] * _LMR_SIGN).reshape(-1, 4, 4)
 
 
-def vector_equation_matrix(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Matrices ``(K, 3, 4)`` ``[p - q | skew(p + q)]`` of vector parts ``p, q`` ``(K, 3)``.
+def daniilidis_rows(
+    a: NDArray[np.float64], b: NDArray[np.float64], a_dual: NDArray[np.float64], b_dual: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Daniilidis' six equations ``(K, 6, 8)`` per motion, in one gather.
 
-    ``[p - q | skew(p + q)] [w, v]`` is the vector part of ``(0, p) (w, v) - (w, v) (0, q)``.
+    ``a``, ``b`` ``(K, 3)`` are the vector parts of A's and B's quaternions, ``a_dual``, ``b_dual``
+    those of their dual parts. ``[p - q | skew(p + q)] [w, v]`` is the vector part of
+    ``(0, p) (w, v) - (w, v) (0, q)``, so the rows ``[[a - b, skew(a + b), 0, 0], [a' - b',
+    skew(a' + b'), a - b, skew(a + b)]]`` applied to ``(q, q')`` are the vector parts of ``A X - X B``
+    in dual quaternions.
     """
-    ds = np.concatenate([p - q, p + q, np.zeros((p.shape[0], 1))], axis=-1)
-    return (ds[:, _VEC_PICK] * _VEC_SIGN).reshape(-1, 3, 4)
+    parts = np.concatenate([a - b, a + b, a_dual - b_dual, a_dual + b_dual, np.zeros((a.shape[0], 1))], axis=-1)
+    return (parts[:, _DANIILIDIS_PICK] * _DANIILIDIS_SIGN).reshape(-1, 6, 8)
 
 
-def dual_quat_from_transform(
-    T: NDArray[np.float64], q: NDArray[np.float64] | None = None
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Unit dual quaternions ``(q, q')`` of transforms ``(..., 4, 4)``: ``q' = (1/2) [0, t] q``, ``w >= 0``.
+def dual_vector_part(t: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Vector parts ``(..., 3)`` of the dual quaternions ``q' = (1/2) [0, t] q`` of transforms ``(q, t)``.
 
-    ``q`` (..., 4), the canonical quaternions of the rotations, is computed unless given.
+    ``q`` (..., 4) are the rotations' canonical quaternions and ``t`` (..., 3) the translations;
+    ``([0, t] q)_v = q_w t + t x q_v``.
     """
-    if q is None:
-        q = quat_from_matrix(T[..., :3, :3])
-    t = np.concatenate([np.zeros(T.shape[:-2] + (1,)), T[..., :3, 3]], axis=-1)
-    return q, 0.5 * quat_multiply(t, q)
+    return 0.5 * (q[..., :1] * t + cross(t, q[..., 1:]))
 
 
 def transform_from_dual_quat(q: NDArray[np.float64], q_dual: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The transform ``(4, 4)`` of a unit dual quaternion: ``R(q)`` and ``t = 2 q' q*``."""
-    conj = q * np.array([1.0, -1.0, -1.0, -1.0])
-    t = 2.0 * quat_multiply(q_dual, conj)[1:]
+    """The transform ``(4, 4)`` of a unit dual quaternion ``(4,)``: ``R(q)`` and ``t = 2 (q' q*)_v``.
+
+    ``(q' q*)_v = q_w q'_v - q'_w q_v - q'_v x q_v``; one quaternion, so in Python floats.
+    """
+    w, x, y, z = q.tolist()
+    dw, dx, dy, dz = q_dual.tolist()
+    t = (
+        2.0 * (w * dx - dw * x - (dy * z - dz * y)),
+        2.0 * (w * dy - dw * y - (dz * x - dx * z)),
+        2.0 * (w * dz - dw * z - (dx * y - dy * x)),
+    )
     T = np.eye(4)
     T[:3, :3] = matrix_from_quat(q)
     T[:3, 3] = t

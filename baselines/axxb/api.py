@@ -19,16 +19,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from handeye_opt.errors import ParameterError, ValidationError
-from handeye_opt.geometry import check_transforms, inverse
+from handeye_opt.geometry import check_transforms
 
 from .diagnostics import (
     MotionDiagnostics,
     axis_singular_values,
     check_excitation,
     inversion_check,
+    median_rows,
     motion_residuals,
+    summarise_motions,
 )
-from .motions import PairScheme, Setup, gate_motions, hand_frames, pose_motions, relative_motions
+from .motions import PairScheme, Setup, gate_motions, motions_with_inverted_hand, relative_motions
 from .ransac import ransac_motions
 from .solvers import SOLVERS
 
@@ -73,10 +75,37 @@ class HandEyeResult:
         }
 
 
+def _checked_pose_pairs(
+    T_base_hand: ArrayLike, T_cam_target: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Both pose stacks validated by ``check_transforms``, as float64 ``(N, 4, 4)`` of the same ``N``.
+
+    Every check of ``check_transforms`` is per frame, so two stacks of the same shape are checked in
+    one call on their concatenation; if that fails, or the shapes differ, each is checked on its own
+    for the message that names it (and its bad frame).
+    """
+    T_base_hand = np.asarray(T_base_hand, dtype=np.float64)
+    T_cam_target = np.asarray(T_cam_target, dtype=np.float64)
+    if T_base_hand.ndim == 3 and T_base_hand.shape == T_cam_target.shape:
+        try:
+            check_transforms(np.concatenate([T_base_hand, T_cam_target]), "poses")
+        except ValidationError:
+            pass
+        else:
+            return T_base_hand, T_cam_target
+    T_base_hand = check_transforms(T_base_hand, "T_base_hand")
+    T_cam_target = check_transforms(T_cam_target, "T_cam_target")
+    raise ValidationError(
+        f"T_base_hand has {T_base_hand.shape[0]} poses and T_cam_target {T_cam_target.shape[0]}; "
+        "they must be paired row by row"
+    )
+
+
 def _unit_warnings(T_base_hand: NDArray[np.float64], T_cam_target: NDArray[np.float64]) -> list[str]:
+    translations = np.concatenate([T_base_hand[None, :, :3, 3], T_cam_target[None, :, :3, 3]])
+    medians_m = median_rows(np.sqrt((translations * translations).sum(axis=-1))).tolist()
     warnings = []
-    for name, T in (("T_base_hand", T_base_hand), ("T_cam_target", T_cam_target)):
-        median_m = float(np.median(np.linalg.norm(T[:, :3, 3], axis=-1)))
+    for name, median_m in zip(("T_base_hand", "T_cam_target"), medians_m, strict=True):
         if median_m > _MILLIMETRE_HINT_M:
             warnings.append(
                 f"{name}: median translation {median_m:.4g} m looks like millimetres; convert to metres "
@@ -148,18 +177,17 @@ def calibrate_hand_eye(
     ParameterError
         Unknown method, setup, pairs, or inconsistent thresholds.
     """
-    T_base_hand = check_transforms(T_base_hand, "T_base_hand")
-    T_cam_target = check_transforms(T_cam_target, "T_cam_target")
-    if T_base_hand.shape[0] != T_cam_target.shape[0]:
-        raise ValidationError(
-            f"T_base_hand has {T_base_hand.shape[0]} poses and T_cam_target {T_cam_target.shape[0]}; "
-            "they must be paired row by row"
-        )
+    T_base_hand, T_cam_target = _checked_pose_pairs(T_base_hand, T_cam_target)
     if method not in SOLVERS:
         raise ParameterError(f"method={method!r}: expected one of {METHODS}")
     warnings = _unit_warnings(T_base_hand, T_cam_target)
 
-    motions = relative_motions(T_base_hand, T_cam_target, setup, pairs)
+    # Motions, their rotation logs and (for the inversion check) the motions with inverted hand poses
+    # come from one batched product; the gates, the solver and the checks share them.
+    if check_inversion:
+        motions, inverted = motions_with_inverted_hand(T_base_hand, T_cam_target, setup, pairs)
+    else:
+        motions = relative_motions(T_base_hand, T_cam_target, setup, pairs)
     gates = gate_motions(
         motions,
         min_rotation_deg=min_rotation_deg,
@@ -167,10 +195,13 @@ def calibrate_hand_eye(
         screw_tol_deg=screw_tol_deg,
         screw_tol_m=screw_tol_m,
     )
-    warnings += check_excitation(motions, gates, min_rotation_deg=min_rotation_deg)
+    # Usually every motion passes the gates: then the gated motions are the motions themselves.
+    all_kept = bool(gates.keep.all())
+    gated_axes_s = axis_singular_values(gates.screw_B.axis if all_kept else gates.screw_B.axis[gates.keep])
+    warnings += check_excitation(motions, gates, min_rotation_deg=min_rotation_deg, singular_values=gated_axes_s)
 
-    gated = motions.subset(gates.keep)
-    used, used_index = gated, np.flatnonzero(gates.keep)
+    gated = motions if all_kept else motions.subset(gates.keep)
+    used, used_index = gated, None if all_kept else np.flatnonzero(gates.keep)
     n_outliers = 0
     if ransac:
         X, inliers = ransac_motions(
@@ -181,33 +212,31 @@ def calibrate_hand_eye(
             iterations=ransac_iterations,
             seed=seed,
         )
-        n_outliers = int((~inliers).sum())
-        used, used_index = gated.subset(inliers), used_index[inliers]
+        n_outliers = int(np.count_nonzero(~inliers))
+        used = gated.subset(inliers)
+        used_index = np.flatnonzero(gates.keep)[inliers]
     else:
-        X = SOLVERS[method](gated.A, gated.B)
+        X = SOLVERS[method](gated.A, gated.B, gated.logs)
+    gated_residuals = motion_residuals(gated.A, gated.B, X)
     if check_inversion:
-        G_inverted = hand_frames(inverse(T_base_hand), setup)
-        inversion_check(gated.A, gated.B, X, pose_motions(G_inverted, gated.i, gated.j), setup)
+        inverted_gated = inverted if all_kept else inverted.subset(gates.keep)
+        inversion_check(
+            gated.A,
+            gated.B,
+            X,
+            inverted_gated.B,
+            setup,
+            residuals=gated_residuals,
+            logs_hand_inverted=inverted_gated.logs,
+        )
 
-    rot, trans = motion_residuals(used.A, used.B, X)
-    angles_deg = np.rad2deg(gates.screw_B.angle[used_index])
-    s = axis_singular_values(gates.screw_B.axis[used_index])
-    diagnostics = MotionDiagnostics(
-        n_poses=int(T_base_hand.shape[0]),
-        n_motions=len(motions),
-        n_used=len(used),
-        n_too_small=int(gates.too_small.sum()),
-        n_near_half_turn=int(gates.near_half_turn.sum()),
-        n_not_congruent=int((gates.not_congruent & ~gates.too_small & ~gates.near_half_turn).sum()),
-        n_ransac_outliers=n_outliers,
-        axis_singular_values=(float(s[0]), float(s[1]), float(s[2])),
-        axis_spread=float(s[2]),
-        rotation_range_deg=(float(angles_deg.min()), float(angles_deg.max())),
-        residual_rotation_deg_rms=float(np.rad2deg(np.sqrt(np.mean(rot**2)))),
-        residual_rotation_deg_max=float(np.rad2deg(rot.max())),
-        residual_translation_mm_rms=float(1e3 * np.sqrt(np.mean(trans**2))),
-        residual_translation_mm_max=float(1e3 * trans.max()),
-        pairs_used=tuple(zip(used.i.tolist(), used.j.tolist(), strict=True)),
+    if ransac:
+        residuals = motion_residuals(used.A, used.B, X)
+        s = axis_singular_values(gates.screw_B.axis[used_index])
+    else:
+        residuals, s = gated_residuals, gated_axes_s
+    diagnostics = summarise_motions(
+        int(T_base_hand.shape[0]), len(motions), gates, used, used_index, n_outliers, s, residuals
     )
     for message in warnings:
         logger.warning(message)

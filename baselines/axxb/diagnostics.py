@@ -13,25 +13,29 @@ Inverted inputs: a hand pose given as base-to-hand (``T_hand_base``) where hand-
 congruent (``B'_ij = G_i B_ij^-1 G_i^-1`` is a conjugate of ``B_ij^-1``, so it has the same angle and
 the same translation along its axis) but the conjugating ``G_i`` changes with ``i``, so no single X
 fits all motions. :func:`inversion_check` compares the fit of the inputs as given with the fit after
-inverting the hand poses and raises if that is much better. The data cannot say *which* stream is
-inverted: inverting both is self-consistent (it solves for ``T_target_base`` instead of
-``T_cam_hand``), so inverting the board poses repairs the same inconsistency; and inverting the hand
-poses is the same as swapping eye-in-hand and eye-to-hand. The message names all three causes, the
+inverting the hand poses and raises if that is much better (the inverted motions and their rotation
+logs come from the same batched product as the given ones, see
+:func:`baselines.axxb.motions.motions_with_inverted_hand`, and the fit as given reuses the residuals
+the diagnostics report). The data cannot say *which* stream is inverted: inverting both is
+self-consistent (it solves for ``T_target_base`` instead of ``T_cam_hand``), so inverting the board
+poses repairs the same inconsistency; and inverting the hand poses is the same as swapping
+eye-in-hand and eye-to-hand. The message names all three causes, the
 hand poses first (OpenCV's ``gripper2base`` / ``base2gripper`` is the usual mix-up).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_opt.errors import DegenerateMotionError, ValidationError
-from handeye_opt.geometry import rotation_angle
+from handeye_opt.geometry import make_transform, rotation_angle
 
 from .motions import GateResult, Motions, Setup
-from .solvers import solve_park
+from .solvers import park_rotation, rotation_logs, solve_translation
 
 AXIS_SPREAD_ERROR = float(np.sin(np.deg2rad(1.0)))
 AXIS_SPREAD_WARNING = float(np.sin(np.deg2rad(5.0)))
@@ -85,6 +89,73 @@ class MotionDiagnostics:
         return asdict(self)
 
 
+def summarise_motions(
+    n_poses: int,
+    n_motions: int,
+    gates: GateResult,
+    used: Motions,
+    used_index: NDArray[np.intp] | None,
+    n_ransac_outliers: int,
+    singular_values: NDArray[np.float64],
+    residuals: tuple[NDArray[np.float64], NDArray[np.float64]],
+) -> MotionDiagnostics:
+    """The diagnostics of a solve.
+
+    Parameters
+    ----------
+    n_poses : int
+        Input poses.
+    n_motions : int
+        Candidate motions before gating.
+    gates : GateResult
+        The gates applied to them.
+    used : Motions
+        The motions the solver used.
+    used_index : ndarray of int (K_used,) or None
+        Their positions among the candidates (None: all candidates were used).
+    n_ransac_outliers : int
+        Motions RANSAC dropped after the gates.
+    singular_values : ndarray, shape (3,)
+        :func:`axis_singular_values` of the used hand rotation axes.
+    residuals : tuple of two ndarray (K_used,)
+        :func:`motion_residuals` of X on the used motions (rad, m).
+    """
+    rot, trans = residuals
+    n_used = len(used)
+    angles = gates.screw_B.angle if used_index is None else gates.screw_B.angle[used_index]
+    s0, s1, s2 = singular_values.tolist()
+    n_too_small, n_near_half_turn = np.count_nonzero(gates.too_small), np.count_nonzero(gates.near_half_turn)
+    n_not_congruent = (
+        np.count_nonzero(gates.not_congruent & ~gates.too_small & ~gates.near_half_turn)
+        if gates.not_congruent.any()
+        else 0
+    )
+    angle_min, angle_max = angles.min().item(), angles.max().item()
+    rot_ms, rot_max, trans_ms, trans_max = (
+        (rot @ rot).item() / n_used,
+        rot.max().item(),
+        (trans @ trans).item() / n_used,
+        trans.max().item(),
+    )
+    return MotionDiagnostics(
+        n_poses=n_poses,
+        n_motions=n_motions,
+        n_used=n_used,
+        n_too_small=int(n_too_small),
+        n_near_half_turn=int(n_near_half_turn),
+        n_not_congruent=int(n_not_congruent),
+        n_ransac_outliers=n_ransac_outliers,
+        axis_singular_values=(s0, s1, s2),
+        axis_spread=s2,
+        rotation_range_deg=(math.degrees(angle_min), math.degrees(angle_max)),
+        residual_rotation_deg_rms=math.degrees(math.sqrt(rot_ms)),
+        residual_rotation_deg_max=math.degrees(rot_max),
+        residual_translation_mm_rms=1e3 * math.sqrt(trans_ms),
+        residual_translation_mm_max=1e3 * trans_max,
+        pairs_used=tuple(zip(used.i.tolist(), used.j.tolist(), strict=True)),
+    )
+
+
 def motion_residuals(
     A: NDArray[np.float64], B: NDArray[np.float64], X: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -92,18 +163,48 @@ def motion_residuals(
     AX = A @ X
     XB = X @ B
     rotation = rotation_angle(np.swapaxes(AX[:, :3, :3], 1, 2) @ XB[:, :3, :3])
-    return rotation, np.linalg.norm(AX[:, :3, 3] - XB[:, :3, 3], axis=-1)
+    gap = AX[:, :3, 3] - XB[:, :3, 3]
+    return rotation, np.sqrt((gap * gap).sum(axis=-1))
+
+
+def rotation_residuals(A: NDArray[np.float64], B: NDArray[np.float64], R_X: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation residuals (K,) rad of :func:`motion_residuals`, from the rotation ``R_X`` (3, 3) alone.
+
+    The angle between ``R_A R_X`` and ``R_X R_B``: the rotation of X is all it depends on.
+    """
+    return rotation_angle(np.swapaxes(A[:, :3, :3] @ R_X, 1, 2) @ (R_X @ B[:, :3, :3]))
+
+
+def median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Medians ``(M,)`` of the rows of ``values`` ``(M, K)``, as ``np.median(values, axis=1)`` (NaN if ``K = 0``).
+
+    The middle element (odd ``K``) or the mean of the two middle ones (even ``K``) of each sorted row:
+    one sort for all rows instead of one ``np.median`` call per row.
+    """
+    if values.shape[-1] == 0:
+        return np.full(values.shape[0], np.nan)
+    ordered = np.sort(values, axis=-1)
+    middle = values.shape[-1] // 2
+    if values.shape[-1] % 2:
+        return ordered[:, middle]
+    return 0.5 * (ordered[:, middle - 1] + ordered[:, middle])
 
 
 def axis_singular_values(axes: NDArray[np.float64]) -> NDArray[np.float64]:
     """Singular values (3,) of stacked unit rotation axes ``(K, 3)``, divided by ``sqrt(K)``."""
     if axes.shape[0] == 0:
         return np.zeros(3)
-    s = np.linalg.svd(axes, compute_uv=False) / np.sqrt(axes.shape[0])
-    return np.pad(s, (0, 3 - s.size))
+    s = np.linalg.svd(axes, compute_uv=False) / math.sqrt(axes.shape[0])
+    return s if s.size == 3 else np.concatenate([s, np.zeros(3 - s.size)])
 
 
-def check_excitation(motions: Motions, gates: GateResult, *, min_rotation_deg: float) -> list[str]:
+def check_excitation(
+    motions: Motions,
+    gates: GateResult,
+    *,
+    min_rotation_deg: float,
+    singular_values: NDArray[np.float64] | None = None,
+) -> list[str]:
     """Raise ``DegenerateMotionError`` if the gated motions cannot determine X; return warnings.
 
     Parameters
@@ -114,8 +215,10 @@ def check_excitation(motions: Motions, gates: GateResult, *, min_rotation_deg: f
         The gates applied to them.
     min_rotation_deg : float
         The rotation gate, quoted in messages.
+    singular_values : ndarray, shape (3,), optional
+        ``axis_singular_values`` of the kept hand axes, if the caller has them already.
     """
-    n_used = int(gates.keep.sum())
+    n_used = int(np.count_nonzero(gates.keep))
     if len(motions) > 0 and gates.too_small.all():
         largest = float(np.rad2deg(gates.screw_B.angle.max()))
         raise DegenerateMotionError(
@@ -130,7 +233,7 @@ def check_excitation(motions: Motions, gates: GateResult, *, min_rotation_deg: f
             f"{int(gates.near_half_turn.sum())} are near 180 deg, {int(gates.not_congruent.sum())} "
             "are not screw congruent); record more poses with rotations about at least two non-parallel axes"
         )
-    s = axis_singular_values(gates.screw_B.axis[gates.keep])
+    s = axis_singular_values(gates.screw_B.axis[gates.keep]) if singular_values is None else singular_values
     if s[1] < AXIS_SPREAD_ERROR:
         raise DegenerateMotionError(
             f"one rotation axis: all {n_used} informative hand rotations are about parallel axes "
@@ -146,11 +249,20 @@ def check_excitation(motions: Motions, gates: GateResult, *, min_rotation_deg: f
     return warnings
 
 
-def _fit_score(A: NDArray[np.float64], B: NDArray[np.float64], X: NDArray[np.float64]) -> tuple[float, float, float]:
-    """Median rotation (rad) and translation (m) residual of X over motions, and their unitless sum."""
-    rot, trans = motion_residuals(A, B, X)
-    length = max(float(np.median(np.linalg.norm(B[:, :3, 3], axis=-1))), 1e-3)
-    rot_med, trans_med = float(np.median(rot)), float(np.median(trans))
+def _fit_score(
+    B: NDArray[np.float64], residuals: tuple[NDArray[np.float64], NDArray[np.float64]]
+) -> tuple[float, float, float]:
+    """Median rotation (rad) and translation (m) residual over motions, and their unitless sum.
+
+    ``residuals`` are :func:`motion_residuals` of some X on the motions with hand motions ``B``; the
+    translation is scaled by the median hand translation (at least 1 mm).
+    """
+    rot, trans = residuals
+    t_B = B[:, :3, 3]
+    length_m, rot_med, trans_med = median_rows(
+        np.concatenate([np.sqrt((t_B * t_B).sum(axis=-1))[None], rot[None], trans[None]])
+    ).tolist()
+    length = max(length_m, 1e-3)
     return rot_med, trans_med, rot_med + trans_med / length
 
 
@@ -160,6 +272,9 @@ def inversion_check(
     X: NDArray[np.float64],
     B_hand_inverted: NDArray[np.float64],
     setup: Setup,
+    *,
+    residuals: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    logs_hand_inverted: NDArray[np.float64] | None = None,
 ) -> None:
     """Raise ``ValidationError`` if inverting the hand poses fits AX=XB far better than the input.
 
@@ -173,16 +288,32 @@ def inversion_check(
         The same motions' ``B`` built with ``T_base_hand`` inverted (``A`` does not change).
     setup : str
         The setup, quoted in the message.
+    residuals : tuple of two ndarray (K,), optional
+        ``motion_residuals(A, B, X)``, if the caller has them already.
+    logs_hand_inverted : ndarray, shape (2, K, 3), optional
+        Rotation logs of ``A`` and ``B_hand_inverted`` (as ``Motions.logs``), if the caller has them.
 
     Notes
     -----
     The fit is the median residual (robust to a minority of outlier motions); the inverted input is
     fitted with Park-Martin and wins when its score is below ``INVERSION_RATIO`` times the score of
-    the input as given.
+    the input as given. The score is the median rotation residual plus a non-negative translation
+    term, and the rotation residuals of ``A X = X B`` do not depend on the translation of X, so when
+    the inverted fit's rotation term alone reaches the bar the inputs pass without solving for its
+    translation (correct inputs miss their inverted fit by degrees). Adding a non-negative term to a
+    float cannot make it smaller, so this is the full comparison's decision, not an approximation.
     """
-    given = _fit_score(A, B, X)
-    inverted = _fit_score(A, B_hand_inverted, solve_park(A, B_hand_inverted))
-    if inverted[2] < INVERSION_RATIO * given[2]:
+    given = _fit_score(B, motion_residuals(A, B, X) if residuals is None else residuals)
+    bar = INVERSION_RATIO * given[2]
+    logs = rotation_logs(A, B_hand_inverted) if logs_hand_inverted is None else logs_hand_inverted
+    R_inverted = park_rotation(logs)
+    rot_inverted = rotation_residuals(A, B_hand_inverted, R_inverted)
+    if median_rows(rot_inverted[None])[0] >= bar:
+        return
+    X_inverted = make_transform(R_inverted, solve_translation(A, B_hand_inverted, R_inverted))
+    trans_inverted = motion_residuals(A, B_hand_inverted, X_inverted)[1]
+    inverted = _fit_score(B_hand_inverted, (rot_inverted, trans_inverted))
+    if inverted[2] < bar:
         raise ValidationError(
             "inconsistent inputs, T_base_hand looks inverted: AX=XB fits with median residual "
             f"{np.rad2deg(given[0]):.3g} deg / {1e3 * given[1]:.3g} mm as given but {np.rad2deg(inverted[0]):.3g} deg"

@@ -28,7 +28,9 @@ and the translation along the screw axis (``d = t . axis``); pairs that disagree
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -55,26 +57,40 @@ class Motions:
         Hand motions (see the module docstring for each setup).
     i, j : ndarray of int, shape (K,)
         The poses each motion joins.
+    logs : ndarray, shape (2, K, 3), optional
+        Rotation vectors (rad) ``log R_A`` and ``log R_B``, when computed with the motions (the gates,
+        the solvers and the checks share them instead of taking the logs again).
     """
 
     A: NDArray[np.float64]
     B: NDArray[np.float64]
     i: NDArray[np.intp]
     j: NDArray[np.intp]
+    logs: NDArray[np.float64] | None = None
 
     def __len__(self) -> int:
         return int(self.A.shape[0])
 
     def subset(self, mask: NDArray[np.bool_]) -> Motions:
-        """The motions where ``mask`` (K,) is true."""
-        return Motions(self.A[mask], self.B[mask], self.i[mask], self.j[mask])
+        """The motions selected by ``mask``: a boolean mask (K,) or indices."""
+        logs = None if self.logs is None else self.logs[:, mask]
+        return Motions(self.A[mask], self.B[mask], self.i[mask], self.j[mask], logs)
+
+
+@lru_cache(maxsize=32)
+def _all_pairs(n_poses: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    i, j = np.triu_indices(n_poses, k=1)
+    i, j = i.astype(np.intp), j.astype(np.intp)
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
 
 
 def pair_indices(n_poses: int, pairs: PairScheme) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     """Index pairs ``(i, j)``, ``i < j``: all ``n(n-1)/2`` pairs, or the ``n-1`` consecutive ones."""
     if pairs == "all":
-        i, j = np.triu_indices(n_poses, k=1)
-        return i.astype(np.intp), j.astype(np.intp)
+        i, j = _all_pairs(n_poses)
+        return i.copy(), j.copy()
     if pairs == "consecutive":
         i = np.arange(n_poses - 1, dtype=np.intp)
         return i, i + 1
@@ -96,7 +112,7 @@ def relative_motions(
     setup: Setup = "eye-in-hand",
     pairs: PairScheme = "all",
 ) -> Motions:
-    """Build the motions ``A_k X = X B_k`` from validated absolute poses, in one batched product.
+    """Build the motions ``A_k X = X B_k`` and their rotation logs from validated absolute poses, batched.
 
     Parameters
     ----------
@@ -110,15 +126,58 @@ def relative_motions(
     Returns
     -------
     Motions
-        ``K = N(N-1)/2`` (all) or ``N-1`` (consecutive) motions.
+        ``K = N(N-1)/2`` (all) or ``N-1`` (consecutive) motions, with ``logs``.
     """
+    return _batched_motions(T_base_hand, T_cam_target, setup, pairs, with_inverted_hand=False)[0]
+
+
+def motions_with_inverted_hand(
+    T_base_hand: NDArray[np.float64],
+    T_cam_target: NDArray[np.float64],
+    setup: Setup = "eye-in-hand",
+    pairs: PairScheme = "all",
+) -> tuple[Motions, Motions]:
+    """The motions of :func:`relative_motions` and those with ``T_base_hand`` inverted, in one batch.
+
+    The second set has the same ``A`` and the ``B`` built from ``T_hand_base`` (what the inversion
+    check of :func:`baselines.axxb.diagnostics.inversion_check` compares with), both with ``logs``.
+    Inverting the hand poses turns the hand frames ``G`` into ``G^-1``, so its ``B_ij`` is
+    ``G_i^-1 G_j``: no second inversion is needed.
+    """
+    return _batched_motions(T_base_hand, T_cam_target, setup, pairs, with_inverted_hand=True)
+
+
+# Rows of the stack [C, H, C^-1, H^-1] (C = T_cam_target, H = T_base_hand) on the left and the right
+# of the products C_i C_j^-1, G_i G_j^-1 and G_i^-1 G_j, with G = H^-1 (eye-in-hand) or H (eye-to-hand).
+_PRODUCT_ROWS: dict[str, tuple[NDArray[np.intp], NDArray[np.intp]]] = {
+    "eye-in-hand": (np.array([[0], [3], [1]]), np.array([[2], [1], [3]])),
+    "eye-to-hand": (np.array([[0], [1], [3]]), np.array([[2], [3], [1]])),
+}
+
+
+def _batched_motions(
+    T_base_hand: NDArray[np.float64],
+    T_cam_target: NDArray[np.float64],
+    setup: Setup,
+    pairs: PairScheme,
+    *,
+    with_inverted_hand: bool,
+) -> tuple[Motions, ...]:
+    if setup not in _PRODUCT_ROWS:
+        raise ParameterError(f"setup={setup!r}: expected one of {SETUPS}")
     i, j = pair_indices(T_base_hand.shape[0], pairs)
-    return Motions(A=pose_motions(T_cam_target, i, j), B=pose_motions(hand_frames(T_base_hand, setup), i, j), i=i, j=j)
-
-
-def pose_motions(T: NDArray[np.float64], i: NDArray[np.intp], j: NDArray[np.intp]) -> NDArray[np.float64]:
-    """The motions ``T_i T_j^-1`` (K, 4, 4) of poses ``T`` (N, 4, 4) for index pairs ``i, j`` (K,)."""
-    return T[i] @ inverse(T)[j]
+    frames = np.empty((4,) + T_base_hand.shape)
+    frames[0], frames[1] = T_cam_target, T_base_hand
+    frames[2:] = inverse(frames[:2])
+    left, right = _PRODUCT_ROWS[setup]
+    count = 3 if with_inverted_hand else 2
+    # All motions in one product and their rotation logs in one batched log.
+    products = frames[left[:count], i] @ frames[right[:count], j]
+    logs = so3_log(products[:, :, :3, :3])
+    motions = Motions(A=products[0], B=products[1], i=i, j=j, logs=logs[:2])
+    if not with_inverted_hand:
+        return (motions,)
+    return motions, Motions(A=products[0], B=products[2], i=i, j=j, logs=logs[::2])
 
 
 @dataclass(frozen=True)
@@ -140,10 +199,14 @@ class ScrewParameters:
     d: NDArray[np.float64]
 
 
-def screw_parameters(T: NDArray[np.float64]) -> ScrewParameters:
-    """Rotation angle, unit axis and translation along the axis of transforms ``(K, 4, 4)``."""
-    rotvec = so3_log(T[:, :3, :3])
-    angle = np.linalg.norm(rotvec, axis=-1)
+def screw_parameters(T: NDArray[np.float64], rotvec: NDArray[np.float64] | None = None) -> ScrewParameters:
+    """Rotation angle, unit axis and translation along the axis of transforms ``(K, 4, 4)``.
+
+    ``rotvec`` (K, 3), the rotation logs of ``T``, is computed unless given.
+    """
+    if rotvec is None:
+        rotvec = so3_log(T[:, :3, :3])
+    angle = np.sqrt((rotvec * rotvec).sum(axis=-1))
     axis = rotvec / np.where(angle > 0.0, angle, 1.0)[:, None]
     d = np.einsum("ki,ki->k", T[:, :3, 3], axis)
     return ScrewParameters(angle=angle, axis=axis, d=d)
@@ -181,11 +244,21 @@ def gate_motions(
             f"min_rotation_deg={min_rotation_deg}, max_rotation_deg={max_rotation_deg}: "
             "expected 0 <= min_rotation_deg < max_rotation_deg <= 180"
         )
-    screw_A = screw_parameters(motions.A)
-    screw_B = screw_parameters(motions.B)
-    too_small = screw_B.angle < np.deg2rad(min_rotation_deg)
-    near_half_turn = screw_B.angle > np.deg2rad(max_rotation_deg)
+    logs = (None, None) if motions.logs is None else motions.logs
+    screw_B = screw_parameters(motions.B, logs[1])
+    too_small = screw_B.angle < math.radians(min_rotation_deg)
+    near_half_turn = screw_B.angle > math.radians(max_rotation_deg)
     not_congruent = np.zeros(len(motions), dtype=bool)
+    if screw_tol_deg is None and screw_tol_m is None:
+        return GateResult(
+            screw_B=screw_B,
+            keep=~(too_small | near_half_turn),
+            too_small=too_small,
+            near_half_turn=near_half_turn,
+            not_congruent=not_congruent,
+        )
+    # The camera motions' screw parameters are needed only by the congruence gates.
+    screw_A = screw_parameters(motions.A, logs[0])
     if screw_tol_deg is not None:
         not_congruent |= np.abs(screw_A.angle - screw_B.angle) > np.deg2rad(screw_tol_deg)
     if screw_tol_m is not None:

@@ -29,6 +29,12 @@ def _inliers(motions: Motions, X: NDArray[np.float64], threshold_rad: float, thr
     return (rot <= threshold_rad) & (trans <= threshold_m)
 
 
+def _solve_subset(solver: Solver, motions: Motions, mask: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """``solver`` on the motions where ``mask`` is true, with their rotation logs when ``motions`` has them."""
+    subset = motions.subset(mask)
+    return solver(subset.A, subset.B, subset.logs)
+
+
 def ransac_motions(
     motions: Motions,
     solver: Solver,
@@ -46,7 +52,8 @@ def ransac_motions(
     motions : Motions
         Candidate motions (already gated).
     solver : callable
-        ``solver(A, B) -> X`` used for the final fits on the inliers.
+        ``solver(A, B, logs) -> X`` (see :data:`baselines.axxb.solvers.Solver`) used for the final fits
+        on the inliers; the motions' rotation logs are passed on when they have them.
     threshold_deg, threshold_m : float
         A motion is an inlier when its rotation residual is at most ``threshold_deg`` degrees and its
         translation residual at most ``threshold_m`` metres.
@@ -67,7 +74,9 @@ def ransac_motions(
     best = np.zeros(K, dtype=bool)
     for _ in range(iterations):
         sample = rng.choice(K, size=sample_size, replace=False)
-        inliers = _inliers(motions, solve_park(motions.A[sample], motions.B[sample]), threshold_rad, threshold_m)
+        sample_motions = motions.subset(sample)
+        X_sample = solve_park(sample_motions.A, sample_motions.B, sample_motions.logs)
+        inliers = _inliers(motions, X_sample, threshold_rad, threshold_m)
         if inliers.sum() > best.sum():
             best = inliers
     if best.sum() < 2:
@@ -75,12 +84,12 @@ def ransac_motions(
             f"RANSAC found no X that fits two motions within {threshold_deg:g} deg and {threshold_m:g} m; "
             "raise ransac_threshold_deg / ransac_threshold_m to the noise level of the poses"
         )
-    X = solver(motions.A[best], motions.B[best])
+    X = _solve_subset(solver, motions, best)
     for _ in range(_MAX_REFITS):
         inliers = _inliers(motions, X, threshold_rad, threshold_m)
         if inliers.sum() < 2 or np.array_equal(inliers, best):
             break
         best = inliers
-        X = solver(motions.A[best], motions.B[best])
+        X = _solve_subset(solver, motions, best)
     logger.debug("RANSAC kept %d of %d motions", int(best.sum()), K)
     return X, best

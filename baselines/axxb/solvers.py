@@ -1,7 +1,8 @@
 """The five classical closed-form AX=XB solvers, as pure functions of motion stacks.
 
 Every solver takes motions ``A`` (K, 4, 4) and ``B`` (K, 4, 4) with ``A_k X = X B_k`` (see
-:mod:`baselines.axxb.motions` for A and B in both setups) and returns ``X`` (4, 4). Split into rotation
+:mod:`baselines.axxb.motions` for A and B in both setups), optionally their rotation logs (computed
+once by the caller and shared with the gates and checks), and returns ``X`` (4, 4). Split into rotation
 and translation::
 
     R_A R_X = R_X R_B                   (rotation)
@@ -19,6 +20,7 @@ gates and diagnoses these before calling a solver; the solvers themselves do not
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -27,29 +29,25 @@ from numpy.typing import NDArray
 from handeye_opt.geometry import make_transform, project_to_so3, skew, so3_log
 
 from ._quaternion import (
-    dual_quat_from_transform,
+    daniilidis_rows,
+    dual_vector_part,
+    half_angle_sine_vector,
     left_minus_right_matrix,
     matrix_from_quat,
     quat_from_rotvec,
     transform_from_dual_quat,
-    vector_equation_matrix,
 )
 
+_IDENTITY_3 = np.eye(3)
+_IDENTITY_3.setflags(write=False)
+
 Solver = Callable[..., NDArray[np.float64]]
-"""``solver(A, B, log_A=None, log_B=None) -> X``: motions ``(K, 4, 4)``, optional rotation logs ``(K, 3)``."""
+"""``solver(A, B, logs=None) -> X``: motions ``(K, 4, 4)`` and optionally ``rotation_logs(A, B)``."""
 
 
-def rotation_logs(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    log_A: NDArray[np.float64] | None,
-    log_B: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The rotation vectors ``(K, 3)`` of ``R_A`` and ``R_B``: the given ones, or both from one batched log."""
-    if log_A is not None and log_B is not None:
-        return log_A, log_B
-    logs = so3_log(np.stack([A[:, :3, :3], B[:, :3, :3]]))
-    return logs[0], logs[1]
+def rotation_logs(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation vectors ``(2, K, 3)`` rad: ``log R_A`` then ``log R_B``, from one batched log."""
+    return so3_log(np.stack([A[:, :3, :3], B[:, :3, :3]]))
 
 
 def solve_translation(A: NDArray[np.float64], B: NDArray[np.float64], R_X: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -64,12 +62,29 @@ def solve_translation(A: NDArray[np.float64], B: NDArray[np.float64], R_X: NDArr
     accumulated in one batched product.
     """
     R_A, t_A, R_B, t_B = A[:, :3, :3], A[:, :3, 3], B[:, :3, :3], B[:, :3, 3]
-    R_Bt = np.swapaxes(R_B, 1, 2)
+    # Rows are vectors: (R^T t)^T = t^T R, so "v @ R_X" is R_X^T v.
     d_forward = t_B - t_A @ R_X
-    d_backward = np.einsum("ji,kj->ki", R_X, np.einsum("kji,kj->ki", R_A, t_A)) - np.einsum("kij,kj->ki", R_Bt, t_B)
-    M = 2.0 * (2.0 * len(B) * np.eye(3) - (R_B + R_Bt).sum(axis=0))
-    v = np.einsum("kji,kj->i", R_B - np.eye(3), d_forward) + np.einsum("kji,kj->i", R_Bt - np.eye(3), d_backward)
+    d_backward = np.einsum("kji,kj->ki", R_A, t_A) @ R_X - np.einsum("kji,kj->ki", R_B, t_B)
+    R_B_sum = R_B.sum(axis=0)
+    M = (4.0 * len(B)) * _IDENTITY_3 - 2.0 * (R_B_sum + R_B_sum.T)
+    # sum_k (R_B - I)^T d_forward + (R_B^T - I)^T d_backward
+    v = (
+        d_forward.reshape(-1) @ R_B.reshape(-1, 3)
+        + np.einsum("kij,kj->i", R_B, d_backward)
+        - (d_forward + d_backward).sum(axis=0)
+    )
     return R_X @ np.linalg.solve(M, v)
+
+
+def _det3(M: NDArray[np.float64]) -> float:
+    """Determinant of a 3x3 matrix, expanded along the first row (in Python floats: one small matrix)."""
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+def _norm(v: NDArray[np.float64]) -> float:
+    """Euclidean norm of a small vector (``np.linalg.norm`` without its dispatch overhead)."""
+    return float(np.sqrt(v @ v))
 
 
 def _smallest_eigenvectors(S: NDArray[np.float64], count: int) -> NDArray[np.float64]:
@@ -78,10 +93,7 @@ def _smallest_eigenvectors(S: NDArray[np.float64], count: int) -> NDArray[np.flo
 
 
 def solve_tsai(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    log_A: NDArray[np.float64] | None = None,
-    log_B: NDArray[np.float64] | None = None,
+    A: NDArray[np.float64], B: NDArray[np.float64], logs: NDArray[np.float64] | None = None
 ) -> NDArray[np.float64]:
     """Tsai-Lenz (1989): rotation from the modified Rodrigues vectors, then translation.
 
@@ -94,22 +106,27 @@ def solve_tsai(
     and ``R_X`` from ``P_X``. The canonical sign keeps ``P_A`` and ``P_B`` on the same side for every
     motion under 180 degrees; a sign mismatch there is what broke OpenCV's Tsai (its issue 24871).
     """
-    log_A, log_B = rotation_logs(A, B, log_A, log_B)
-    P_A = 2.0 * quat_from_rotvec(log_A)[:, 1:]
-    P_B = 2.0 * quat_from_rotvec(log_B)[:, 1:]
-    M = skew(P_A + P_B).reshape(-1, 3)
-    P_prime = np.linalg.lstsq(M, (P_B - P_A).reshape(-1), rcond=None)[0]
-    # P_X / 2 is the quaternion's vector part; its real part is 1 / sqrt(1 + |P'|^2) > 0.
-    q_X = np.concatenate([[1.0], P_prime]) / np.sqrt(1.0 + P_prime @ P_prime)
-    R_X = matrix_from_quat(q_X)
+    P_A, P_B = 2.0 * half_angle_sine_vector(rotation_logs(A, B) if logs is None else logs)
+    P_prime = np.linalg.lstsq(skew(P_A + P_B).reshape(-1, 3), (P_B - P_A).reshape(-1), rcond=None)[0]
+    # P_X / 2 is the quaternion's vector part and its real part 1 / sqrt(1 + |P'|^2): the quaternion
+    # is [1, P'] normalised, which matrix_from_quat does.
+    R_X = matrix_from_quat([1.0, *P_prime.tolist()])
     return make_transform(R_X, solve_translation(A, B, R_X))
 
 
+def park_rotation(logs: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Park-Martin's ``R_X`` (3, 3) from the rotation logs ``(2, K, 3)`` of A and B (see :func:`solve_park`)."""
+    alpha, beta = logs
+    U, _, Vt = np.linalg.svd(beta.T @ alpha)
+    V = Vt.T
+    # V diag(1, 1, det(V U^T)) U^T: flip V's last column if V U^T is a reflection (det = det V det U).
+    if _det3(V) * _det3(U) < 0.0:
+        V = V * [1.0, 1.0, -1.0]
+    return V @ U.T
+
+
 def solve_park(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    log_A: NDArray[np.float64] | None = None,
-    log_B: NDArray[np.float64] | None = None,
+    A: NDArray[np.float64], B: NDArray[np.float64], logs: NDArray[np.float64] | None = None
 ) -> NDArray[np.float64]:
     """Park-Martin (1994): rotation by orthogonal Procrustes on the log rotations, then translation.
 
@@ -119,18 +136,12 @@ def solve_park(
     ``M = sum_k beta_k alpha_k^T``, Park's ``R_X = (M^T M)^(-1/2) M^T``; we take the same minimiser of
     ``sum_k |alpha_k - R_X beta_k|^2`` by SVD, which stays a proper rotation when ``M`` is rank 2.
     """
-    alpha, beta = rotation_logs(A, B, log_A, log_B)
-    U, _, Vt = np.linalg.svd(beta.T @ alpha)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R_X = Vt.T @ D @ U.T
+    R_X = park_rotation(rotation_logs(A, B) if logs is None else logs)
     return make_transform(R_X, solve_translation(A, B, R_X))
 
 
 def solve_horaud(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    log_A: NDArray[np.float64] | None = None,
-    log_B: NDArray[np.float64] | None = None,
+    A: NDArray[np.float64], B: NDArray[np.float64], logs: NDArray[np.float64] | None = None
 ) -> NDArray[np.float64]:
     """Horaud-Dornaika (1995): rotation as the quaternion minimising ``sum |q_A q_X - q_X q_B|^2``.
 
@@ -141,18 +152,15 @@ def solve_horaud(
     ``sum_k (L - R)^T (L - R)``. Both quaternions must carry the same sign convention (``w >= 0``),
     otherwise a motion contributes ``L(q_A) + R(q_B)``, which OpenCV fixed for its issue 24871.
     """
-    log_A, log_B = rotation_logs(A, B, log_A, log_B)
-    D = left_minus_right_matrix(quat_from_rotvec(log_A), quat_from_rotvec(log_B)).reshape(-1, 4)
+    q_A, q_B = quat_from_rotvec(rotation_logs(A, B) if logs is None else logs)
+    D = left_minus_right_matrix(q_A, q_B).reshape(-1, 4)
     S = D.T @ D
     R_X = matrix_from_quat(_smallest_eigenvectors(S, 1)[:, 0])
     return make_transform(R_X, solve_translation(A, B, R_X))
 
 
 def solve_andreff(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    log_A: NDArray[np.float64] | None = None,
-    log_B: NDArray[np.float64] | None = None,
+    A: NDArray[np.float64], B: NDArray[np.float64], logs: NDArray[np.float64] | None = None
 ) -> NDArray[np.float64]:
     """Andreff-Horaud-Espiau (1999): the linear Kronecker formulation, rotation then translation.
 
@@ -175,30 +183,40 @@ def solve_andreff(
     return make_transform(R_X, solve_translation(A, B, R_X))
 
 
-def _daniilidis_combination(u1, v1, u2, v2) -> NDArray[np.float64]:
+def _daniilidis_combination(V_real: NDArray[np.float64], V_dual: NDArray[np.float64]) -> NDArray[np.float64]:
     """Weights ``(2,)`` of the null vectors giving a unit dual quaternion (``q . q' = 0``, ``|q| = 1``).
 
-    ``lam^T Q lam = 0`` with ``Q`` the symmetric form of ``(l1 u1 + l2 u2) . (l1 v1 + l2 v2)``. Its two
-    real solutions are ``W (sqrt(e2), +-sqrt(-e1))`` for eigen-pairs ``(e1 <= 0 <= e2, W)``; the one
-    with the larger rotation part ``|l1 u1 + l2 u2| / |lam|`` is the motion (the other one is the pure
-    dual direction ``(0, q)``). When noise makes ``Q`` definite, the eigenvector of the eigenvalue
-    nearest zero is the least-squares answer.
+    ``V_real``, ``V_dual`` ``(4, 2)`` hold the real and dual parts ``u_k``, ``v_k`` of the two null
+    vectors. ``lam^T Q lam = 0`` with ``Q`` the symmetric form of ``(l1 u1 + l2 u2) . (l1 v1 + l2 v2)``.
+    Its two real solutions are ``W (sqrt(e2), +-sqrt(-e1))`` for eigen-pairs ``(e1 <= 0 <= e2, W)``;
+    the one with the larger rotation part ``|l1 u1 + l2 u2| / |lam|`` is the motion (the other one is
+    the pure dual direction ``(0, q)``). When noise makes ``Q`` definite, the eigenvector of the
+    eigenvalue nearest zero is the least-squares answer.
     """
-    b = 0.5 * (u1 @ v2 + u2 @ v1)
-    Q = np.array([[u1 @ v1, b], [b, u2 @ v2]])
-    e, W = np.linalg.eigh(Q)
-    if e[0] <= 0.0 <= e[1]:
-        candidates = [W @ np.array([np.sqrt(e[1]), s * np.sqrt(-e[0])]) for s in (1.0, -1.0)]
+    # Two null vectors of four components: plain Python floats beat numpy's per-call overhead here.
+    u, v = V_real.T.tolist(), V_dual.T.tolist()
+
+    def dot(p: list[float], r: list[float]) -> float:
+        return p[0] * r[0] + p[1] * r[1] + p[2] * r[2] + p[3] * r[3]
+
+    b = 0.5 * (dot(u[0], v[1]) + dot(u[1], v[0]))
+    e, W = np.linalg.eigh(np.array([[dot(u[0], v[0]), b], [b, dot(u[1], v[1])]]))
+    (e1, e2), ((w11, w12), (w21, w22)) = e.tolist(), W.tolist()
+    if e1 <= 0.0 <= e2:
+        root_2, root_1 = math.sqrt(e2), math.sqrt(-e1)
+        candidates = [(w11 * root_2 + w12 * s * root_1, w21 * root_2 + w22 * s * root_1) for s in (1.0, -1.0)]
     else:
-        candidates = [W[:, int(np.argmin(np.abs(e)))]]
-    return max(candidates, key=lambda lam: np.linalg.norm(lam[0] * u1 + lam[1] * u2) / np.linalg.norm(lam))
+        candidates = [(w11, w21) if abs(e1) <= abs(e2) else (w12, w22)]
+
+    def rotation_part(lam: tuple[float, float]) -> float:
+        rotation = [lam[0] * a + lam[1] * c for a, c in zip(u[0], u[1], strict=True)]
+        return math.sqrt(dot(rotation, rotation) / (lam[0] * lam[0] + lam[1] * lam[1]))
+
+    return np.array(max(candidates, key=rotation_part))
 
 
 def solve_daniilidis(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    log_A: NDArray[np.float64] | None = None,
-    log_B: NDArray[np.float64] | None = None,
+    A: NDArray[np.float64], B: NDArray[np.float64], logs: NDArray[np.float64] | None = None
 ) -> NDArray[np.float64]:
     """Daniilidis (1999): rotation and translation together as a unit dual quaternion.
 
@@ -213,22 +231,14 @@ def solve_daniilidis(
     The two smallest right singular vectors span the solutions; the unit dual quaternion in their span
     (``|q| = 1``, ``q . q' = 0``) is ``X``.
     """
-    log_A, log_B = rotation_logs(A, B, log_A, log_B)
-    q_A, qd_A = dual_quat_from_transform(A, quat_from_rotvec(log_A))
-    q_B, qd_B = dual_quat_from_transform(B, quat_from_rotvec(log_B))
-    rotation_rows = vector_equation_matrix(q_A[:, 1:], q_B[:, 1:])
-    T = np.zeros((A.shape[0], 6, 8))
-    T[:, :3, :4] = rotation_rows
-    T[:, 3:, :4] = vector_equation_matrix(qd_A[:, 1:], qd_B[:, 1:])
-    T[:, 3:, 4:] = rotation_rows
-    T = T.reshape(-1, 8)
+    q = quat_from_rotvec(rotation_logs(A, B) if logs is None else logs)
+    dual_A, dual_B = dual_vector_part(np.stack([A[:, :3, 3], B[:, :3, 3]]), q)
+    T = daniilidis_rows(q[0, :, 1:], q[1, :, 1:], dual_A, dual_B).reshape(-1, 8)
     S = T.T @ T
     V = _smallest_eigenvectors(S, 2)
-    u1, v1, u2, v2 = V[:4, 0], V[4:, 0], V[:4, 1], V[4:, 1]
-    lam = _daniilidis_combination(u1, v1, u2, v2)
-    q = lam[0] * u1 + lam[1] * u2
-    q_dual = lam[0] * v1 + lam[1] * v2
-    scale = np.linalg.norm(q)
+    lam = _daniilidis_combination(V[:4], V[4:])
+    q, q_dual = V[:4] @ lam, V[4:] @ lam
+    scale = _norm(q)
     q, q_dual = q / scale, q_dual / scale
     q_dual = q_dual - (q @ q_dual) * q
     return transform_from_dual_quat(q, q_dual)
