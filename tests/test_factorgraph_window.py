@@ -99,6 +99,9 @@ def test_blackout_of_200_frames_and_outlier_burst_do_not_raise_and_recover(const
     clean_errors, _ = constant_run
     assert diagnostics["longest_blackout"] >= 200
     assert diagnostics["frames_without_detections"] >= 200
+    # neither is a change of the hand-eye: after the blackout the kernel still holds the data, and the
+    # burst's detections agree on no pose, so the change detector never restarts the smoother
+    assert diagnostics["change_checks"] > 0 and diagnostics["changes_detected"] == 0
     assert np.isfinite(errors[1:]).all()
     assert rms(errors[500:]) < 2.0 * rms(clean_errors[500:]) + 0.2
 

@@ -9,8 +9,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import faults_online  # noqa: E402
 
+from handeye_opt.factorgraph.change import ChangeConfig  # noqa: E402
+from handeye_opt.factorgraph.methods import WINDOW_PARAMS  # noqa: E402
+
 RECOVERY_BOUND = 120  # frames (4 s at 30 fps) after a data fault ends
-JUMP_RECOVERY_BOUND = 300  # frames (10 s) to follow a 1.8 deg / 4.1 mm jump of the true hand-eye
+DETECTION_BOUND = ChangeConfig(
+    check_frames=WINDOW_PARAMS["change_check_frames"].default,
+    window_frames=WINDOW_PARAMS["change_window_frames"].default,
+    consecutive_checks=WINDOW_PARAMS["change_checks"].default,
+).detection_delay_bound()
+"""gtsam-window declares a change of the hand-eye at most M + K C - 2 frames after it (48 by default)."""
+JUMP_RECOVERY_BOUND = DETECTION_BOUND + 60
+"""Frames to follow a 1.8 deg / 4.1 mm jump of the true hand-eye: the detection bound, then the restarted
+window gathers data until its error is back at the fault-free run's (measured 0-30 frames after the
+restart for gtsam-window on glove-suturing seeds 0-3, 34-67 frames after the jump in all); 60 frames (2 s)."""
 
 
 @pytest.fixture(scope="module")
@@ -37,12 +49,13 @@ def check(rows, consumed, *, sees_detections=True):
 
 
 def test_gtsam_window_survives_every_fault(scene):
-    # exact kinematics: the detector's 2.5 px is the noise model; the process noise is 10x the
-    # default so that a jump of the true hand-eye is followed (with the default random walk,
-    # 2e-5 m/sqrt(s), a 4 mm jump is never caught up: see benchmarks/faults_online.py)
-    params = {"sigma_px": 2.5, "q_rot": 2e-3, "q_trans": 2e-4}
-    rows = faults_online.inject(scene, "gtsam-window", params, start=150, length=90)
+    # exact kinematics: the detector's 2.5 px is the noise model, every other parameter the default; the
+    # jump of the true hand-eye is held out by the robust kernel until change detection restarts the window
+    rows = faults_online.inject(scene, "gtsam-window", {"sigma_px": 2.5}, start=150, length=90)
     check(rows, consumed={"kinematics", "keypoints", "time"})
+    changes = {row["fault"]: row["diagnostics"].get("changes_detected", 0) for row in rows}
+    assert changes.pop("handeye-jump") == 1  # the jump is declared once
+    assert not any(changes.values()), changes  # data faults (bursts, blackouts, NaN, time) are not changes
 
 
 @pytest.mark.slow

@@ -131,7 +131,8 @@ def refine_pose(
     sigmas of the current pose and re-solves (``cv2.solvePnPRefineLM``); the gate anneals to
     ``threshold_sigmas`` as the pose improves, so a start a few degrees off (the nominal rig) converges
     as a RANSAC start does. Re-selection is what brings RANSAC to the bound (RANSAC alone is ~4x off).
-    ``None``: fewer than 6 inliers, or inliers behind the camera.
+    The mask is the final pose's inliers at ``threshold_sigmas`` (in front of the camera). ``None``:
+    fewer than 6 inliers.
     """
     rvec = so3_log(T_start[:3, :3]).reshape(3, 1)
     tvec = np.asarray(T_start[:3, 3], dtype=np.float64).reshape(3, 1).copy()
@@ -150,13 +151,14 @@ def refine_pose(
         mask = new_mask
         rvec, tvec = cv2.solvePnPRefineLM(points_ecm[mask], pixels[mask], camera.K, camera.dist, rvec, tvec)
         T = make_transform(so3_exp(rvec.ravel()), tvec.ravel())
+    # the inliers of the final pose at the final gate: a start too far off to converge within the rounds
+    # keeps a wide gate, and its wide mask must not count as inliers
     p_cam = points_ecm @ T[:3, :3].T + T[:3, 3]
-    if (p_cam[mask, 2] <= 0).any():
+    residual = np.linalg.norm(camera.project(p_cam) - pixels, axis=1)
+    mask = (p_cam[:, 2] > 1e-6) & np.isfinite(residual) & (residual < threshold_sigmas * sigmas_px)
+    if mask.sum() < _MIN_POINTS:
         return None
-    residual = np.linalg.norm(camera.project(p_cam[mask]) - pixels[mask], axis=1)
-    if not np.isfinite(residual).all():
-        return None
-    return T, mask, float(np.sqrt(np.mean(residual**2)))
+    return T, mask, float(np.sqrt(np.mean(residual[mask] ** 2)))
 
 
 def reference_std_px(

@@ -13,6 +13,7 @@ from ..estimate import Estimate
 from ..methods.base import Method, OnlineMethod, Param, StreamSpec, parse_bool
 from ..recording import Recording
 from .batch import SOLVERS, BatchConfig, solve_batch
+from .change import ChangeConfig
 from .factors import ROBUST_KERNELS
 from .graph import GraphConfig
 from .motion_model import MOTION_MODELS, RandomWalk, SmoothDrift
@@ -56,6 +57,17 @@ WINDOW_PARAMS: dict[str, Param] = {
     "init": Param("pnp", "initialisation: pnp over the first frames, or the nominal rig", str, choices=INITIALISERS),
     "gate_sigmas": Param(0.0, "drop detections whose innovation exceeds this many sigmas; 0 = off", float,
                          minimum=0.0),
+    "change_check_frames": Param(10, "change detection: check the estimate against the recent frames' detections "
+                                 "every this many frames; 0 = off", int, minimum=0),
+    "change_window_frames": Param(30, "change detection: frames of recent detections a check fits one pose to", int,
+                                  minimum=2),
+    "change_checks": Param(2, "change detection: failed checks in a row that declare a change and restart the "
+                           "smoother from the recent pose", int, minimum=1),
+    "change_false_alarm": Param(1e-6, "change detection: probability that a check's Mahalanobis distance exceeds "
+                                "its chi-square(6) threshold with no change", float, minimum=1e-15, maximum=0.5),
+    "change_inlier_fraction": Param(0.25, "change detection: a check fails only when fewer than this fraction of "
+                                    "the recent detections are inliers (4 sigma) of the window's estimate", float,
+                                    minimum=0.0, maximum=1.0),
     "relinearize": Param(1e-3, "iSAM2 relinearisation threshold (tangent units)", float, minimum=0.0),
     "factorization": Param("auto", "iSAM2 elimination: auto (qr for the smooth model, cholesky for the random "
                            "walk), cholesky (faster; qr is used after it reports an indeterminate system), qr",
@@ -129,6 +141,13 @@ class GtsamWindowMethod(OnlineMethod):
             factorization=params["factorization"],
             nominal_roll_rad=math.radians(params["nominal_roll_deg"]),
             nominal_tolerance_rad=math.radians(params["nominal_tolerance_deg"]),
+            change=ChangeConfig(
+                check_frames=params["change_check_frames"],
+                window_frames=params["change_window_frames"],
+                consecutive_checks=params["change_checks"],
+                false_alarm=params["change_false_alarm"],
+                collapse_fraction=params["change_inlier_fraction"],
+            ),
         )
         return WindowSession(spec, config)
 

@@ -3,8 +3,9 @@
 Per frame: the one-step-ahead prediction (from frames before this one), the causal estimate after the
 update with this frame, its marginal covariance, and the smoothed estimate of the frame that leaves the
 window next. Data never make it raise: unusable detections are dropped and counted, outliers are
-down-weighted (robust kernel) or gated, and a GTSAM error inside an update rebuilds the smoother from
-the last good state (counted in :meth:`WindowSession.diagnostics`).
+down-weighted (robust kernel) or gated, a GTSAM error inside an update rebuilds the smoother from the
+last good state, and a change of the hand-eye that the robust kernel would hold out (a knocked camera)
+restarts it from the recent data's pose (counted in :meth:`WindowSession.diagnostics`).
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ValidationError
+from ..geometry import point_jacobian
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
+from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
 from .factors import CallbackCounters, LeanCamera, axis_prior, offset_prior, pose_prior, velocity_prior
 from .fixed_lag import ChainSmoother, TimestampedLagSmoother
 from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, safe_dt, usable_detections
@@ -38,6 +41,8 @@ _GUESS_STD_PX = 50.0
 """A PnP pose not yet accepted replaces the nominal output when its reference std is below this (px)."""
 _GATE_PATIENCE = 15
 """Frames in a row whose every detection is gated after which one frame is let through ungated."""
+_CHANGE_FRAMES_KEPT = 20
+"""How many of the latest change frames ``diagnostics()["change_frames"]`` lists (bounded memory)."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,7 @@ class WindowConfig:
     factorization: str = "auto"
     nominal_roll_rad: float = math.pi
     nominal_tolerance_rad: float = math.radians(30.0)
+    change: ChangeConfig = ChangeConfig()
 
 
 @dataclass(frozen=True)
@@ -104,10 +110,14 @@ class WindowSession:
         self._use_qr = config.factorization == "qr" or (config.factorization == "auto" and self._g.motion.has_velocity)
         self._all_gated_run = 0
         self._blackout = 0
+        self._change = ChangeDetector(config.change, spec.camera, self._T_nominal, config.nominal_tolerance_rad)
+        self._change_frames: deque[int] = deque(maxlen=_CHANGE_FRAMES_KEPT)
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
+            "changes_detected": 0, "last_change_frame": None, "last_change_onset_frame": None,
+            "change_restart_failures": 0, "change_check_errors": 0,
         }  # fmt: skip
 
     # ------------------------------------------------------------------ public API
@@ -136,6 +146,7 @@ class WindowSession:
         self._count_blackout(int(use.sum()))
         if initialised:
             self._add([pending], predicted, dt)
+            self._check_for_change(pending)
         else:
             self._buffer.append(pending)
             if not self._try_initialise():
@@ -148,6 +159,10 @@ class WindowSession:
         out.update(self._counts.as_dict())
         out.update(self._callbacks.as_dict())
         out["forced_reeliminations"] = self._reeliminations + (getattr(self._smoother, "forced_reeliminations", 0))
+        out["change_checks"] = self._change.checks
+        out["change_checks_failed"] = self._change.failed_checks
+        out["change_ransac_fits"] = self._change.ransac_fits
+        out["change_frames"] = list(self._change_frames)
         out["window"] = self.config.window
         out["smoother"] = self.config.smoother
         if self._g.estimate_offset:
@@ -185,23 +200,56 @@ class WindowSession:
             # latest frame (its detections already in the summary), which keeps the first update small and
             # well conditioned for Cholesky
             prior_cov = 4.0 * init.covariance
-            last = frames[-1]
-            frames = [
-                replace(
-                    last,
-                    points_ecm=last.points_ecm[:0],
-                    pixels=last.pixels[:0],
-                    confidence=last.confidence[:0],
-                    velocities_ecm=None if last.velocities_ecm is None else last.velocities_ecm[:0],
-                )
-            ]
+            frames = [_without_detections(frames[-1])]
         else:
             prior_cov = self._prior_cov
         self._stats["init_method"] = self.config.init
         self._stats["init_frame"] = frames[-1].index
         self._buffer.clear()
         self._start(frames, self._T, prior_cov, axis_prior_allowed=True)
+        self._change.reset()
         return True
+
+    # ------------------------------------------------------------------ change detection
+    def _check_for_change(self, frame: _PendingFrame) -> None:
+        """Record the frame's detections; on a due check that declares a change, restart the smoother."""
+        sigmas = detection_sigmas(self._g, frame.confidence)
+        self._change.add(frame.index, frame.dt, frame.points_ecm, frame.pixels, sigmas)
+        if not self._change.due() or self._smoother is None:
+            return
+        try:
+            check, changed = self._change.check(self._T, self._cov, self._g.motion, self._V)
+            if changed and check is not None:
+                self._restart(frame, check)
+        except Exception as exc:  # a failed check must not stop the stream: counted, the window carries on
+            self._stats["change_check_errors"] += 1
+            logger.warning("change check failed at frame %d: %s", frame.index, exc)
+
+    def _restart(self, frame: _PendingFrame, check: ConsistencyCheck) -> None:
+        """A fresh smoother from the recent data's pose: the old state and its marginal prior are dropped.
+
+        The detections of the block's frames after the estimated change time (this frame's included) are
+        summarised by their pose and its inflated covariance, the prior of the new first frame, as at
+        initialisation (:meth:`ChangeDetector.restart_pose`); the optical-axis prior, already spent on the
+        stream's first frame, is not added again. The drift rate restarts from zero under its prior.
+        """
+        T_restart, cov, onset = self._change.restart_pose(self._T, check, self._g.motion)
+        self._stats["changes_detected"] += 1
+        self._stats["last_change_frame"] = frame.index
+        self._stats["last_change_onset_frame"] = onset
+        self._change_frames.append(frame.index)
+        logger.info(
+            "hand-eye change declared at frame %d, estimated from frame %d (distance^2 %.0f, inliers %.0f %% of "
+            "the window's estimate, %.0f %% of the recent pose): restarting the smoother", frame.index, onset,
+            check.distance2, 100 * check.window_inlier_fraction, 100 * check.recent_inlier_fraction,
+        )  # fmt: skip
+        self._T, self._cov = T_restart, cov  # a failed start rebuilds from here on the next frame
+        if self._V is not None:
+            self._V = np.zeros(6)
+        self._start([_without_detections(frame)], T_restart, cov, axis_prior_allowed=False)
+        if self._smoother is None:
+            self._stats["change_restart_failures"] += 1
+        self._change.reset()
 
     # ------------------------------------------------------------------ graph building
     def _new_smoother(self) -> ChainSmoother | TimestampedLagSmoother:
@@ -414,7 +462,7 @@ class WindowSession:
                 continue
             u, v, jac = self._lean.project(X, Y, Z)
             J_pi = np.array(jac).reshape(2, 3)
-            J = J_pi @ np.hstack([-R @ _skew(p), R])
+            J = J_pi @ point_jacobian(R, p)
             S = J @ P @ J.T + sigmas[i] ** 2 * np.eye(2)
             r = np.array([u - pixels[i, 0], v - pixels[i, 1]])
             try:
@@ -444,8 +492,15 @@ class WindowSession:
         self._stats["longest_blackout"] = max(self._stats["longest_blackout"], self._blackout)
 
 
-def _skew(p: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+def _without_detections(frame: _PendingFrame) -> _PendingFrame:
+    """The frame with its detections removed (already summarised in a prior)."""
+    return replace(
+        frame,
+        points_ecm=frame.points_ecm[:0],
+        pixels=frame.pixels[:0],
+        confidence=frame.confidence[:0],
+        velocities_ecm=None if frame.velocities_ecm is None else frame.velocities_ecm[:0],
+    )
 
 
 def _frame_arrays(frame: Frame) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

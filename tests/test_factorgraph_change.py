@@ -1,0 +1,132 @@
+"""``gtsam-window`` change detection: a jump of the true hand-eye is declared in time and followed; no false alarms."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from factorgraph_synthetic import synthetic_recording
+
+from handeye_opt.errors import ParameterError
+from handeye_opt.factorgraph import bounds, window
+from handeye_opt.factorgraph.change import ChangeConfig
+from handeye_opt.factorgraph.methods import WINDOW_PARAMS, GtsamWindowMethod
+from handeye_opt.geometry import compose, make_transform, so3_exp, transform_points
+from handeye_opt.recording import Keypoint, Truth
+from handeye_opt.scoring import frame_errors
+
+SIGMA_PX = 2.5  # the synthetic rig's detector noise (exact kinematics)
+JUMP = make_transform(so3_exp(np.radians([0.0, 1.0, 1.5])), [0.003, -0.002, 0.002])  # 1.8 deg, 4.1 mm
+JUMP_FRAME = 300
+FRAMES = 700
+DEFAULTS = ChangeConfig(
+    check_frames=WINDOW_PARAMS["change_check_frames"].default,
+    window_frames=WINDOW_PARAMS["change_window_frames"].default,
+    consecutive_checks=WINDOW_PARAMS["change_checks"].default,
+)
+DETECTION_BOUND = DEFAULTS.detection_delay_bound()  # M + K C - 2 frames: 48 with the defaults
+SETTLED = 100
+"""Frames after the jump from which the followed estimate is scored: the detection bound plus about 50
+frames (1.7 s) for the restarted window to gather data (declared 35-43 frames after the jump, seeds 5-8)."""
+
+
+def with_jump(recording, frame: int):
+    """The recording with the camera moved by ``JUMP`` from ``frame`` on: truth and detections follow."""
+    T_true = recording.truth.T_cam_ecm.copy()
+    T_true[frame:] = compose(JUMP, T_true[frame:])
+    keypoints, clean = {}, {}
+    for name, kp in recording.keypoints.items():
+        p_cam = transform_points(recording.truth.T_cam_ecm, recording.points_ecm(name, truth=True))
+        shift = recording.camera.project(transform_points(JUMP, p_cam)) - recording.camera.project(p_cam)
+        shift[:frame] = 0.0
+        keypoints[name] = Keypoint(kp.pixels + shift, kp.confidence, kp.psm, kp.offset)
+        clean[name] = recording.truth.keypoints[name] + shift
+    truth = Truth(T_cam_ecm=T_true, T_ecm_psm=recording.truth.T_ecm_psm, keypoints=clean)
+    return dataclasses.replace(recording, keypoints=keypoints, truth=truth)
+
+
+@pytest.fixture(scope="module")
+def jumped():
+    recording, inliers = synthetic_recording(FRAMES, seed=5)
+    return with_jump(recording, JUMP_FRAME), inliers
+
+
+def run(recording, **params):
+    estimate = GtsamWindowMethod().solve(recording, **{"sigma_px": SIGMA_PX, **params})
+    return frame_errors(estimate, recording)["handeye"]["reference_px"], estimate.diagnostics
+
+
+def rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.nanmean(values**2)))
+
+
+def test_the_detection_bound_follows_from_check_period_block_and_count() -> None:
+    # the first check whose block holds only post-change frames is at most M - 1 + C - 1 frames after the
+    # first changed frame, then K - 1 more checks C frames apart
+    assert ChangeConfig(check_frames=10, window_frames=30, consecutive_checks=2).detection_delay_bound() == 48
+    assert ChangeConfig(check_frames=15, window_frames=60, consecutive_checks=3).detection_delay_bound() == 103
+
+
+def test_a_jump_is_declared_within_the_bound_and_followed_to_the_noise(jumped) -> None:
+    recording, inliers = jumped
+    errors, diagnostics = run(recording)
+    assert diagnostics["changes_detected"] == 1
+    assert JUMP_FRAME <= diagnostics["last_change_frame"] <= JUMP_FRAME + DETECTION_BOUND
+    assert diagnostics["change_frames"] == [diagnostics["last_change_frame"]]
+    # the estimated onset (the split of least cost in the last block) is the jump within a few frames;
+    # measured exact to 2 frames (frames without detections and outliers blur the split)
+    assert abs(diagnostics["last_change_onset_frame"] - JUMP_FRAME) <= 5
+    assert diagnostics["change_restart_failures"] == 0 and diagnostics["change_check_errors"] == 0
+    # followed: from SETTLED frames after the jump on, the causal estimate has seen at least the post-jump
+    # frames up to then, and the CRB of those frames (constant truth, ~1 px) is the scale of its error;
+    # measured 0.4-1.2x over seeds 5-8 (later frames add data, the random walk forgets), so 3x fails a
+    # restart from a wrong pose or a window still held at the old one (the jump is ~45 px here)
+    start = JUMP_FRAME + SETTLED
+    after = recording.slice(JUMP_FRAME, start)
+    crb = bounds.constant_bound(after, SIGMA_PX, inliers[JUMP_FRAME:start]).reference_px
+    assert rms(errors[start:]) < 3.0 * crb
+
+
+def test_without_change_detection_the_jump_is_held_out_by_the_kernel(jumped) -> None:
+    # the failure the detector exists for: the Cauchy kernel rejects every post-jump detection and the
+    # random walk holds the old pose, so the error stays near the jump's ~45 px on the reference points
+    recording, _ = jumped
+    errors, diagnostics = run(recording, change_check_frames=0)
+    assert diagnostics["change_checks"] == 0 and diagnostics["changes_detected"] == 0
+    assert rms(errors[JUMP_FRAME + SETTLED :]) > 20.0
+
+
+@pytest.mark.parametrize(("seed", "drift"), [(0, False), (1, False), (2, True)])
+def test_no_change_is_declared_on_a_constant_or_drifting_rig_with_outliers(seed, drift) -> None:
+    # 5 % outliers uniform in the image, 10 % misses, 2.5 px noise: every check must pass (the window's
+    # estimate keeps ~90 % of the recent detections as inliers, the collapse line is 25 %)
+    recording, _ = synthetic_recording(1200, seed, drift=drift)
+    _, diagnostics = run(recording)
+    assert diagnostics["change_checks"] >= (1200 - 300) // DEFAULTS.check_frames  # the checks did run
+    assert diagnostics["changes_detected"] == 0 and diagnostics["last_change_frame"] is None
+
+
+def test_a_restart_does_not_add_the_optical_axis_prior_again(jumped, monkeypatch) -> None:
+    recording, _ = jumped
+    calls = []
+    original = window.axis_prior
+
+    def counting_axis_prior(*args, **kwargs):
+        calls.append(args[0])
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(window, "axis_prior", counting_axis_prior)
+    _, diagnostics = run(recording.slice(0, 420))
+    assert diagnostics["changes_detected"] == 1
+    assert len(calls) == 1  # once per stream, on the first frame of the graph
+
+
+def test_change_parameters_are_validated() -> None:
+    method = GtsamWindowMethod()
+    with pytest.raises(ParameterError, match="change_window_frames"):
+        method.resolve_params({"change_window_frames": 1})
+    with pytest.raises(ParameterError, match="change_checks"):
+        method.resolve_params({"change_checks": 0})
+    with pytest.raises(ParameterError, match="change_inlier_fraction"):
+        method.resolve_params({"change_inlier_fraction": 1.5})
