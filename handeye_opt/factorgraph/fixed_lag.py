@@ -42,13 +42,7 @@ class ChainSmoother:
 
     def update(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, frames: Sequence[Sequence[int]]) -> None:
         """Add factors and values of new ``frames`` (each a sequence of that frame's keys, in time order)."""
-        groups = gtsam.KeyGroupMap()
-        for keys in self.frames:
-            for key in keys:
-                groups.insert2(key, 0)
-        for keys in frames[:-1]:
-            for key in keys:
-                groups.insert2(key, 0)
+        groups = gtsam.KeyGroupMap()  # keys not in the map are in group 0 (ColamdConstrained's default)
         for key in frames[-1] if frames else ():
             groups.insert2(key, 1)
         self.isam.update(graph, values, [], groups)
