@@ -6,7 +6,8 @@ Prints four tables:
    estimate and its covariance) at L = 30 and L = 100: median, p95, max (ms) and the real-time factor;
 2. accuracy per preset and seed (simulator presets, and the synthetic constant / drifting rigs):
    causal clean-pixel reprojection RMS (px), 3-D tip error RMS (mm), reference-point error RMS (px)
-   for pnp, gtsam-window (causal) and gtsam-batch;
+   for pnp, gtsam-window (causal) and gtsam-batch, beside the Cramer-Rao bounds; and (2b) the window
+   against pnp re-solved causally on the frames so far;
 3. ratios to the physical limits on the synthetic rig: gtsam-batch / Cramer-Rao bound (constant), causal
    gtsam-window / smooth-drift posterior bound (drifting);
 4. consistency of the covariances: the fraction of frames whose truth lies inside the 95 % marginal
@@ -31,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from factorgraph_synthetic import synthetic_recording  # noqa: E402
 
 from comparisons.bounds import case_bound  # noqa: E402
+from handeye_opt.estimate import Estimate  # noqa: E402
 from handeye_opt.factorgraph import bounds  # noqa: E402
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS  # noqa: E402
 from handeye_opt.geometry import inverse, se3_log  # noqa: E402
@@ -88,6 +90,54 @@ def _scores(recording, estimate) -> tuple[float, float, float, float]:
     s = score(estimate, recording)
     ref = frame_errors(estimate, recording)["handeye"]["reference_px"]
     return s.overall["reproj_clean_px"].rms, s.overall["tip_error_mm"].rms, rms(ref), rms(ref[100:])
+
+
+def causal_pnp(recording, every: int = 100) -> Estimate:
+    """``pnp`` re-solved every ``every`` frames on the frames before: a causal static yardstick.
+
+    Frames ``[t, t + every)`` get the pose from frames ``< t``; the first ``every`` frames get the first
+    solve's (not causal: score from frame ``every``).
+    """
+    n = recording.n_frames
+    T = np.empty((n, 4, 4))
+    for start in range(every, n, every):
+        T[start : start + every] = get_method("pnp").solve(recording, frames=start).T_cam_ecm[0]
+    T[:every] = T[every]
+    return Estimate(method="pnp-causal", T_cam_ecm=T, latency_s=np.zeros(n), online=False, recording=recording.name)
+
+
+def _late_scores(recording, estimate, start: int = 100) -> str:
+    """Clean px / tip mm / reference px RMS over frames ``start:``."""
+    errors = frame_errors(estimate, recording)
+    keypoints = errors["keypoints"].values()
+    clean = rms(np.concatenate([k["reproj_clean_px"][start:] for k in keypoints]))
+    tip = rms(np.concatenate([k["tip_error_mm"][start:] for k in keypoints]))
+    return f"{clean:.2f} / {tip:.2f} / {rms(errors['handeye']['reference_px'][start:]):.2f}"
+
+
+def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | None = None) -> None:
+    """The window against a static estimator that is causal too (``pnp`` on the frames so far)."""
+    from handeye_opt.sim import simulate
+
+    print("\n## 2b. Causal comparison from frame 100: clean px / tip mm / reference px (RMS over frames 100:)")
+    print("pnp-causal: pnp re-solved every 100 frames on the frames before (the static estimate a live user has)")
+    print("| recording | seed | pnp-causal | gtsam-window | pnp (all frames, not causal) |")
+    print("|---|---|---|---|---|")
+    cases = [(p, lambda seed, p=p: simulate(p, frames=preset_frames, seed=seed), {}) for p in PRESETS] + [
+        ("synthetic-constant", lambda seed: synthetic_recording(frames, seed)[0], SYNTHETIC_WINDOW),
+        ("synthetic-drift", lambda seed: synthetic_recording(frames, seed, drift=True)[0], SYNTHETIC_WINDOW),
+    ]
+    for name, make, window_params in cases:
+        if only and name not in only:
+            continue
+        for seed in range(seeds):
+            recording = make(seed)
+            cells = [
+                _late_scores(recording, causal_pnp(recording)),
+                _late_scores(recording, get_method("gtsam-window").solve(recording, **window_params)),
+                _late_scores(recording, get_method("pnp").solve(recording)),
+            ]
+            print(f"| {name} | {seed} | {' | '.join(cells)} |")
 
 
 def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] | None = None) -> None:
@@ -214,13 +264,17 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=2000, help="frames of the synthetic recordings")
     parser.add_argument("--preset-frames", type=int, default=3000, help="frames of the simulator presets")
     parser.add_argument("--coverage-seeds", type=int, default=40, help="seeds of the batch's constant-truth row")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["latency", "accuracy", "bounds", "coverage"])
+    parser.add_argument(
+        "--skip", nargs="*", default=[], choices=["latency", "accuracy", "causal", "bounds", "coverage"]
+    )
     parser.add_argument("--cases", nargs="*", default=None, help="accuracy rows to run (default: all)")
     args = parser.parse_args()
     if "latency" not in args.skip:
         latency_table(args.frames)
     if "accuracy" not in args.skip:
         accuracy_table(args.seeds, args.frames, args.preset_frames, args.cases)
+    if "causal" not in args.skip:
+        causal_table(args.seeds, args.frames, args.preset_frames, args.cases)
     if "bounds" not in args.skip:
         bound_table(args.seeds, args.frames)
     if "coverage" not in args.skip:
