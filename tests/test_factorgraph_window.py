@@ -212,3 +212,13 @@ def test_methods_are_registered_under_their_names() -> None:
     assert isinstance(get_method("gtsam-window"), GtsamWindowMethod)
     assert isinstance(get_method("gtsam-batch"), GtsamBatchMethod)
     assert get_method("gtsam-window").online and not get_method("gtsam-batch").online
+
+
+def test_initialisation_retries_geometrically_while_the_pose_is_not_yet_determined() -> None:
+    # 40 px residual scale: the pose needs ~100 frames to reach the 10 px acceptance; a retry waits for
+    # 20 % more frames, so n frames cost at most ~log(n) / log(1.2) + 5 PnP attempts, not n
+    recording, _ = synthetic_recording(400, seed=3)
+    diagnostics = GtsamWindowMethod().solve(recording, sigma_px=40.0).diagnostics
+    start = diagnostics["init_frame"]
+    assert start is not None and start > 30
+    assert diagnostics["init_attempts"] <= np.log(start) / np.log(1.2) + 5

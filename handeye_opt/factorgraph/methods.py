@@ -68,7 +68,7 @@ WINDOW_PARAMS: dict[str, Param] = {
     "change_inlier_fraction": Param(0.25, "change detection: a check fails only when fewer than this fraction of "
                                     "the recent detections are inliers (4 sigma) of the window's estimate", float,
                                     minimum=0.0, maximum=1.0),
-    "relinearize": Param(1e-3, "iSAM2 relinearisation threshold (tangent units)", float, minimum=0.0),
+    "relinearize": Param(0.1, "iSAM2 relinearisation threshold (tangent units: rad, m)", float, minimum=0.0),
     "factorization": Param("auto", "iSAM2 elimination: auto (qr for the smooth model, cholesky for the random "
                            "walk), cholesky (faster; qr is used after it reports an indeterminate system), qr",
                            str, choices=FACTORIZATIONS),

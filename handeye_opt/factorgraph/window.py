@@ -41,6 +41,8 @@ _GUESS_STD_PX = 50.0
 """A PnP pose not yet accepted replaces the nominal output when its reference std is below this (px)."""
 _GATE_PATIENCE = 15
 """Frames in a row whose every detection is gated after which one frame is let through ungated."""
+_INIT_RETRY_FRACTION = 5
+"""After a failed PnP initialisation over ``n`` buffered frames, the next is tried ``n / 5`` frames later."""
 _CHANGE_FRAMES_KEPT = 20
 """How many of the latest change frames ``diagnostics()["change_frames"]`` lists (bounded memory)."""
 
@@ -55,7 +57,7 @@ class WindowConfig:
     init: str = "pnp"
     init_max_frames: int = 300
     gate_sigmas: float = 10.0
-    relinearize_threshold: float = 1e-3
+    relinearize_threshold: float = 0.1
     factorization: str = "auto"
     nominal_roll_rad: float = math.pi
     nominal_tolerance_rad: float = math.radians(30.0)
@@ -110,10 +112,12 @@ class WindowSession:
         self._use_qr = config.factorization == "qr" or (config.factorization == "auto" and self._g.motion.has_velocity)
         self._all_gated_run = 0
         self._blackout = 0
+        self._init_wait = 0
         self._change = ChangeDetector(config.change, spec.camera, self._T_nominal, config.nominal_tolerance_rad)
         self._change_frames: deque[int] = deque(maxlen=_CHANGE_FRAMES_KEPT)
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
+            "init_attempts": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
             "changes_detected": 0, "last_change_frame": None, "last_change_onset_frame": None,
@@ -178,6 +182,13 @@ class WindowSession:
     def _try_initialise(self) -> bool:
         frames = list(self._buffer)
         if self.config.init == "pnp":
+            # a PnP over the buffer costs ~5 ms at a few hundred frames; the pose it can give improves with
+            # the data, so after a failed attempt the next waits for 20 % more frames (bounded attempts)
+            self._init_wait -= 1
+            if self._init_wait > 0:
+                return False
+            self._init_wait = max(1, len(frames) // _INIT_RETRY_FRACTION)
+            self._stats["init_attempts"] += 1
             points = np.concatenate([f.points_ecm for f in frames])
             if len(points) < 6:
                 return False
