@@ -102,11 +102,7 @@ def test_bad_parameters(kwargs: dict) -> None:
 @pytest.mark.parametrize("which", ["hand", "target"])
 def test_inverted_inputs_are_caught(setup: str, which: str) -> None:
     scene = synthetic_scene(12, setup, seed=9, noise_rot_deg=0.1, noise_trans_m=5e-4)
-    T_base_hand, T_cam_target = scene.T_base_hand, scene.T_cam_target
-    if which == "hand":
-        T_base_hand = inverse(T_base_hand)
-    else:
-        T_cam_target = inverse(T_cam_target)
+    T_base_hand, T_cam_target = scene.inputs(inverted=which)
     with pytest.raises(ValidationError, match="looks inverted"):
         calibrate_hand_eye(T_base_hand, T_cam_target, "park", setup)
 

@@ -36,12 +36,7 @@ NOISE = {
 def _inputs(variant: str, setup: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
     n_poses = 6 + seed % 10
     scene = synthetic_scene(n_poses, setup, seed=seed, **NOISE[variant])
-    T_base_hand, T_cam_target = scene.T_base_hand, scene.T_cam_target
-    if variant == "hand inverted":
-        T_base_hand = inverse(T_base_hand)
-    elif variant == "target inverted":
-        T_cam_target = inverse(T_cam_target)
-    return T_base_hand, T_cam_target
+    return scene.inputs(inverted=variant.removesuffix(" inverted") if variant.endswith(" inverted") else None)
 
 
 def _full_comparison_says_inverted(T_base_hand, T_cam_target, method: str, setup: str, pairs: str) -> bool:

@@ -19,7 +19,6 @@ import pytest
 from baselines.axxb import calibrate_hand_eye
 from baselines.axxb.synthetic import synthetic_scene
 from handeye_opt.errors import ValidationError
-from handeye_opt.geometry import inverse
 
 NOISE = {"noise_rot_deg": 0.2, "noise_trans_m": 1e-3, "hand_noise_rot_deg": 0.05, "hand_noise_trans_m": 2e-4}
 FLOAT_FIELDS = (
@@ -669,11 +668,7 @@ def test_results_match_the_recorded_ones(n, setup, seed, method, kwargs, X_top, 
 @pytest.mark.parametrize("setup, which, method, numbers", INVERTED)
 def test_inverted_input_messages_match_the_recorded_ones(setup, which, method, numbers) -> None:
     scene = synthetic_scene(12, setup, seed=9, noise_rot_deg=0.1, noise_trans_m=5e-4)
-    T_base_hand, T_cam_target = scene.T_base_hand, scene.T_cam_target
-    if which == "hand":
-        T_base_hand = inverse(T_base_hand)
-    else:
-        T_cam_target = inverse(T_cam_target)
+    T_base_hand, T_cam_target = scene.inputs(inverted=which)
     with pytest.raises(ValidationError) as caught:
         calibrate_hand_eye(T_base_hand, T_cam_target, method, setup)
     given_deg, given_mm, inverted_deg, inverted_mm = numbers

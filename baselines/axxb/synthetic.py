@@ -45,6 +45,15 @@ class SyntheticScene:
     X: NDArray[np.float64]
     Y: NDArray[np.float64]
 
+    def inputs(self, inverted: str | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(T_base_hand, T_cam_target)``, with the ``"hand"`` or ``"target"`` poses inverted (a user's mix-up)."""
+        if inverted not in (None, "hand", "target"):
+            raise ParameterError(f"inverted={inverted!r}: expected None, 'hand' or 'target'")
+        return (
+            inverse(self.T_base_hand) if inverted == "hand" else self.T_base_hand,
+            inverse(self.T_cam_target) if inverted == "target" else self.T_cam_target,
+        )
+
 
 def _noise(rng: np.random.Generator, n: int, rot_deg: float, trans_m: float) -> NDArray[np.float64]:
     scale = np.r_[np.full(3, np.deg2rad(rot_deg)), np.full(3, trans_m)]
