@@ -41,12 +41,13 @@ def constant_run(constant):
 
 def test_recovers_a_constant_hand_eye_near_the_bound(constant, constant_run) -> None:
     # the causal estimate over the last quarter has seen at least 3/4 of the frames, so the CRB of those
-    # frames bounds it from below; measured 1.1-2.5x over seeds 0-2 (the default random walk lets the pose
-    # wander), so 5x catches a broken factor (tens of px) without flaking
+    # frames is its yardstick; the static estimate is output on a constant truth, whose error in one
+    # realisation is ~CRB * sqrt(chi2_6 / 6): below 1.93x with 99.9 % (measured 0.53-1.51x, seeds 0-5),
+    # so 2.5x (robust kernel's efficiency and the one-step filter included) is the failure line
     recording, inliers = constant
     errors, diagnostics = constant_run
     crb = bounds.constant_bound(recording.slice(0, 450), SIGMA_PX, inliers[:450]).reference_px
-    assert rms(errors[450:]) < 5.0 * crb
+    assert rms(errors[450:]) < 2.5 * crb
     assert diagnostics["update_errors"] == 0 and diagnostics["init_method"] == "pnp"
 
 

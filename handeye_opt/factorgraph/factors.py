@@ -89,16 +89,20 @@ class LeanCamera:
         return fx * xd + self.cx, fy * yd + self.cy, jac
 
 
-def robust_model(base: gtsam.noiseModel.Base, robust: str, k: float | None = None) -> gtsam.noiseModel.Base:
-    """Wrap ``base`` in a Cauchy or Huber M-estimator of width ``k`` sigmas (default 95 % efficiency)."""
+@lru_cache(maxsize=16)
+def robust_kernel(robust: str, k: float | None = None) -> gtsam.noiseModel.mEstimator.Base:
+    """The Cauchy or Huber M-estimator of width ``k`` sigmas (default 95 % efficiency)."""
     width = DEFAULT_ROBUST_K[robust] if k is None else float(k)
     if robust == "cauchy":
-        kernel = gtsam.noiseModel.mEstimator.Cauchy.Create(width)
-    elif robust == "huber":
-        kernel = gtsam.noiseModel.mEstimator.Huber.Create(width)
-    else:
-        raise ValueError(f"robust kernel {robust!r}; choose one of {', '.join(ROBUST_KERNELS)}")
-    return gtsam.noiseModel.Robust.Create(kernel, base)
+        return gtsam.noiseModel.mEstimator.Cauchy.Create(width)
+    if robust == "huber":
+        return gtsam.noiseModel.mEstimator.Huber.Create(width)
+    raise ValueError(f"robust kernel {robust!r}; choose one of {', '.join(ROBUST_KERNELS)}")
+
+
+def robust_model(base: gtsam.noiseModel.Base, robust: str, k: float | None = None) -> gtsam.noiseModel.Base:
+    """Wrap ``base`` in a Cauchy or Huber M-estimator of width ``k`` sigmas (default 95 % efficiency)."""
+    return gtsam.noiseModel.Robust.Create(robust_kernel(robust, k), base)
 
 
 @lru_cache(maxsize=16)

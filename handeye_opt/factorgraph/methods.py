@@ -17,6 +17,7 @@ from .change import ChangeConfig
 from .factors import ROBUST_KERNELS
 from .graph import GraphConfig
 from .motion_model import MOTION_MODELS, RandomWalk, SmoothDrift
+from .prequential import StaticChoiceConfig
 from .window import FACTORIZATIONS, INITIALISERS, SMOOTHERS, WindowConfig, WindowSession
 
 COMMON_PARAMS: dict[str, Param] = {
@@ -68,6 +69,11 @@ WINDOW_PARAMS: dict[str, Param] = {
     "change_inlier_fraction": Param(0.25, "change detection: a check fails only when fewer than this fraction of "
                                     "the recent detections are inliers (4 sigma) of the window's estimate", float,
                                     minimum=0.0, maximum=1.0),
+    "static_choice": Param(True, "run a static hand-eye beside the motion model and output it while it predicts "
+                           "each incoming frame's detections as well (2 standard errors); off with time_offset",
+                           parse_bool),
+    "static_horizon_s": Param(5.0, "static choice: time constant of the prediction scores' weighting, s", float,
+                              minimum=1e-3),
     "relinearize": Param(0.1, "iSAM2 relinearisation threshold (tangent units: rad, m)", float, minimum=0.0),
     "factorization": Param("auto", "iSAM2 elimination: auto (qr for the smooth model, cholesky for the random "
                            "walk), cholesky (faster; qr is used after it reports an indeterminate system), qr",
@@ -148,6 +154,7 @@ class GtsamWindowMethod(OnlineMethod):
                 false_alarm=params["change_false_alarm"],
                 collapse_fraction=params["change_inlier_fraction"],
             ),
+            static_choice=StaticChoiceConfig(params["static_horizon_s"]) if params["static_choice"] else None,
         )
         return WindowSession(spec, config)
 

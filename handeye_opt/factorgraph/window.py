@@ -30,6 +30,7 @@ from .fixed_lag import ChainSmoother, TimestampedLagSmoother
 from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, safe_dt, usable_detections
 from .initialise import nominal_transform, pnp_initialisation
 from .motion_model import pose_key, velocity_key
+from .prequential import ModelChoice, StaticChoiceConfig, StaticFilter, prediction_costs, residuals
 from .time_offset import OFFSET_KEY, backward_velocities
 
 logger = logging.getLogger(__name__)
@@ -62,6 +63,7 @@ class WindowConfig:
     nominal_roll_rad: float = math.pi
     nominal_tolerance_rad: float = math.radians(30.0)
     change: ChangeConfig = ChangeConfig()
+    static_choice: StaticChoiceConfig | None = StaticChoiceConfig()
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,13 @@ class WindowSession:
         self._init_wait = 0
         self._change = ChangeDetector(config.change, spec.camera, self._T_nominal, config.nominal_tolerance_rad)
         self._change_frames: deque[int] = deque(maxlen=_CHANGE_FRAMES_KEPT)
+        # a static hand-eye beside the drift model, output while it predicts the frames at least as well;
+        # not with the time offset, which only the drift model's factors estimate
+        choice = config.static_choice if not self._g.estimate_offset else None
+        self._static = StaticFilter(self._g) if choice else None
+        self._choice = ModelChoice(choice.horizon_s / self._nominal_dt, choice.standard_errors) if choice else None
+        self._static_reset_every = max(1, round(choice.horizon_s / self._nominal_dt)) if choice else 0
+        self._since_static_reset = 0
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_attempts": 0,
@@ -122,6 +131,7 @@ class WindowSession:
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
             "changes_detected": 0, "last_change_frame": None, "last_change_onset_frame": None,
             "change_restart_failures": 0, "change_check_errors": 0,
+            "static_choice": self._static is not None, "frames_static_output": 0, "static_resets": 0,
         }  # fmt: skip
 
     # ------------------------------------------------------------------ public API
@@ -148,14 +158,18 @@ class WindowSession:
         )
         self._counts.used += int(use.sum())
         self._count_blackout(int(use.sum()))
+        static_predicted = None
         if initialised:
+            static_predicted = self._predict_static(pending, predicted)
             self._add([pending], predicted, dt)
             self._check_for_change(pending)
+            self._follow_drift()
         else:
             self._buffer.append(pending)
             if not self._try_initialise():
                 return FrameEstimate(self._T.copy(), predicted.copy(), self._cov.copy())
-        return self._output(predicted)
+            self._reset_static()
+        return self._output(predicted, static_predicted)
 
     def diagnostics(self) -> dict[str, Any]:
         """Counts of everything the session dropped, down-weighted, gated or recovered from."""
@@ -167,6 +181,8 @@ class WindowSession:
         out["change_checks_failed"] = self._change.failed_checks
         out["change_ransac_fits"] = self._change.ransac_fits
         out["change_frames"] = list(self._change_frames)
+        out["model_switches"] = self._choice.switches if self._choice else 0
+        out["static_failed_updates"] = self._static.failed_updates if self._static else 0
         out["window"] = self.config.window
         out["smoother"] = self.config.smoother
         if self._g.estimate_offset:
@@ -261,6 +277,43 @@ class WindowSession:
         if self._smoother is None:
             self._stats["change_restart_failures"] += 1
         self._change.reset()
+        self._reset_static()
+
+    # ------------------------------------------------------------------ static alternative
+    def _predict_static(self, frame: _PendingFrame, predicted: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """Score both predictions of this frame, then let the static filter see it; its prediction."""
+        if self._static is None:
+            return None
+        static_predicted = self._static.T_cam_ecm
+        if len(frame.points_ecm):
+            sigmas = detection_sigmas(self._g, frame.confidence)
+            data = (frame.points_ecm, frame.pixels, sigmas, self._lean)
+            at_static = residuals(static_predicted, *data, with_jacobian=True)
+            at_drift = residuals(predicted, *data, with_jacobian=False)
+            static_cost, drift_cost, scored = prediction_costs(at_static, at_drift, self._g)
+            if scored:
+                self._choice.add(static_cost, drift_cost)
+            self._static.update(at_static)
+        return static_predicted
+
+    def _follow_drift(self) -> None:
+        """While the drift model is output, restart the static filter from it every horizon: a constant
+        hand-eye since then, which is what is output again once the drift stops."""
+        if self._static is None or not self._choice.drift:
+            return
+        self._since_static_reset += 1
+        if self._since_static_reset >= self._static_reset_every:
+            self._static.reset(self._T, self._cov)
+            self._since_static_reset = 0
+            self._stats["static_resets"] += 1
+
+    def _reset_static(self) -> None:
+        """The static filter from the drift model's current state, the choice back to static."""
+        if self._static is None:
+            return
+        self._static.reset(self._T, self._cov)
+        self._choice.reset()
+        self._since_static_reset = 0
 
     # ------------------------------------------------------------------ graph building
     def _new_smoother(self) -> ChainSmoother | TimestampedLagSmoother:
@@ -427,7 +480,9 @@ class WindowSession:
         except Exception:
             return None
 
-    def _output(self, predicted: NDArray[np.float64]) -> FrameEstimate:
+    def _output(self, predicted: NDArray[np.float64], static_predicted: NDArray[np.float64] | None) -> FrameEstimate:
+        if static_predicted is not None and not self._choice.drift:
+            return self._static_output(static_predicted)
         smoothed = smoothed_index = None
         if self._smoother is not None and len(self._frames_in_window) >= self.config.window:
             step, index = self._frames_in_window[0]
@@ -439,6 +494,15 @@ class WindowSession:
             if smoothed is not None and not np.isfinite(smoothed).all():
                 smoothed = smoothed_index = None
         return FrameEstimate(self._T.copy(), np.array(predicted), self._cov.copy(), smoothed, smoothed_index)
+
+    def _static_output(self, static_predicted: NDArray[np.float64]) -> FrameEstimate:
+        """The static estimate; its smoothed estimate of the frame leaving the window is the same pose."""
+        self._stats["frames_static_output"] += 1
+        T = self._static.T_cam_ecm.copy()
+        smoothed = smoothed_index = None
+        if len(self._frames_in_window) >= self.config.window:
+            smoothed, smoothed_index = T.copy(), self._frames_in_window[0][1]
+        return FrameEstimate(T, np.array(static_predicted), self._static.covariance, smoothed, smoothed_index)
 
     # ------------------------------------------------------------------ per-frame data handling
     def _velocities(self, points: NDArray[np.float64], dt: float) -> NDArray[np.float64] | None:

@@ -1,0 +1,196 @@
+"""Online choice between the window's drift model and a static hand-eye, by one-step-ahead prediction.
+
+A drift model costs accuracy when nothing drifts: a random walk forgets what a constant hand-eye would
+keep (``limits.md``: 3-6x the bound). The batch chooses its model on held-out frames
+(:mod:`.selection`); online, the held-out data are the next frame. Each frame's detections are first
+predicted by both estimates, neither having seen them, and the robust cost of those predictions is
+their prequential score (Dawid 1984). The static estimate is output until the drift model predicts
+better by ``standard_errors`` standard errors of an exponentially weighted mean over ``horizon``
+frames, and again as soon as it no longer does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from ..geometry import point_jacobian
+from .factors import LeanCamera, robust_covariance_scale, robust_kernel
+from .graph import GraphConfig
+
+_MIN_EFFECTIVE_FRAMES = 10.0
+"""The drift model is not chosen on fewer (effective) scored frames than this."""
+
+
+@dataclass(frozen=True)
+class StaticChoiceConfig:
+    """``horizon_s``: time constant of the score's exponential weighting (s); ``standard_errors``: the
+    margin by which the drift model must predict better before it is output.
+
+    The batch's rule is 2 standard errors for its one test; the online choice is tested on every frame,
+    so chance crossings add up: at 2 the default random walk was output for a few hundred frames on 3 of
+    5 constant synthetic recordings (2000 frames), at 3 on 1 of 5, with no loss on a drift.
+    """
+
+    horizon_s: float = 5.0
+    standard_errors: float = 3.0
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """Whitened reprojection residuals of K detections at one pose (the graph's reprojection factors).
+
+    ``distance (K,)`` is ``|pi(X p) - z| / sigma``, NaN where the point is behind the camera;
+    ``whitened (K, 2)`` the residual over sigma; ``jacobian (K, 2, 6)`` its derivative in the pose's
+    tangent (rotation, translation; GTSAM's ``Pose3`` convention), when asked for.
+    """
+
+    distance: NDArray[np.float64]
+    whitened: NDArray[np.float64]
+    jacobian: NDArray[np.float64] | None
+
+
+def residuals(
+    T_cam_ecm: NDArray[np.float64],
+    points_ecm: NDArray[np.float64],
+    pixels: NDArray[np.float64],
+    sigmas: NDArray[np.float64],
+    camera: LeanCamera,
+    *,
+    with_jacobian: bool,
+) -> Residuals:
+    """The residuals of detections ``(K, 3)`` m, ``(K, 2)`` px with sigmas ``(K,)`` px at ``T_cam_ecm``.
+
+    The projection runs point by point with the factors' scalar camera (for the few detections of one
+    frame ~10x faster than the vectorised model, and the arithmetic of :func:`.factors.reprojection_factor`);
+    the pose Jacobian ``J_pi [-R [p]_x, R]`` for all points at once.
+    """
+    n = len(points_ecm)
+    R = T_cam_ecm[:3, :3]
+    points_cam = points_ecm @ R.T + T_cam_ecm[:3, 3]
+    projected = np.full((n, 2), np.nan)
+    J_pi = np.zeros((n, 2, 3))
+    for i, (X, Y, Z) in enumerate(points_cam.tolist()):
+        if Z > 1e-6:
+            u, v, jac = camera.project(X, Y, Z)
+            projected[i] = u, v
+            J_pi[i].flat = jac
+    whitened = (projected - pixels) / sigmas[:, None]
+    distance = np.hypot(whitened[:, 0], whitened[:, 1])
+    jacobian = None
+    if with_jacobian:
+        jacobian = J_pi @ point_jacobian(R, points_ecm) / sigmas[:, None, None]
+    valid = np.isfinite(distance)
+    return Residuals(distance, np.where(valid[:, None], whitened, 0.0), jacobian)
+
+
+class StaticFilter:
+    """A constant hand-eye ``T_cam_ecm (4, 4)`` and its covariance ``(6, 6)``, refined frame by frame.
+
+    Each update is one Gauss-Newton step of the robust reprojection cost (the graph's factors, weighted
+    as GTSAM weights a robust factor) around a Gaussian summary of the frames so far: an information
+    filter with no process noise, the recursive form of the batch's static model, at a cost that does
+    not grow with the frames seen. A single pose has no graph to eliminate, so the step is solved
+    directly; GTSAM's Python factors would cost ~35 us per detection here, on every frame.
+
+    Parameters
+    ----------
+    graph : GraphConfig
+        The factors' settings (pixel sigma, kernel), shared with the window.
+    """
+
+    def __init__(self, graph: GraphConfig) -> None:
+        self._kernel = robust_kernel(graph.robust, graph.robust_k)
+        self._scale = robust_covariance_scale(graph.robust, graph.robust_k)
+        self.T_cam_ecm = np.eye(4)
+        self._information = np.eye(6)
+        self.failed_updates = 0
+
+    def reset(self, T_cam_ecm: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
+        """Start again from ``(T_cam_ecm, covariance)``: the past the filter summarised is dropped."""
+        self.T_cam_ecm = np.array(T_cam_ecm, dtype=np.float64)
+        self._information = np.linalg.inv(covariance)
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        """Tangent covariance ``(6, 6)`` (rotation, translation), the M-estimator's (sandwich) scale."""
+        covariance = np.linalg.inv(self._information)
+        return self._scale * 0.5 * (covariance + covariance.T)
+
+    def update(self, at_estimate: Residuals) -> None:
+        """One step with a frame's residuals at :attr:`T_cam_ecm` (with Jacobians); a failed step is
+        counted and the frame skipped."""
+        valid = np.isfinite(at_estimate.distance)
+        if not valid.any():
+            return
+        weights = np.array([self._kernel.weight(s) for s in at_estimate.distance[valid].tolist()])
+        J = at_estimate.jacobian[valid] * np.sqrt(weights)[:, None, None]
+        J = J.reshape(-1, 6)
+        information = self._information + J.T @ J
+        gradient = J.T @ (at_estimate.whitened[valid] * np.sqrt(weights)[:, None]).reshape(-1)
+        try:
+            step = -np.linalg.solve(information, gradient)
+        except np.linalg.LinAlgError:
+            self.failed_updates += 1
+            return
+        T = gtsam.Pose3(self.T_cam_ecm).retract(step).matrix()
+        if not (np.isfinite(T).all() and np.isfinite(information).all()):
+            self.failed_updates += 1
+            return
+        self.T_cam_ecm = T
+        self._information = 0.5 * (information + information.T)
+
+
+def prediction_costs(static: Residuals, drift: Residuals, graph: GraphConfig) -> tuple[float, float, int]:
+    """Robust cost (the graph's: ``sum rho(|r| / sigma)``) of one frame's detections under two predictions.
+
+    Returns the static and the drift cost and the number of detections scored: those in front of the
+    camera under both poses, so the two sums compare like with like.
+    """
+    scored = np.isfinite(static.distance) & np.isfinite(drift.distance)
+    kernel = robust_kernel(graph.robust, graph.robust_k)
+    static_cost = sum(kernel.loss(s) for s in static.distance[scored].tolist())
+    drift_cost = sum(kernel.loss(s) for s in drift.distance[scored].tolist())
+    return static_cost, drift_cost, int(scored.sum())
+
+
+class ModelChoice:
+    """Whether to output the drift model: an exponentially weighted test of the prediction-cost gap.
+
+    The gap ``d_t = cost_static - cost_drift`` (positive where the drift model predicted frame ``t``
+    better) is averaged with weights ``(1 - 1/horizon)^age``; its standard error uses the effective
+    number of frames of those weights. Frames are taken as independent, so on correlated residuals
+    (kinematic errors) the test is optimistic for the drift model, the side whose cost is smaller.
+    """
+
+    def __init__(self, horizon_frames: float, standard_errors: float) -> None:
+        self._decay = 1.0 - 1.0 / max(horizon_frames, 1.0)
+        self._k = standard_errors
+        self.switches = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the scores; the static estimate is output."""
+        self.drift = False
+        self._weight = self._weight2 = self._sum = self._sum2 = 0.0
+
+    def add(self, cost_static: float, cost_drift: float) -> None:
+        """One frame's prediction costs; updates :attr:`drift`."""
+        gap = cost_static - cost_drift
+        self._weight = self._decay * self._weight + 1.0
+        self._weight2 = self._decay**2 * self._weight2 + 1.0
+        self._sum = self._decay * self._sum + gap
+        self._sum2 = self._decay * self._sum2 + gap * gap
+        mean = self._sum / self._weight
+        variance = max(self._sum2 / self._weight - mean * mean, 0.0)
+        effective = self._weight**2 / self._weight2
+        if self.drift:  # hysteresis: the drift model stays while it predicts better at all
+            drift = mean > 0.0
+        else:
+            drift = effective >= _MIN_EFFECTIVE_FRAMES and mean > self._k * math.sqrt(variance / effective)
+        self.switches += int(drift != self.drift)
+        self.drift = drift
