@@ -9,7 +9,7 @@ from factorgraph_synthetic import synthetic_recording
 from scipy.stats import chi2
 
 from handeye_opt.factorgraph import bounds
-from handeye_opt.factorgraph.factors import LeanCamera
+from handeye_opt.factorgraph.factors import LeanCamera, robust_covariance_scale
 from handeye_opt.factorgraph.graph import FrameCounts, detection_sigmas, usable_detections
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS, GtsamWindowMethod, graph_config
 from handeye_opt.factorgraph.prequential import (
@@ -65,8 +65,9 @@ def test_the_choice_follows_a_drift_model_that_predicts_better_and_returns(seed)
 
 def test_the_static_filter_reaches_the_cramer_rao_bound_and_reports_it() -> None:
     # one Gauss-Newton step per frame on a Gaussian summary is the recursive M-estimate: its error lies
-    # inside the bound's 99.9 % ellipsoid (chi2_6), and its covariance is the bound's within the robust
-    # kernel's efficiency (Cauchy: 1.06x in variance) and the linearisation: 0.8-1.3x in reference px
+    # inside the bound's 99.9 % ellipsoid (chi2_6), and its information is the Fisher information of the
+    # inliers within the IRLS weights' mean (Cauchy at 2.38 sigma: E[w] = 0.78 on inliers; outliers add
+    # a little): 0.8-1.3x the bound in reference px, at the sandwich scale (1.29x in variance, batch)
     recording, inliers = synthetic_recording(600, seed=2)
     graph = _graph()
     camera = LeanCamera.from_camera(recording.camera)
@@ -83,7 +84,8 @@ def test_the_static_filter_reaches_the_cramer_rao_bound_and_reports_it() -> None
     error = se3_log(inverse(static.T_cam_ecm) @ T_true)
     assert error @ np.linalg.solve(bound.covariance, error) < chi2.ppf(0.999, 6)
     G = bounds.reference_jacobians(recording)[0]
-    assert 0.8 < bounds.reference_px(static.covariance, G) / bound.reference_px < 1.3
+    covariance = robust_covariance_scale(graph.robust) * np.linalg.inv(static.information)
+    assert 0.8 < bounds.reference_px(covariance, G) / bound.reference_px < 1.3
     assert static.failed_updates == 0
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..geometry import point_jacobian
-from .factors import LeanCamera, robust_covariance_scale, robust_kernel
+from .factors import LeanCamera, robust_kernel
 from .graph import GraphConfig
 
 _MIN_EFFECTIVE_FRAMES = 10.0
@@ -89,7 +89,7 @@ def residuals(
 
 
 class StaticFilter:
-    """A constant hand-eye ``T_cam_ecm (4, 4)`` and its covariance ``(6, 6)``, refined frame by frame.
+    """A constant hand-eye ``T_cam_ecm (4, 4)`` and its information ``(6, 6)``, refined frame by frame.
 
     Each update is one Gauss-Newton step of the robust reprojection cost (the graph's factors, weighted
     as GTSAM weights a robust factor) around a Gaussian summary of the frames so far: an information
@@ -105,21 +105,14 @@ class StaticFilter:
 
     def __init__(self, graph: GraphConfig) -> None:
         self._kernel = robust_kernel(graph.robust, graph.robust_k)
-        self._scale = robust_covariance_scale(graph.robust, graph.robust_k)
         self.T_cam_ecm = np.eye(4)
-        self._information = np.eye(6)
+        self.information = np.eye(6)
         self.failed_updates = 0
 
     def reset(self, T_cam_ecm: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
         """Start again from ``(T_cam_ecm, covariance)``: the past the filter summarised is dropped."""
         self.T_cam_ecm = np.array(T_cam_ecm, dtype=np.float64)
-        self._information = np.linalg.inv(covariance)
-
-    @property
-    def covariance(self) -> NDArray[np.float64]:
-        """Tangent covariance ``(6, 6)`` (rotation, translation), the M-estimator's (sandwich) scale."""
-        covariance = np.linalg.inv(self._information)
-        return self._scale * 0.5 * (covariance + covariance.T)
+        self.information = np.linalg.inv(covariance)
 
     def update(self, at_estimate: Residuals) -> None:
         """One step with a frame's residuals at :attr:`T_cam_ecm` (with Jacobians); a failed step is
@@ -130,7 +123,7 @@ class StaticFilter:
         weights = np.array([self._kernel.weight(s) for s in at_estimate.distance[valid].tolist()])
         J = at_estimate.jacobian[valid] * np.sqrt(weights)[:, None, None]
         J = J.reshape(-1, 6)
-        information = self._information + J.T @ J
+        information = self.information + J.T @ J
         gradient = J.T @ (at_estimate.whitened[valid] * np.sqrt(weights)[:, None]).reshape(-1)
         try:
             step = -np.linalg.solve(information, gradient)
@@ -142,7 +135,7 @@ class StaticFilter:
             self.failed_updates += 1
             return
         self.T_cam_ecm = T
-        self._information = 0.5 * (information + information.T)
+        self.information = 0.5 * (information + information.T)
 
 
 def prediction_costs(static: Residuals, drift: Residuals, graph: GraphConfig) -> tuple[float, float, int]:

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ValidationError
-from ..geometry import point_jacobian
+from ..geometry import inverse, point_jacobian, se3_log
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
@@ -496,13 +496,21 @@ class WindowSession:
         return FrameEstimate(self._T.copy(), np.array(predicted), self._cov.copy(), smoothed, smoothed_index)
 
     def _static_output(self, static_predicted: NDArray[np.float64]) -> FrameEstimate:
-        """The static estimate; its smoothed estimate of the frame leaving the window is the same pose."""
+        """The static estimate; its smoothed estimate of the frame leaving the window is the same pose.
+
+        Its covariance is the drift model's posterior second moment about it, ``P + delta delta^T`` with
+        ``delta = Log(T^-1 T_static)``: the static filter's own covariance shrinks as ``1 / frames``
+        and is right only if nothing drifts, which the choice has not shown (on a random-walk truth
+        that is the window's own model it covered the truth 78 % of the time, this 95 %).
+        """
         self._stats["frames_static_output"] += 1
         T = self._static.T_cam_ecm.copy()
+        delta = se3_log(inverse(self._T) @ T)
         smoothed = smoothed_index = None
         if len(self._frames_in_window) >= self.config.window:
             smoothed, smoothed_index = T.copy(), self._frames_in_window[0][1]
-        return FrameEstimate(T, np.array(static_predicted), self._static.covariance, smoothed, smoothed_index)
+        covariance = self._cov + np.outer(delta, delta)
+        return FrameEstimate(T, np.array(static_predicted), covariance, smoothed, smoothed_index)
 
     # ------------------------------------------------------------------ per-frame data handling
     def _velocities(self, points: NDArray[np.float64], dt: float) -> NDArray[np.float64] | None:
