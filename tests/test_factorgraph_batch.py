@@ -139,3 +139,32 @@ def test_smooth_drift_bound_tends_to_the_constant_bound_without_process_noise() 
     )  # fmt: skip
     assert drift.filtered_px[-1] == pytest.approx(constant, rel=1e-3)
     assert np.all(np.diff(drift.filtered_px[20:]) <= 1e-9)  # information only accumulates
+
+
+def test_arm_corrections_take_each_arms_kinematic_offset_and_the_hand_eye_its_common_part() -> None:
+    # psm1's reported kinematics shifted by b in the ECM frame: no single hand-eye explains both arms.
+    # With a correction per arm under equal zero-mean priors the model is X (p + b_i): the data fix
+    # b_1 - b_2 = -b and X b-shifted by their mean; the priors split the common part evenly, so
+    # b_1 = -b / 2, b_2 = b / 2 and X = X_true Trans(-b / 2). The data's precision (600 frames, 2.5 px) is
+    # ~0.1 mm, and the 50-mm pose prior pulls the split by (5 / 50)^2 = 1 %: 0.3 mm is the failure line
+    recording, _ = synthetic_recording(600, seed=0)
+    b = np.array([3.0, -2.0, 1.0]) * 1e-3
+    reported = dict(recording.T_ecm_psm)
+    reported["psm1"] = reported["psm1"].copy()
+    reported["psm1"][:, :3, 3] += b
+    biased = dataclasses.replace(recording, T_ecm_psm=reported)
+    corrected = GtsamBatchMethod().solve(biased, sigma_px=SIGMA_PX, psm_correction_mm=5.0)
+    b1, b2 = (np.array(corrected.diagnostics["psm_correction_mm"][psm]) * 1e-3 for psm in ("psm1", "psm2"))
+    np.testing.assert_allclose(b1, -b / 2, atol=3e-4)
+    np.testing.assert_allclose(b2, b / 2, atol=3e-4)
+    # each correction's own sigma is the common part's, which only the priors fix: 5 mm / sqrt(2)
+    for sigma in corrected.diagnostics["psm_correction_sigma_mm"].values():
+        np.testing.assert_allclose(sigma, 5.0 / np.sqrt(2.0), rtol=0.05)
+    shift = np.linalg.inv(recording.truth.T_cam_ecm[300]) @ corrected.T_cam_ecm[300]
+    np.testing.assert_allclose(shift[:3, 3], -b / 2, atol=3e-4)
+    # without corrections the hand-eye takes the arms' disagreement: its clean error is several px
+    # (b projects to ~20 px at 0.1 m), with them it is the detector noise's (the bound's ~0.2 px)
+    plain = GtsamBatchMethod().solve(biased, sigma_px=SIGMA_PX, covariance=False)
+    clean_plain = rms(frame_errors(plain, recording)["keypoints"]["psm2_tip"]["reproj_clean_px"])
+    assert clean_plain > 3.0
+    assert "psm_correction_mm" not in plain.diagnostics

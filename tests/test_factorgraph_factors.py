@@ -17,6 +17,7 @@ from handeye_opt.factorgraph.motion_model import pose_key, velocity_key
 from handeye_opt.factorgraph.time_offset import OFFSET_KEY
 
 RNG = np.random.default_rng(7)
+CORRECTION = gtsam.symbol("b", 0)
 UNIT2 = gtsam.noiseModel.Unit.Create(2)
 
 
@@ -73,9 +74,13 @@ def test_reprojection_jacobians_match_finite_differences() -> None:
         point = values.atPose3(pose_key(0)).transformTo(np.array([*RNG.uniform(-0.04, 0.04, 2), 0.12]))
         velocity = RNG.normal(size=3) * 0.05
         pixel = np.array([900.0, 600.0])
+        values.insert(CORRECTION, RNG.normal(size=3) * 0.003)
         plain = reprojection_factor(pose_key(0), point, pixel, lean, UNIT2, counters)
         shifted = reprojection_factor(pose_key(0), point, pixel, lean, UNIT2, counters, OFFSET_KEY, velocity)
-        for factor in (plain, shifted):
+        corrected = reprojection_factor(
+            pose_key(0), point, pixel, lean, UNIT2, counters, OFFSET_KEY, velocity, correction_key=CORRECTION
+        )
+        for factor in (plain, shifted, corrected):
             for a, n in zip(analytic_jacobians(factor, values), numerical_jacobians(factor, values), strict=False):
                 np.testing.assert_allclose(a, n, rtol=1e-5, atol=1e-3)
     assert counters.exceptions == 0
@@ -91,6 +96,22 @@ def test_reprojection_error_is_pixel_residual() -> None:
     values = gtsam.Values()
     values.insert(pose_key(0), T)
     np.testing.assert_allclose(factor.unwhitenedError(values), [-3.0, 4.0], atol=1e-9)
+
+
+def test_arm_correction_shifts_the_point_in_the_ecm_frame() -> None:
+    # p_ecm + b projects as the uncorrected factor of the shifted point, exactly
+    lean = LeanCamera.from_camera(DVRK_HD)
+    T = random_pose()
+    point_ecm, b = T.transformTo(np.array([0.01, -0.02, 0.1])), np.array([0.002, -0.001, 0.003])
+    pixel = np.array([800.0, 500.0])
+    values = gtsam.Values()
+    values.insert(pose_key(0), T)
+    values.insert(CORRECTION, b)
+    corrected = reprojection_factor(
+        pose_key(0), point_ecm, pixel, lean, UNIT2, CallbackCounters(), correction_key=CORRECTION
+    )
+    shifted = reprojection_factor(pose_key(0), point_ecm + b, pixel, lean, UNIT2, CallbackCounters())
+    np.testing.assert_allclose(corrected.unwhitenedError(values), shifted.unwhitenedError(values), atol=1e-9)
 
 
 def test_reprojection_factor_is_inactive_on_bad_geometry_and_never_raises() -> None:

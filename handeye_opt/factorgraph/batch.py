@@ -57,6 +57,8 @@ class BatchConfig:
     :data:`~handeye_opt.factorgraph.selection.SCALES` times the configured one by held-out cost.
     ``nominal_roll_rad``, ``nominal_tolerance_rad``: the nominal rig the PnP initialisation is checked
     against (see :func:`~handeye_opt.factorgraph.initialise.pnp_initialisation`).
+    ``psm_correction_sigma_m``: when positive, each arm's kinematic points are shifted by a constant
+    3-vector in the ECM frame, estimated with this zero-mean prior (m); 0 leaves the kinematics as given.
     """
 
     graph: GraphConfig
@@ -66,6 +68,7 @@ class BatchConfig:
     select_drift: bool = True
     nominal_roll_rad: float = math.pi
     nominal_tolerance_rad: float = math.radians(30.0)
+    psm_correction_sigma_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -87,10 +90,13 @@ def build_graph(
     counts: FrameCounts,
     counters: CallbackCounters,
     heldout: NDArray[np.bool_] | None = None,
+    correction_sigma_m: float = 0.0,
 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The whole-recording graph and its initial values (frame t at ``T_init[t]``, ``(N, 4, 4)``).
 
     Frames flagged in ``heldout (N,)`` keep their variables and motion factors but not their detections.
+    With ``correction_sigma_m > 0`` each arm gets a correction variable (:func:`correction_keys`) under a
+    zero-mean isotropic prior of that sigma (m).
     """
     n = recording.n_frames
     names = tuple(recording.keypoints)
@@ -110,6 +116,17 @@ def build_graph(
         graph.add(axis_prior(pose_key(0), recording.scope_axis_ecm, config.axis_sigma_rad))
     if config.motion.has_velocity:
         graph.add(velocity_prior(velocity_key(0), config.motion.velocity_sigmas))
+    keypoint_corrections = None
+    if correction_sigma_m > 0:
+        keys = correction_keys(recording)
+        for correction in keys.values():
+            values.insert(correction, np.zeros(3))
+            graph.add(
+                gtsam.PriorFactorVector(
+                    correction, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, correction_sigma_m)
+                )
+            )
+        keypoint_corrections = np.array([keys[recording.keypoints[k].psm] for k in names])
     for t in range(n):
         key = pose_key(t)
         values.insert(key, gtsam.Pose3(T_init[t]))
@@ -125,11 +142,27 @@ def build_graph(
         counts.used += int(use.sum())
         counts.frames_without_detections += int(not use.any())
         vel = None if velocities is None else velocities[t][use]
+        corrections = None if keypoint_corrections is None else keypoint_corrections[use].tolist()
         for factor in reprojection_factors(
-            config, lean, key, points[t][use], pixels[t][use], confidence[t][use], counters, offset_key, vel
-        ):
+            config, lean, key, points[t][use], pixels[t][use], confidence[t][use], counters, offset_key, vel,
+            corrections,
+        ):  # fmt: skip
             graph.add(factor)
     return graph, values
+
+
+def correction_keys(recording: Recording) -> dict[str, int]:
+    """The arm-correction variable of each PSM with keypoints, ``{psm: key}`` (GTSAM symbols ``b0, b1, ..``)."""
+    psms = sorted({kp.psm for kp in recording.keypoints.values()})
+    return {psm: gtsam.symbol("b", i) for i, psm in enumerate(psms)}
+
+
+def corrections_of(recording: Recording, values: gtsam.Values) -> dict[str, NDArray[np.float64]] | None:
+    """The estimated arm corrections ``{psm: (3,)}`` m (ECM frame), or None when not estimated."""
+    keys = correction_keys(recording)
+    if not all(values.exists(key) for key in keys.values()):
+        return None
+    return {psm: values.atVector(key) for psm, key in keys.items()}
 
 
 def levenberg_marquardt(
@@ -199,13 +232,17 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     selection: dict[str, Any] = {}
     if config.select_drift and len(candidate_configs(g)) > 1 and n >= 4:
         g, T_start, selection = _select_drift(recording, g, T_start, config)
-    graph, values = build_graph(recording, g, T_start, counts, counters)
+    graph, values = build_graph(
+        recording, g, T_start, counts, counters, correction_sigma_m=config.psm_correction_sigma_m
+    )
     values, solve_info = _solve(graph, values, config)
     solve_info["continuation_iterations"] = first["iterations"]
     solve_info.update(selection)
     T = poses(values, n)
+    corrections = corrections_of(recording, values)
     covariance = None
     offset = offset_sigma = None
+    correction_sigmas = None
     if config.covariance or g.estimate_offset:
         linear = graph.linearize(values)
         marginals = linear.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(linear), gtsam.EliminateQR)
@@ -217,8 +254,19 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
         if g.estimate_offset:
             offset = float(values.atVector(OFFSET_KEY)[0])
             offset_sigma = float(np.sqrt(_marginal_covariance(marginals, OFFSET_KEY)[0, 0]))
+        if corrections is not None:
+            correction_sigmas = {
+                psm: np.sqrt(np.diag(_marginal_covariance(marginals, key)))
+                for psm, key in correction_keys(recording).items()
+            }
     elapsed = time.perf_counter() - start
     diagnostics: dict[str, Any] = {"solver": config.solver, **solve_info, **counts.as_dict(), **counters.as_dict()}
+    if corrections is not None:
+        diagnostics["psm_correction_mm"] = {psm: np.round(1e3 * b, 3).tolist() for psm, b in corrections.items()}
+        if correction_sigmas is not None:
+            diagnostics["psm_correction_sigma_mm"] = {
+                psm: np.round(1e3 * sigma, 3).tolist() for psm, sigma in correction_sigmas.items()
+            }
     if offset is not None:
         diagnostics.update(time_offset_s=offset, time_offset_sigma_s=offset_sigma)
     return BatchResult(T, covariance, elapsed, diagnostics, offset, offset_sigma)
@@ -232,10 +280,13 @@ def _select_drift(
     heldout = np.arange(n) % 2 == 1
     results = []
     for scale, candidate in candidate_configs(g):
-        graph, values = build_graph(recording, candidate, T_start, FrameCounts(), CallbackCounters(), heldout)
+        graph, values = build_graph(
+            recording, candidate, T_start, FrameCounts(), CallbackCounters(), heldout, config.psm_correction_sigma_m
+        )
         values, _ = _solve(graph, values, config)
         T = poses(values, n)
-        results.append((scale, heldout_cost(recording, candidate, T, heldout), candidate, T))
+        cost = heldout_cost(recording, candidate, T, heldout, corrections_of(recording, values))
+        results.append((scale, cost, candidate, T))
     index = choose([r[0] for r in results], [r[1] for r in results])
     scale, _, chosen, T = results[index]
     info = {

@@ -151,58 +151,63 @@ def reprojection_factor(
     counters: CallbackCounters,
     offset_key: int | None = None,
     velocity_ecm: NDArray[np.float64] | None = None,
+    correction_key: int | None = None,
 ) -> gtsam.CustomFactor:
     """Reprojection of a known ECM point through ``X = T_cam_ecm`` and the distorted camera.
 
     Error ``e = pi(X * p_ecm) - z`` (px, 2). With ``offset_key`` (a 1-vector variable ``delta``, s) the
     point is ``p_ecm + delta * velocity_ecm``: the kinematics sampled ``delta`` later than the video.
-    Jacobian ``de/dxi = J_pi(p_cam) [-R [p]_x, R]`` (``Pose3.transformFrom``), ``de/ddelta = J_pi R v``.
+    With ``correction_key`` (a 3-vector ``b``, m, in the ECM frame) the point is shifted by ``b``: its
+    arm's kinematic error. Jacobians ``de/dxi = J_pi(p_cam) [-R [p]_x, R]`` (``Pose3.transformFrom``),
+    ``de/ddelta = J_pi R v``, ``de/db = J_pi R``.
     """
     px, py, pz = (float(c) for c in point_ecm)
     zu, zv = float(pixel[0]), float(pixel[1])
     vx, vy, vz = (0.0, 0.0, 0.0) if velocity_ecm is None else (float(c) for c in velocity_ecm)
-    keys = [key] if offset_key is None else [key, offset_key]
-    with_offset = offset_key is not None
+    extra = [k for k in (offset_key, correction_key) if k is not None]
+    keys = [key, *extra]
+    dims = [6] + [1 if k == offset_key else 3 for k in extra]
     fixed_point = np.array([px, py, pz])
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> NDArray[np.float64]:
         counters.calls += 1
         try:
             pose = values.atPose3(key)
-            if with_offset:
+            point = fixed_point
+            if offset_key is not None:
                 delta = float(values.atVector(offset_key)[0])
                 point = np.array([px + delta * vx, py + delta * vy, pz + delta * vz])
-            else:
-                point = fixed_point
+            if correction_key is not None:
+                point = point + values.atVector(correction_key)
             H_pose = np.empty((3, 6), order="F")
             X, Y, Z = pose.transformFrom(point, H_pose)
             if not Z > 1e-6:
                 counters.behind_camera += 1
-                return _inactive(H, 2, with_offset)
+                return _inactive(H, dims)
             u, v, jac = camera.project(X, Y, Z)
             if not (math.isfinite(u) and math.isfinite(v)):
                 counters.non_finite += 1
-                return _inactive(H, 2, with_offset)
+                return _inactive(H, dims)
             if H is not None:
                 J_pi = np.array(jac).reshape(2, 3)
                 H[0] = J_pi @ H_pose
-                if with_offset:
-                    R = pose.rotation().matrix()
-                    H[1] = (J_pi @ (R @ np.array([vx, vy, vz]))).reshape(2, 1)
+                if extra:
+                    J_point = J_pi @ pose.rotation().matrix()
+                    for i, extra_key in enumerate(extra, start=1):
+                        H[i] = (J_point @ np.array([vx, vy, vz])).reshape(2, 1) if extra_key == offset_key else J_point
             return np.array([u - zu, v - zv])
         except Exception:  # a callback must never raise (iSAM2 would stay broken)
             counters.exceptions += 1
-            return _inactive(H, 2, with_offset)
+            return _inactive(H, dims)
 
     return gtsam.CustomFactor(model, keys, error)
 
 
-def _inactive(H: list | None, dim: int, with_offset: bool) -> NDArray[np.float64]:
+def _inactive(H: list | None, dims: list[int]) -> NDArray[np.float64]:
     if H is not None:
-        H[0] = np.zeros((dim, 6))
-        if with_offset:
-            H[1] = np.zeros((dim, 1))
-    return np.zeros(dim)
+        for i, dim in enumerate(dims):
+            H[i] = np.zeros((2, dim))
+    return np.zeros(2)
 
 
 def axis_prior(key: int, scope_axis_ecm: NDArray[np.float64], sigma_rad: float) -> gtsam.NonlinearFactor:

@@ -88,16 +88,21 @@ def reprojection_factors(
     counters: CallbackCounters,
     offset_key: int | None = None,
     velocities_ecm: NDArray[np.float64] | None = None,
+    correction_keys: list[int] | None = None,
 ) -> list[gtsam.CustomFactor]:
-    """One robust reprojection factor per selected detection (rows already filtered)."""
+    """One robust reprojection factor per selected detection (rows already filtered); ``correction_keys``
+    gives each detection's arm-correction variable (``(K,)``, see :func:`.factors.reprojection_factor`)."""
     factors = []
     for i in range(points_ecm.shape[0]):
         model = detection_model(config.sigma_px, float(confidence[i]), config.robust, config.robust_k)
         velocity = None
         if offset_key is not None and velocities_ecm is not None:
             velocity = velocities_ecm[i] if np.isfinite(velocities_ecm[i]).all() else np.zeros(3)
+        correction = None if correction_keys is None else correction_keys[i]
         factors.append(
-            reprojection_factor(key, points_ecm[i], pixels[i], camera, model, counters, offset_key, velocity)
+            reprojection_factor(
+                key, points_ecm[i], pixels[i], camera, model, counters, offset_key, velocity, correction
+            )
         )
     return factors
 

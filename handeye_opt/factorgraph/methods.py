@@ -90,6 +90,9 @@ BATCH_PARAMS: dict[str, Param] = {
                     "same answer, slow with Python factors)", str, choices=SOLVERS),
     "max_iterations": Param(100, "Levenberg-Marquardt iteration limit", int, minimum=1),
     "covariance": Param(True, "compute per-frame marginal covariances", parse_bool),
+    "psm_correction_mm": Param(0.0, "estimate a constant 3-D shift of each arm's kinematic points (ECM frame) "
+                               "under a zero-mean prior of this sigma, mm; 0 = off (see the docs: closer "
+                               "3-D tips and hand-eye, larger clean-pixel error)", float, minimum=0.0),
     "select_drift": Param(True, "choose the smooth model's acceleration noise among 0.2, 1, 5 times a_rot/a_trans "
                           "by held-out (odd frames) robust reprojection cost", parse_bool),
     **COMMON_PARAMS,
@@ -175,6 +178,7 @@ class GtsamBatchMethod(Method):
             max_iterations=params["max_iterations"],
             covariance=params["covariance"],
             select_drift=params["select_drift"],
+            psm_correction_sigma_m=params["psm_correction_mm"] * 1e-3,
             nominal_roll_rad=math.radians(params["nominal_roll_deg"]),
             nominal_tolerance_rad=math.radians(params["nominal_tolerance_deg"]),
         )

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from ..geometry import point_jacobian
 from .factors import LeanCamera, robust_kernel
 from .graph import GraphConfig
+from .selection import robust_loss
 
 _MIN_EFFECTIVE_FRAMES = 10.0
 """The drift model is not chosen on fewer (effective) scored frames than this."""
@@ -145,9 +146,8 @@ def prediction_costs(static: Residuals, drift: Residuals, graph: GraphConfig) ->
     camera under both poses, so the two sums compare like with like.
     """
     scored = np.isfinite(static.distance) & np.isfinite(drift.distance)
-    kernel = robust_kernel(graph.robust, graph.robust_k)
-    static_cost = sum(kernel.loss(s) for s in static.distance[scored].tolist())
-    drift_cost = sum(kernel.loss(s) for s in drift.distance[scored].tolist())
+    static_cost = float(robust_loss(static.distance[scored], graph.robust, graph.robust_k).sum())
+    drift_cost = float(robust_loss(drift.distance[scored], graph.robust, graph.robust_k).sum())
     return static_cost, drift_cost, int(scored.sum())
 
 

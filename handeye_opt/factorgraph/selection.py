@@ -46,12 +46,19 @@ def robust_loss(u: NDArray[np.float64], robust: str, k: float | None) -> NDArray
 
 
 def heldout_cost(
-    recording: Recording, config: GraphConfig, T_cam_ecm: NDArray[np.float64], heldout: NDArray[np.bool_]
+    recording: Recording,
+    config: GraphConfig,
+    T_cam_ecm: NDArray[np.float64],
+    heldout: NDArray[np.bool_],
+    corrections: dict[str, NDArray[np.float64]] | None = None,
 ) -> NDArray[np.float64]:
-    """Robust loss of each usable detection of the ``heldout (N,)`` frames at poses ``(N, 4, 4)`` ``(M,)``."""
+    """Robust loss of each usable detection of the ``heldout (N,)`` frames at poses ``(N, 4, 4)`` ``(M,)``;
+    ``corrections`` ``{psm: (3,)}`` m shift each arm's points (the batch's ``psm_correction``)."""
     losses = []
     for name, kp in recording.keypoints.items():
         points = recording.points_ecm(name)
+        if corrections is not None:
+            points = points + corrections[kp.psm]
         use = heldout & kp.detected & (kp.confidence >= config.min_confidence) & np.isfinite(points).all(axis=1)
         if not use.any():
             continue

@@ -5,7 +5,9 @@ update with this frame, its marginal covariance, and the smoothed estimate of th
 window next. Data never make it raise: unusable detections are dropped and counted, outliers are
 down-weighted (robust kernel) or gated, a GTSAM error inside an update rebuilds the smoother from the
 last good state, and a change of the hand-eye that the robust kernel would hold out (a knocked camera)
-restarts it from the recent data's pose (counted in :meth:`WindowSession.diagnostics`).
+restarts it from the recent data's pose (counted in :meth:`WindowSession.diagnostics`). Beside the
+smoother a static hand-eye is filtered, and output while it predicts the incoming frames as well as the
+drift model (:mod:`.prequential`).
 """
 
 from __future__ import annotations
