@@ -6,8 +6,8 @@ Prints four tables:
    estimate and its covariance) at L = 30 and L = 100: median, p95, max (ms) and the real-time factor;
 2. accuracy per preset and seed (simulator presets, and the synthetic constant / drifting rigs):
    causal clean-pixel reprojection RMS (px), 3-D tip error RMS (mm), reference-point error RMS (px)
-   for pnp, gtsam-window (causal) and gtsam-batch, beside the Cramer-Rao bounds; and (2b) the window
-   against pnp re-solved causally on the frames so far;
+   for pnp, gtsam-window (causal) and gtsam-batch (on the presets also with ``psm_correction_mm=2``),
+   beside the Cramer-Rao bounds; and (2b) the window against pnp re-solved causally on the frames so far;
 3. ratios to the physical limits on the synthetic rig: gtsam-batch / Cramer-Rao bound (constant), causal
    gtsam-window / smooth-drift posterior bound (drifting);
 4. consistency of the covariances: the fraction of frames whose truth lies inside the 95 % marginal
@@ -148,8 +148,12 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     print("includes the first frames, before the window has initialised). CRB: the constant hand-eye's reference-px")
     print("bound, static (all frames: pnp's and the batch's yardstick) / causal from frame 100 (frames < t: the")
     print("window's); on the presets it takes the kinematics as exact, so their errors are far above it")
-    print("| recording | seed | pnp | gtsam-window | gtsam-batch | CRB static / causal | window s | batch s |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("gtsam-batch +psm: with psm_correction_mm=2 (a constant shift per arm's kinematics; presets only)")
+    print(
+        "| recording | seed | pnp | gtsam-window | gtsam-batch | gtsam-batch +psm | CRB static / causal | window s | "
+        "batch s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     # presets: the defaults; the synthetic rig (exact kinematics): the detector's noise
     presets = [(p, lambda seed, p=p: simulate(p, frames=preset_frames, seed=seed), {}, {}) for p in PRESETS]
     synthetic = [
@@ -159,10 +163,13 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     for name, make, batch_params, window_params in presets + synthetic:
         if only and name not in only:
             continue
+        runs = [("pnp", {}), ("gtsam-window", window_params), ("gtsam-batch", batch_params)]
+        if name in PRESETS:  # the synthetic rig's kinematics are exact: nothing for a correction to take
+            runs.append(("gtsam-batch", {**batch_params, "psm_correction_mm": 2.0}))
         for seed in range(seeds):
             recording = make(seed)
             cells, times = [], []
-            for method, params in (("pnp", {}), ("gtsam-window", window_params), ("gtsam-batch", batch_params)):
+            for method, params in runs:
                 start = time.perf_counter()
                 try:
                     estimate = get_method(method).solve(recording, **params)
@@ -176,6 +183,7 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
             bound = case_bound(recording)
             causal = np.sqrt(np.nanmean(np.asarray(bound["reference_px_causal_per_frame"])[100:] ** 2))
             crb = f"{bound['static']['reference_px']:.2f} / {causal:.2f}"
+            cells += ["-"] * (4 - len(cells))
             print(f"| {name} | {seed} | {' | '.join(cells)} | {crb} | {times[1]:.1f} | {times[2]:.1f} |")
 
 

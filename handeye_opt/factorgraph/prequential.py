@@ -70,23 +70,28 @@ def residuals(
     frame ~10x faster than the vectorised model, and the arithmetic of :func:`.factors.reprojection_factor`);
     the pose Jacobian ``J_pi [-R [p]_x, R]`` for all points at once.
     """
-    n = len(points_ecm)
     R = T_cam_ecm[:3, :3]
-    points_cam = points_ecm @ R.T + T_cam_ecm[:3, 3]
-    projected = np.full((n, 2), np.nan)
-    J_pi = np.zeros((n, 2, 3))
-    for i, (X, Y, Z) in enumerate(points_cam.tolist()):
-        if Z > 1e-6:
-            u, v, jac = camera.project(X, Y, Z)
-            projected[i] = u, v
-            J_pi[i].flat = jac
+    projected, J_pi = _project(points_ecm @ R.T + T_cam_ecm[:3, 3], camera, with_jacobian)
     whitened = (projected - pixels) / sigmas[:, None]
     distance = np.hypot(whitened[:, 0], whitened[:, 1])
-    jacobian = None
-    if with_jacobian:
-        jacobian = J_pi @ point_jacobian(R, points_ecm) / sigmas[:, None, None]
-    valid = np.isfinite(distance)
-    return Residuals(distance, np.where(valid[:, None], whitened, 0.0), jacobian)
+    jacobian = None if J_pi is None else J_pi @ point_jacobian(R, points_ecm) / sigmas[:, None, None]
+    return Residuals(distance, np.nan_to_num(whitened), jacobian)
+
+
+def _project(
+    points_cam: NDArray[np.float64], camera: LeanCamera, with_jacobian: bool
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """Pixels ``(K, 2)`` (NaN behind the camera) and, if asked, ``d(u, v)/d(X, Y, Z)`` ``(K, 2, 3)``."""
+    pixels, jacobians = [], []
+    for X, Y, Z in points_cam.tolist():
+        if Z > 1e-6:
+            u, v, jac = camera.project(X, Y, Z)
+        else:
+            u, v, jac = math.nan, math.nan, (0.0,) * 6
+        pixels.append((u, v))
+        jacobians.append(jac)
+    J_pi = np.array(jacobians).reshape(-1, 2, 3) if with_jacobian else None
+    return np.array(pixels).reshape(-1, 2), J_pi
 
 
 class StaticFilter:
@@ -121,11 +126,10 @@ class StaticFilter:
         valid = np.isfinite(at_estimate.distance)
         if not valid.any():
             return
-        weights = np.array([self._kernel.weight(s) for s in at_estimate.distance[valid].tolist()])
-        J = at_estimate.jacobian[valid] * np.sqrt(weights)[:, None, None]
-        J = J.reshape(-1, 6)
+        root_weights = np.sqrt([self._kernel.weight(s) for s in at_estimate.distance[valid].tolist()])
+        J = (at_estimate.jacobian[valid] * root_weights[:, None, None]).reshape(-1, 6)
         information = self.information + J.T @ J
-        gradient = J.T @ (at_estimate.whitened[valid] * np.sqrt(weights)[:, None]).reshape(-1)
+        gradient = J.T @ (at_estimate.whitened[valid] * root_weights[:, None]).reshape(-1)
         try:
             step = -np.linalg.solve(information, gradient)
         except np.linalg.LinAlgError:

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ValidationError
-from ..geometry import inverse, point_jacobian, se3_log
+from ..geometry import point_jacobian
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
@@ -507,7 +507,7 @@ class WindowSession:
         """
         self._stats["frames_static_output"] += 1
         T = self._static.T_cam_ecm.copy()
-        delta = se3_log(inverse(self._T) @ T)
+        delta = gtsam.Pose3.Logmap(gtsam.Pose3(self._T).between(gtsam.Pose3(T)))  # [omega, v]
         smoothed = smoothed_index = None
         if len(self._frames_in_window) >= self.config.window:
             smoothed, smoothed_index = T.copy(), self._frames_in_window[0][1]
