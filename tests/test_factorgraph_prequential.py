@@ -157,3 +157,24 @@ def test_the_window_outputs_the_drift_model_once_the_hand_eye_drifts() -> None:
     assert diagnostics["frames_static_output"] < 0.5 * recording.n_frames
     assert diagnostics["static_resets"] > 0
     assert with_static < 1.1 * without
+
+
+def test_the_static_filter_keeps_its_state_on_a_singular_reset_or_a_frame_behind_the_camera() -> None:
+    graph = _graph()
+    static = StaticFilter(graph)
+    T = np.eye(4)
+    T[2, 3] = 0.1
+    static.reset(T, np.eye(6) * 1e-4)
+    static.reset(np.eye(4), np.zeros((6, 6)))  # singular: refused, counted
+    assert static.failed_updates == 1 and np.array_equal(static.T_cam_ecm, T)
+    behind = residuals(
+        T,
+        np.array([[0.0, 0.0, -0.5]]),
+        np.array([[900.0, 600.0]]),
+        np.array([SIGMA_PX]),
+        LeanCamera.from_camera(synthetic_recording(2, seed=0)[0].camera),
+        with_jacobian=True,
+    )
+    assert np.isnan(behind.distance).all()
+    static.update(behind)  # nothing to use: the state stays
+    assert np.array_equal(static.T_cam_ecm, T)

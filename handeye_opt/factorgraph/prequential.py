@@ -116,9 +116,17 @@ class StaticFilter:
         self.failed_updates = 0
 
     def reset(self, T_cam_ecm: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
-        """Start again from ``(T_cam_ecm, covariance)``: the past the filter summarised is dropped."""
+        """Start again from ``(T_cam_ecm, covariance)``: the past the filter summarised is dropped. A
+        covariance that cannot be inverted is counted in :attr:`failed_updates` and the state kept."""
+        try:
+            information = np.linalg.inv(covariance)
+        except np.linalg.LinAlgError:
+            information = None
+        if information is None or not (np.isfinite(information).all() and np.isfinite(T_cam_ecm).all()):
+            self.failed_updates += 1
+            return
         self.T_cam_ecm = np.array(T_cam_ecm, dtype=np.float64)
-        self.information = np.linalg.inv(covariance)
+        self.information = information
 
     def update(self, at_estimate: Residuals) -> None:
         """One step with a frame's residuals at :attr:`T_cam_ecm` (with Jacobians); a failed step is
