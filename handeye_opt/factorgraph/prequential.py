@@ -168,8 +168,9 @@ class ModelChoice:
 
     The gap ``d_t = cost_static - cost_drift`` (positive where the drift model predicted frame ``t``
     better) is averaged with weights ``(1 - 1/horizon)^age``; its standard error uses the effective
-    number of frames of those weights. Frames are taken as independent, so on correlated residuals
-    (kinematic errors) the test is optimistic for the drift model, the side whose cost is smaller.
+    number of frames of those weights, and no switch is made on fewer than ten. Frames are taken as
+    independent, so on correlated residuals (kinematic errors) the standard error is too small and the
+    drift model is chosen more readily. Once chosen it stays while its mean gap is positive (hysteresis).
     """
 
     def __init__(self, horizon_frames: float, standard_errors: float) -> None:
