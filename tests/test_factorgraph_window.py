@@ -223,3 +223,15 @@ def test_initialisation_retries_geometrically_while_the_pose_is_not_yet_determin
     start = diagnostics["init_frame"]
     assert start is not None and start > 30
     assert diagnostics["init_attempts"] <= np.log(start) / np.log(1.2) + 5
+
+
+def test_the_innovation_gate_drops_the_outliers_and_counts_them(constant) -> None:
+    # uniform outliers over a 1920x1080 image land within 4 sigma (~10 px with the prediction's spread)
+    # of their prediction with probability ~2e-4, inliers fall outside it with 3.4e-4 (chi2_2): after
+    # the window starts, the gate drops the outliers (90 % is the failure line) and almost nothing else
+    recording, inliers = constant
+    estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, gate_sigmas=4.0)
+    start = estimate.diagnostics["init_frame"] + 1
+    detected = np.stack([kp.detected for kp in recording.keypoints.values()], axis=1)
+    outliers = int((detected & ~inliers)[start:].sum())
+    assert 0.9 * outliers <= estimate.diagnostics["dropped_gated"] <= outliers + 2

@@ -116,7 +116,7 @@ def build_graph(
         graph.add(axis_prior(pose_key(0), recording.scope_axis_ecm, config.axis_sigma_rad))
     if config.motion.has_velocity:
         graph.add(velocity_prior(velocity_key(0), config.motion.velocity_sigmas))
-    keypoint_corrections = None
+    keypoint_correction_keys = None
     if correction_sigma_m > 0:
         keys = correction_keys(recording)
         for correction in keys.values():
@@ -126,7 +126,7 @@ def build_graph(
                     correction, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, correction_sigma_m)
                 )
             )
-        keypoint_corrections = np.array([keys[recording.keypoints[k].psm] for k in names])
+        keypoint_correction_keys = np.array([keys[recording.keypoints[k].psm] for k in names])
     for t in range(n):
         key = pose_key(t)
         values.insert(key, gtsam.Pose3(T_init[t]))
@@ -142,11 +142,10 @@ def build_graph(
         counts.used += int(use.sum())
         counts.frames_without_detections += int(not use.any())
         vel = None if velocities is None else velocities[t][use]
-        corrections = None if keypoint_corrections is None else keypoint_corrections[use].tolist()
+        arms = None if keypoint_correction_keys is None else keypoint_correction_keys[use].tolist()
         for factor in reprojection_factors(
-            config, lean, key, points[t][use], pixels[t][use], confidence[t][use], counters, offset_key, vel,
-            corrections,
-        ):  # fmt: skip
+            config, lean, key, points[t][use], pixels[t][use], confidence[t][use], counters, offset_key, vel, arms
+        ):
             graph.add(factor)
     return graph, values
 

@@ -43,7 +43,8 @@ class StaticChoiceConfig:
 
 @dataclass(frozen=True)
 class Residuals:
-    """Whitened reprojection residuals of K detections at one pose (the graph's reprojection factors).
+    """Whitened reprojection residuals of K detections at one pose (the graph's reprojection factors),
+    for the static filter, the prediction scores and the window's innovation gate.
 
     ``distance (K,)`` is ``|pi(X p) - z| / sigma``, NaN where the point is behind the camera;
     ``whitened (K, 2)`` the residual over sigma; ``jacobian (K, 2, 6)`` its derivative in the pose's

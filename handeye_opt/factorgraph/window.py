@@ -23,7 +23,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ValidationError
-from ..geometry import point_jacobian
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
@@ -122,9 +121,10 @@ class WindowSession:
         # a static hand-eye beside the drift model, output while it predicts the frames at least as well;
         # not with the time offset, which only the drift model's factors estimate
         choice = config.static_choice if not self._g.estimate_offset else None
+        horizon_frames = choice.horizon_s / self._nominal_dt if choice else 0.0
         self._static = StaticFilter(self._g) if choice else None
-        self._choice = ModelChoice(choice.horizon_s / self._nominal_dt, choice.standard_errors) if choice else None
-        self._static_reset_every = max(1, round(choice.horizon_s / self._nominal_dt)) if choice else 0
+        self._choice = ModelChoice(horizon_frames, choice.standard_errors) if choice else None
+        self._static_reset_every = max(1, round(horizon_frames))
         self._since_static_reset = 0
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
@@ -537,25 +537,16 @@ class WindowSession:
             return use
         _, Q = self._g.motion.state_transition(dt)
         P = self._cov + Q[:6, :6]
-        R, t = predicted[:3, :3], predicted[:3, 3]
-        sigmas = detection_sigmas(self._g, confidence)
+        index = np.flatnonzero(use)
+        sigmas = detection_sigmas(self._g, confidence[index])
+        at = residuals(predicted, points[index], pixels[index], sigmas, self._lean, with_jacobian=True)
+        # whitened innovation covariance J P J^T + I: d^2 = r^T S^-1 r as with pixel units
+        S = at.jacobian @ P @ np.swapaxes(at.jacobian, 1, 2) + np.eye(2)
+        d2 = np.einsum("ki,ki->k", at.whitened, np.linalg.solve(S, at.whitened[..., None])[..., 0])
+        d2 = np.where(np.isfinite(at.distance), d2, np.nan)  # a projection that failed is dropped
+        in_front = points[index] @ predicted[2, :3] + predicted[2, 3] > 1e-6  # points behind are kept
         out = use.copy()
-        for i in np.flatnonzero(use):
-            p = points[i]
-            X, Y, Z = R @ p + t
-            if Z <= 1e-6:
-                continue
-            u, v, jac = self._lean.project(X, Y, Z)
-            J_pi = np.array(jac).reshape(2, 3)
-            J = J_pi @ point_jacobian(R, p)
-            S = J @ P @ J.T + sigmas[i] ** 2 * np.eye(2)
-            r = np.array([u - pixels[i, 0], v - pixels[i, 1]])
-            try:
-                d2 = float(r @ np.linalg.solve(S, r))
-            except np.linalg.LinAlgError:
-                continue
-            if not d2 <= self.config.gate_sigmas**2:
-                out[i] = False
+        out[index[in_front & ~(d2 <= self.config.gate_sigmas**2)]] = False
         gated = int(use.sum() - out.sum())
         if gated and not out.any():
             self._all_gated_run += 1
