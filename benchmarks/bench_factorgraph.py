@@ -6,8 +6,9 @@ Prints four tables:
    estimate and its covariance) at L = 30 and L = 100: median, p95, max (ms) and the real-time factor;
 2. accuracy per preset and seed (simulator presets, and the synthetic constant / drifting rigs):
    causal clean-pixel reprojection RMS (px), 3-D tip error RMS (mm), reference-point error RMS (px)
-   for pnp, gtsam-window (causal) and gtsam-batch (on the presets also with ``psm_correction_mm=2``),
-   beside the Cramer-Rao bounds; and (2b) the window against pnp re-solved causally on the frames so far;
+   for pnp, gtsam-window (causal) and gtsam-batch (on the presets both also with ``psm_correction_mm=2``),
+   beside the Cramer-Rao bounds; and (2b) the window after its start-up (frames 300:) against pnp
+   re-solved causally on the frames so far;
 3. ratios to the physical limits on the synthetic rig: gtsam-batch / Cramer-Rao bound (constant), causal
    gtsam-window / smooth-drift posterior bound (drifting);
 4. consistency of the covariances: the fraction of frames whose truth lies inside the 95 % marginal
@@ -106,7 +107,13 @@ def causal_pnp(recording, every: int = 100) -> Estimate:
     return Estimate(method="pnp-causal", T_cam_ecm=T, latency_s=np.zeros(n), online=False, recording=recording.name)
 
 
-def _late_scores(recording, estimate, start: int = 100) -> str:
+CAUSAL_START = 300
+"""Table 2b scores from this frame: on the presets the window's PnP initialisation waits until frame
+125-216 (reference std below 10 px); before, any estimate from the frames so far is 15-40 mm off in 3-D
+(pnp on frames 0..t, t <= 200), which dominates an RMS over the recording."""
+
+
+def _late_scores(recording, estimate, start: int = CAUSAL_START) -> str:
     """Clean px / tip mm / reference px RMS over frames ``start:``."""
     errors = frame_errors(estimate, recording)
     keypoints = errors["keypoints"].values()
@@ -119,10 +126,17 @@ def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | 
     """The window against a static estimator that is causal too (``pnp`` on the frames so far)."""
     from handeye_opt.sim import simulate
 
-    print("\n## 2b. Causal comparison from frame 100: clean px / tip mm / reference px (RMS over frames 100:)")
+    print(
+        f"\n## 2b. Causal comparison after the start-up: clean px / tip mm / reference px (RMS over frames "
+        f"{CAUSAL_START}:)"
+    )
     print("pnp-causal: pnp re-solved every 100 frames on the frames before (the static estimate a live user has)")
-    print("| recording | seed | pnp-causal | gtsam-window | pnp (all frames, not causal) |")
-    print("|---|---|---|---|---|")
+    print("gtsam-window +psm: with psm_correction_mm=2 (the arms' relative shift, filtered online; presets only)")
+    print(
+        "| recording | seed | pnp-causal | gtsam-window | gtsam-window +psm | pnp (all frames, not causal) | "
+        "init frame |"
+    )
+    print("|---|---|---|---|---|---|---|")
     cases = [(p, lambda seed, p=p: simulate(p, frames=preset_frames, seed=seed), {}) for p in PRESETS] + [
         ("synthetic-constant", lambda seed: synthetic_recording(frames, seed)[0], SYNTHETIC_WINDOW),
         ("synthetic-drift", lambda seed: synthetic_recording(frames, seed, drift=True)[0], SYNTHETIC_WINDOW),
@@ -132,10 +146,17 @@ def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | 
             continue
         for seed in range(seeds):
             recording = make(seed)
+            window = get_method("gtsam-window").solve(recording, **window_params)
+            corrected = "-"
+            if name in PRESETS:  # the synthetic rig's kinematics are exact: nothing for a correction to take
+                params = {**window_params, "psm_correction_mm": 2.0}
+                corrected = _late_scores(recording, get_method("gtsam-window").solve(recording, **params))
             cells = [
                 _late_scores(recording, causal_pnp(recording)),
-                _late_scores(recording, get_method("gtsam-window").solve(recording, **window_params)),
+                _late_scores(recording, window),
+                corrected,
                 _late_scores(recording, get_method("pnp").solve(recording)),
+                str(window.diagnostics["init_frame"]),
             ]
             print(f"| {name} | {seed} | {' | '.join(cells)} |")
 
@@ -148,12 +169,13 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     print("includes the first frames, before the window has initialised). CRB: the constant hand-eye's reference-px")
     print("bound, static (all frames: pnp's and the batch's yardstick) / causal from frame 100 (frames < t: the")
     print("window's); on the presets it takes the kinematics as exact, so their errors are far above it")
-    print("gtsam-batch +psm: with psm_correction_mm=2 (a constant shift per arm's kinematics; presets only)")
+    print("+psm: with psm_correction_mm=2 (each arm's kinematic shift; presets only): the window filters the arms'")
+    print("relative shift online, the batch estimates a constant shift per arm")
     print(
-        "| recording | seed | pnp | gtsam-window | gtsam-batch | gtsam-batch +psm | CRB static / causal | window s | "
-        "batch s |"
+        "| recording | seed | pnp | gtsam-window | gtsam-window +psm | gtsam-batch | gtsam-batch +psm | "
+        "CRB static / causal | window s | batch s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     # presets: the defaults; the synthetic rig (exact kinematics): the detector's noise
     presets = [(p, lambda seed, p=p: simulate(p, frames=preset_frames, seed=seed), {}, {}) for p in PRESETS]
     synthetic = [
@@ -163,13 +185,20 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     for name, make, batch_params, window_params in presets + synthetic:
         if only and name not in only:
             continue
-        runs = [("pnp", {}), ("gtsam-window", window_params), ("gtsam-batch", batch_params)]
-        if name in PRESETS:  # the synthetic rig's kinematics are exact: nothing for a correction to take
-            runs.append(("gtsam-batch", {**batch_params, "psm_correction_mm": 2.0}))
+        corrected = {"psm_correction_mm": 2.0}
+        runs = [("pnp", {}), ("gtsam-window", window_params), ("gtsam-window", {**window_params, **corrected}),
+                ("gtsam-batch", batch_params), ("gtsam-batch", {**batch_params, **corrected})]  # fmt: skip
+        if name not in PRESETS:  # the synthetic rig's kinematics are exact: nothing for a correction to take
+            runs = [runs[0], runs[1], None, runs[3], None]
         for seed in range(seeds):
             recording = make(seed)
             cells, times = [], []
-            for method, params in runs:
+            for run in runs:
+                if run is None:
+                    cells.append("-")
+                    times.append(0.0)
+                    continue
+                method, params = run
                 start = time.perf_counter()
                 try:
                     estimate = get_method(method).solve(recording, **params)
@@ -183,8 +212,7 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
             bound = case_bound(recording)
             causal = np.sqrt(np.nanmean(np.asarray(bound["reference_px_causal_per_frame"])[100:] ** 2))
             crb = f"{bound['static']['reference_px']:.2f} / {causal:.2f}"
-            cells += ["-"] * (4 - len(cells))
-            print(f"| {name} | {seed} | {' | '.join(cells)} | {crb} | {times[1]:.1f} | {times[2]:.1f} |")
+            print(f"| {name} | {seed} | {' | '.join(cells)} | {crb} | {times[1]:.1f} | {times[3]:.1f} |")
 
 
 def bound_table(seeds: int, frames: int) -> None:

@@ -9,7 +9,7 @@ from factorgraph_synthetic import synthetic_recording
 from scipy.stats import chi2
 
 from handeye_opt.factorgraph import bounds
-from handeye_opt.factorgraph.factors import LeanCamera, robust_covariance_scale
+from handeye_opt.factorgraph.factors import LeanCamera, robust_covariance_scale, robust_kernel
 from handeye_opt.factorgraph.graph import FrameCounts, detection_sigmas, usable_detections
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS, GtsamWindowMethod, graph_config
 from handeye_opt.factorgraph.prequential import (
@@ -19,6 +19,7 @@ from handeye_opt.factorgraph.prequential import (
     prediction_costs,
     residuals,
 )
+from handeye_opt.factorgraph.selection import robust_loss, robust_weight
 from handeye_opt.geometry import inverse, se3_exp, se3_log
 from handeye_opt.scoring import frame_errors
 
@@ -178,3 +179,12 @@ def test_the_static_filter_keeps_its_state_on_a_singular_reset_or_a_frame_behind
     assert np.isnan(behind.distance).all()
     static.update(behind)  # nothing to use: the state stays
     assert np.array_equal(static.T_cam_ecm, T)
+
+
+@pytest.mark.parametrize("robust", ["cauchy", "huber"])
+def test_robust_loss_and_weight_are_gtsams(robust: str) -> None:
+    # the static filter and the arm correction weigh residuals with these, as GTSAM's robust factors do
+    kernel = robust_kernel(robust, None)
+    u = np.array([0.0, 0.3, 1.0, 1.345, 2.0, 5.0, 40.0])
+    np.testing.assert_allclose(robust_loss(u, robust, None), [kernel.loss(x) for x in u], rtol=1e-12)
+    np.testing.assert_allclose(robust_weight(u, robust, None), [kernel.weight(x) for x in u], rtol=1e-12)

@@ -12,6 +12,7 @@ from ..errors import ParameterError
 from ..estimate import Estimate
 from ..methods.base import Method, OnlineMethod, Param, StreamSpec, parse_bool
 from ..recording import Recording
+from .arm_correction import ArmCorrectionConfig
 from .batch import SOLVERS, BatchConfig, solve_batch
 from .change import ChangeConfig
 from .factors import ROBUST_KERNELS
@@ -70,10 +71,14 @@ WINDOW_PARAMS: dict[str, Param] = {
                                     "the recent detections are inliers (4 sigma) of the window's estimate", float,
                                     minimum=0.0, maximum=1.0),
     "static_choice": Param(True, "run a static hand-eye beside the motion model and output it while it predicts "
-                           "each incoming frame's detections as well (2 standard errors); off with time_offset",
+                           "each incoming frame's detections as well (3 standard errors); off with time_offset",
                            parse_bool),
     "static_horizon_s": Param(5.0, "static choice: time constant of the prediction scores' weighting, s", float,
                               minimum=1e-3),
+    "psm_correction_mm": Param(0.0, "estimate the arms' relative kinematic shift (ECM frame) online under a "
+                               "zero-mean prior of this sigma per arm, mm, and correct each frame's points by it; "
+                               "0 = off; needs two arms (see the docs: closer 3-D tips, larger clean-pixel error)",
+                               float, minimum=0.0),
     "relinearize": Param(0.1, "iSAM2 relinearisation threshold (tangent units: rad, m)", float, minimum=0.0),
     "factorization": Param("auto", "iSAM2 elimination: auto (qr for the smooth model, cholesky for the random "
                            "walk), cholesky (faster; qr is used after it reports an indeterminate system), qr",
@@ -158,6 +163,11 @@ class GtsamWindowMethod(OnlineMethod):
                 collapse_fraction=params["change_inlier_fraction"],
             ),
             static_choice=StaticChoiceConfig(params["static_horizon_s"]) if params["static_choice"] else None,
+            arm_correction=(
+                ArmCorrectionConfig(params["psm_correction_mm"] * 1e-3, params["q_rot"], params["q_trans"])
+                if params["psm_correction_mm"] > 0
+                else None
+            ),
         )
         return WindowSession(spec, config)
 

@@ -18,10 +18,13 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import point_jacobian
-from .factors import LeanCamera, robust_kernel
+from .factors import LeanCamera
 from .graph import GraphConfig
-from .selection import robust_loss
+from .selection import robust_loss, robust_weight
+
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
 
 _MIN_EFFECTIVE_FRAMES = 10.0
 """The drift model is not chosen on fewer (effective) scored frames than this."""
@@ -69,14 +72,20 @@ def residuals(
 
     The projection runs point by point with the factors' scalar camera (for the few detections of one
     frame ~10x faster than the vectorised model, and the arithmetic of :func:`.factors.reprojection_factor`);
-    the pose Jacobian ``J_pi [-R [p]_x, R]`` for all points at once.
+    the pose Jacobian ``J_pi [-R [p]_x, R] = [p x (J_pi R), J_pi R]`` for all points at once.
     """
     R = T_cam_ecm[:3, :3]
     projected, J_pi = _project(points_ecm @ R.T + T_cam_ecm[:3, 3], camera, with_jacobian)
     whitened = (projected - pixels) / sigmas[:, None]
     distance = np.hypot(whitened[:, 0], whitened[:, 1])
-    jacobian = None if J_pi is None else J_pi @ point_jacobian(R, points_ecm) / sigmas[:, None, None]
-    return Residuals(distance, np.nan_to_num(whitened), jacobian)
+    if not np.isfinite(distance).all():
+        whitened[~np.isfinite(distance)] = 0.0
+    jacobian = None
+    if J_pi is not None:
+        translation = J_pi @ R  # (K, 2, 3)
+        rotation = np.einsum("ijk,nj,nak->nai", _LEVI_CIVITA, points_ecm, translation)  # p x (J_pi R) per row
+        jacobian = np.concatenate([rotation, translation], axis=2) / sigmas[:, None, None]
+    return Residuals(distance, whitened, jacobian)
 
 
 def _project(
@@ -111,7 +120,7 @@ class StaticFilter:
     """
 
     def __init__(self, graph: GraphConfig) -> None:
-        self._kernel = robust_kernel(graph.robust, graph.robust_k)
+        self._robust, self._robust_k = graph.robust, graph.robust_k
         self.T_cam_ecm = np.eye(4)
         self.information = np.eye(6)
         self.failed_updates = 0
@@ -135,7 +144,7 @@ class StaticFilter:
         valid = np.isfinite(at_estimate.distance)
         if not valid.any():
             return
-        root_weights = np.sqrt([self._kernel.weight(s) for s in at_estimate.distance[valid].tolist()])
+        root_weights = np.sqrt(robust_weight(at_estimate.distance[valid], self._robust, self._robust_k))
         J = (at_estimate.jacobian[valid] * root_weights[:, None, None]).reshape(-1, 6)
         information = self.information + J.T @ J
         gradient = J.T @ (at_estimate.whitened[valid] * root_weights[:, None]).reshape(-1)

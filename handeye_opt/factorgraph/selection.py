@@ -45,6 +45,14 @@ def robust_loss(u: NDArray[np.float64], robust: str, k: float | None) -> NDArray
     return np.where(u <= width, 0.5 * u**2, width * (u - 0.5 * width))
 
 
+def robust_weight(u: NDArray[np.float64], robust: str, k: float | None) -> NDArray[np.float64]:
+    """GTSAM's M-estimator IRLS weight ``rho'(u) / u`` of whitened residual norms ``u`` (as :func:`robust_loss`)."""
+    width = DEFAULT_ROBUST_K[robust] if k is None else k
+    if robust == "cauchy":
+        return width**2 / (width**2 + u**2)
+    return np.where(u <= width, 1.0, width / np.maximum(u, width))
+
+
 def heldout_cost(
     recording: Recording,
     config: GraphConfig,

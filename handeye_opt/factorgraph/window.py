@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from ..errors import ValidationError
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
+from .arm_correction import ArmCorrectionConfig, ArmCorrectionFilter
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
 from .factors import CallbackCounters, LeanCamera, axis_prior, offset_prior, pose_prior, velocity_prior
 from .fixed_lag import ChainSmoother, TimestampedLagSmoother
@@ -65,6 +66,7 @@ class WindowConfig:
     nominal_tolerance_rad: float = math.radians(30.0)
     change: ChangeConfig = ChangeConfig()
     static_choice: StaticChoiceConfig | None = StaticChoiceConfig()
+    arm_correction: ArmCorrectionConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,8 @@ class _PendingFrame:
     pixels: NDArray[np.float64]
     confidence: NDArray[np.float64]
     velocities_ecm: NDArray[np.float64] | None
+    arm: NDArray[np.intp] | None = None
+    """Each detection's arm (index into the session's arms), when the arm correction runs."""
 
 
 class WindowSession:
@@ -126,6 +130,13 @@ class WindowSession:
         self._choice = ModelChoice(horizon_frames, choice.standard_errors) if choice else None
         self._static_reset_every = max(1, round(horizon_frames))
         self._since_static_reset = 0
+        # the arms' relative kinematic shifts, filtered beside the smoother and applied to each new frame
+        self._arm_psms = tuple(dict.fromkeys(spec.keypoint_psms))
+        self._keypoint_arm = np.array([self._arm_psms.index(p) for p in spec.keypoint_psms], dtype=np.intp)
+        self._arms = None
+        if config.arm_correction is not None and len(self._arm_psms) >= 2:
+            g = self._g
+            self._arms = ArmCorrectionFilter(len(self._arm_psms), config.arm_correction, g.robust, g.robust_k)
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_attempts": 0,
@@ -147,6 +158,11 @@ class WindowSession:
         if math.isfinite(frame.time):
             self._prev_time = frame.time
         velocities = self._velocities(points, dt)
+        kinematic_points = points
+        if self._arms is not None:
+            self._check_keypoints(frame.index, len(points))
+            if self._arms.started:
+                points = points + self._arms.shifts[self._keypoint_arm]
         use = usable_detections(points, pixels, confidence, self._g.min_confidence, self._counts)
         self._counts.detections += int(np.isfinite(pixels).all(axis=1).sum())
         initialised = self._stats["init_frame"] is not None
@@ -156,8 +172,9 @@ class WindowSession:
         else:
             predicted = self._T
         pending = _PendingFrame(
-            frame.index, dt, points[use], pixels[use], confidence[use], None if velocities is None else velocities[use]
-        )
+            frame.index, dt, points[use], pixels[use], confidence[use], None if velocities is None else velocities[use],
+            None if self._arms is None else self._keypoint_arm[use],
+        )  # fmt: skip
         self._counts.used += int(use.sum())
         self._count_blackout(int(use.sum()))
         static_predicted = None
@@ -166,11 +183,16 @@ class WindowSession:
             self._add([pending], predicted, dt)
             self._check_for_change(pending)
             self._follow_drift()
+            if self._arms is not None:
+                sigmas = detection_sigmas(self._g, pending.confidence)
+                self._arms.update(kinematic_points[use], pending.arm, pending.pixels, sigmas, self._lean, dt)
         else:
             self._buffer.append(pending)
             if not self._try_initialise():
                 return FrameEstimate(self._T.copy(), predicted.copy(), self._cov.copy())
             self._reset_static()
+            if self._arms is not None:  # from the graph's start: the shifts from here on
+                self._arms.start(self._T, self._cov)
         return self._output(predicted, static_predicted)
 
     def diagnostics(self) -> dict[str, Any]:
@@ -185,6 +207,13 @@ class WindowSession:
         out["change_frames"] = list(self._change_frames)
         out["model_switches"] = self._choice.switches if self._choice else 0
         out["static_failed_updates"] = self._static.failed_updates if self._static else 0
+        if self._arms is not None:
+            shifts, sigmas = 1e3 * self._arms.shifts, 1e3 * self._arms.shift_sigmas()
+            out["psm_correction_mm"] = {psm: np.round(shifts[i], 3).tolist() for i, psm in enumerate(self._arm_psms)}
+            out["psm_correction_sigma_mm"] = {
+                psm: np.round(sigmas[i], 3).tolist() for i, psm in enumerate(self._arm_psms)
+            }
+            out["psm_correction_failed_updates"] = self._arms.failed_updates
         out["window"] = self.config.window
         out["smoother"] = self.config.smoother
         if self._g.estimate_offset:
@@ -280,6 +309,17 @@ class WindowSession:
             self._stats["change_restart_failures"] += 1
         self._change.reset()
         self._reset_static()
+        if self._arms is not None:
+            self._arms.start(T_restart, cov)  # a knocked camera: the arms' shifts are still what they were
+
+    # ------------------------------------------------------------------ arm correction
+    def _check_keypoints(self, index: int, keypoints: int) -> None:
+        if keypoints != len(self._keypoint_arm):
+            raise ValidationError(
+                f"frame {index}: {keypoints} keypoints, but the session was opened for "
+                f"{len(self._keypoint_arm)} ({', '.join(self.spec.keypoint_names)}); the arm correction needs "
+                "every frame ordered as the stream spec's keypoint_names"
+            )
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, predicted: NDArray[np.float64]) -> NDArray[np.float64] | None:

@@ -1,0 +1,134 @@
+"""The window's per-arm kinematic correction: the arms' relative shift, filtered beside the smoother.
+
+Each arm's kinematics err on their own (cable stretch, joint offsets, deflection), mostly rigidly over
+a recording, and a single hand-eye explains the resulting change in the instruments' apparent
+separation by moving the camera along its axis: the 3-D tips come out millimetres too near or too far
+(``docs/methods/gtsam.md``). ``gtsam-batch`` estimates a constant shift per arm as graph variables;
+in the fixed-lag smoother such persistent variables cost 3-5x the per-frame time. Here the shifts are
+estimated recursively instead, jointly with a random-walk hand-eye, and the window applies them as fixed
+shifts of each new frame's kinematic points.
+
+Only the arms' differences are estimated (zero-sum contrasts of the shifts): a shift common to all arms
+is a translation of the hand-eye, and is left to it. With one arm there is nothing to estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from .factors import LeanCamera
+from .prequential import residuals
+from .selection import robust_weight
+
+
+@dataclass(frozen=True)
+class ArmCorrectionConfig:
+    """``sigma_m``: zero-mean prior sigma of each arm's shift (m), as ``gtsam-batch``'s (the arms'
+    difference then has sigma ``sqrt(2) sigma_m``); ``q_rot`` (rad/sqrt(s)), ``q_trans`` (m/sqrt(s)): the
+    random walk of the hand-eye the filter estimates beside the shifts."""
+
+    sigma_m: float
+    q_rot: float
+    q_trans: float
+
+
+def zero_sum_basis(arms: int) -> NDArray[np.float64]:
+    """Orthonormal ``(3 A, 3 (A - 1))`` map from contrasts to the arms' stacked shifts, which sum to zero."""
+    helmert = np.linalg.svd(np.eye(arms) - 1.0 / arms)[0][:, : arms - 1]  # (A, A - 1), columns sum to 0
+    return np.kron(helmert, np.eye(3))
+
+
+class ArmCorrectionFilter:
+    """The arms' shifts ``(A, 3)`` m in the ECM frame and a hand-eye ``T_cam_ecm``, one robust
+    Gauss-Newton step a frame (an extended information filter on ``[xi (6), contrasts (3 (A - 1))]``).
+
+    Parameters
+    ----------
+    arms : int
+        Number of arms, at least 2.
+    config : ArmCorrectionConfig
+        The shifts' prior and the hand-eye's random walk.
+    robust, robust_k
+        The reprojection factors' kernel (as :class:`~handeye_opt.factorgraph.graph.GraphConfig`).
+    """
+
+    def __init__(self, arms: int, config: ArmCorrectionConfig, robust: str, robust_k: float | None) -> None:
+        if arms < 2:
+            raise ValueError(f"an arm correction needs at least 2 arms, got {arms}")
+        self.config = config
+        self._robust, self._robust_k = robust, robust_k
+        self._basis = zero_sum_basis(arms)
+        self._size = 6 + self._basis.shape[1]
+        self._contrasts = np.zeros(self._basis.shape[1])
+        self.shifts = np.zeros((arms, 3))
+        self.T_cam_ecm: NDArray[np.float64] | None = None
+        self._covariance = np.zeros((self._size, self._size))
+        self.failed_updates = 0
+
+    @property
+    def started(self) -> bool:
+        return self.T_cam_ecm is not None
+
+    def start(self, T_cam_ecm: NDArray[np.float64], covariance: NDArray[np.float64]) -> None:
+        """Start from the window's pose ``(4, 4)`` and tangent covariance ``(6, 6)``, the shifts at their
+        prior; a later call (a restart after a change of the hand-eye) keeps the shifts it has learnt."""
+        if self.T_cam_ecm is None:
+            self._covariance[6:, 6:] = np.eye(self._size - 6) * self.config.sigma_m**2
+        self._covariance[:6, 6:] = self._covariance[6:, :6] = 0.0
+        self._covariance[:6, :6] = covariance
+        self.T_cam_ecm = np.array(T_cam_ecm, dtype=np.float64)
+
+    def shift_sigmas(self) -> NDArray[np.float64]:
+        """Standard deviations ``(A, 3)`` m of the shifts."""
+        shifts_cov = self._basis @ self._covariance[6:, 6:] @ self._basis.T
+        return np.sqrt(np.diag(shifts_cov)).reshape(-1, 3)
+
+    def update(
+        self,
+        points_ecm: NDArray[np.float64],
+        arm: NDArray[np.intp],
+        pixels: NDArray[np.float64],
+        sigmas: NDArray[np.float64],
+        camera: LeanCamera,
+        dt: float,
+    ) -> None:
+        """One frame: the uncorrected points ``(K, 3)`` m of arms ``arm (K,)``, their detections ``(K, 2)``
+        px with sigmas ``(K,)`` px, ``dt`` s since the last frame. A failed step is counted and skipped."""
+        if self.T_cam_ecm is None:
+            return
+        c = self.config
+        self._covariance[:3, :3] += np.eye(3) * (c.q_rot**2 * dt)
+        self._covariance[3:6, 3:6] += np.eye(3) * (c.q_trans**2 * dt)
+        if not len(points_ecm):
+            return
+        at = residuals(self.T_cam_ecm, points_ecm + self.shifts[arm], pixels, sigmas, camera, with_jacobian=True)
+        valid = np.isfinite(at.distance)
+        if not valid.any():
+            return
+        root_weights = np.sqrt(robust_weight(at.distance[valid], self._robust, self._robust_k))
+        J_pose = at.jacobian[valid] * root_weights[:, None, None]  # (M, 2, 6)
+        # d(pixel)/d(shift of the point's arm) is the pose Jacobian's translation block, J_pi R
+        J_shifts = np.zeros((len(J_pose), 2, self.shifts.size))
+        for row, a in enumerate(arm[valid].tolist()):
+            J_shifts[row, :, 3 * a : 3 * a + 3] = J_pose[row, :, 3:]
+        J = np.concatenate([J_pose, J_shifts @ self._basis], axis=2).reshape(-1, self._size)
+        r = (at.whitened[valid] * root_weights[:, None]).reshape(-1)
+        try:
+            information = np.linalg.inv(self._covariance) + J.T @ J
+            covariance = np.linalg.inv(information)
+        except np.linalg.LinAlgError:
+            self.failed_updates += 1
+            return
+        step = -covariance @ (J.T @ r)
+        T = gtsam.Pose3(self.T_cam_ecm).retract(step[:6]).matrix()
+        if not (np.isfinite(T).all() and np.isfinite(covariance).all()):
+            self.failed_updates += 1
+            return
+        self.T_cam_ecm = T
+        self._covariance = 0.5 * (covariance + covariance.T)
+        self._contrasts = self._contrasts + step[6:]
+        self.shifts = (self._basis @ self._contrasts).reshape(-1, 3)

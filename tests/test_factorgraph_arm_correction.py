@@ -1,0 +1,103 @@
+"""The window's per-arm kinematic correction: the filter on synthetic data, and the window on a preset."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from factorgraph_synthetic import synthetic_recording
+
+from handeye_opt.errors import ValidationError
+from handeye_opt.factorgraph.arm_correction import ArmCorrectionConfig, ArmCorrectionFilter, zero_sum_basis
+from handeye_opt.factorgraph.factors import LeanCamera
+from handeye_opt.factorgraph.methods import GtsamWindowMethod
+from handeye_opt.methods.base import StreamSpec
+from handeye_opt.scoring import frame_errors
+from handeye_opt.sim import simulate
+
+SIGMA_PX = 2.5  # the synthetic rig's detector noise
+
+
+@pytest.mark.parametrize("arms", [2, 3, 4])
+def test_the_contrast_basis_is_orthonormal_and_its_shifts_sum_to_zero(arms: int) -> None:
+    basis = zero_sum_basis(arms)
+    assert basis.shape == (3 * arms, 3 * (arms - 1))
+    np.testing.assert_allclose(basis.T @ basis, np.eye(3 * (arms - 1)), atol=1e-12)
+    shifts = (basis @ np.random.default_rng(0).normal(size=basis.shape[1])).reshape(arms, 3)
+    np.testing.assert_allclose(shifts.sum(axis=0), 0.0, atol=1e-12)
+
+
+def test_one_arm_has_nothing_to_correct() -> None:
+    with pytest.raises(ValueError, match="at least 2 arms"):
+        ArmCorrectionFilter(1, ArmCorrectionConfig(2e-3, 1e-4, 1e-5), "cauchy", None)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_filter_splits_an_arms_offset_and_gives_the_hand_eye_the_common_part(seed: int) -> None:
+    # psm1's points are reported shifted by b: the model X (p + b_i) with zero-sum shifts has b_1 = -b / 2,
+    # b_2 = b / 2 and X = X_true Trans(-b / 2). From a start at the true pose (1 deg, 5 mm prior) the
+    # filter's error is its own posterior's: within 4 sigma per component (measured 0.2-1.9 sigma, seeds
+    # 0-3); the hand-eye's common part is fixed to ~0.05 mm by the data, 0.3 mm is the failure line
+    recording, _ = synthetic_recording(600, seed=seed)
+    b = np.array([3.0, -2.0, 1.0]) * 1e-3
+    names = list(recording.keypoints)
+    arm = np.array([0 if recording.keypoints[n].psm == "psm1" else 1 for n in names])
+    points = np.stack([recording.points_ecm(n) for n in names], axis=1) + np.where(arm[:, None] == 0, b, 0.0)
+    pixels = np.stack([recording.keypoints[n].pixels for n in names], axis=1)
+    camera = LeanCamera.from_camera(recording.camera)
+    arm_filter = ArmCorrectionFilter(2, ArmCorrectionConfig(5e-3, 1e-6, 1e-7), "cauchy", None)
+    arm_filter.start(recording.truth.T_cam_ecm[0], np.diag([np.radians(1.0)] * 3 + [5e-3] * 3) ** 2)
+    for t in range(recording.n_frames):
+        seen = np.isfinite(pixels[t]).all(axis=1)
+        sigmas = np.full(int(seen.sum()), SIGMA_PX)
+        arm_filter.update(points[t, seen], arm[seen], pixels[t, seen], sigmas, camera, 1.0 / 30.0)
+    assert arm_filter.failed_updates == 0
+    np.testing.assert_allclose(arm_filter.shifts.sum(axis=0), 0.0, atol=1e-12)
+    sigma = arm_filter.shift_sigmas()
+    assert np.all(np.abs(arm_filter.shifts - np.stack([-b / 2, b / 2])) < 4.0 * sigma)
+    assert np.all(sigma < 1e-4)  # 600 frames at 2.5 px fix the arms' difference to < 0.1 mm
+    common = (np.linalg.inv(recording.truth.T_cam_ecm[-1]) @ arm_filter.T_cam_ecm)[:3, 3]
+    np.testing.assert_allclose(common, -b / 2, atol=3e-4)
+
+
+@pytest.fixture(scope="module")
+def glove():
+    return simulate("glove-suturing", frames=1200, seed=0)
+
+
+def tip_rms_mm(estimate, recording, start: int = 300) -> float:
+    keypoints = frame_errors(estimate, recording)["keypoints"].values()
+    errors = np.concatenate([k["tip_error_mm"][start:] for k in keypoints])
+    return float(np.sqrt(np.nanmean(errors**2)))
+
+
+def test_the_window_takes_the_arms_relative_kinematic_error_and_its_tips_move_closer(glove) -> None:
+    # glove-suturing seed 0: the arms' kinematic errors differ by ~5 mm, and the plain window's hand-eye
+    # explains that by moving the camera along its axis (tips 9.9 mm off after the start-up); with the
+    # correction the tips are 3.4 mm off (measured). The estimated difference b_2 - b_1 is minus the
+    # kinematics' mean error difference: within 0.5 mm across the optical axis (measured 0.4), the
+    # axis component less determined and the errors rigid only to ~1 mm (measured 1.3 mm off)
+    plain = GtsamWindowMethod().solve(glove)
+    corrected = GtsamWindowMethod().solve(glove, psm_correction_mm=2.0)
+    assert tip_rms_mm(corrected, glove) < 0.5 * tip_rms_mm(plain, glove)
+    errors: dict[str, list[np.ndarray]] = {}
+    for name, keypoint in glove.keypoints.items():
+        errors.setdefault(keypoint.psm, []).append(glove.points_ecm(name) - glove.points_ecm(name, truth=True))
+    mean_error = {psm: np.nanmean(np.concatenate(e), axis=0) for psm, e in errors.items()}
+    shifts = {psm: np.array(mm) * 1e-3 for psm, mm in corrected.diagnostics["psm_correction_mm"].items()}
+    difference_error = (shifts["psm2"] - shifts["psm1"]) + (mean_error["psm2"] - mean_error["psm1"])
+    assert np.all(np.abs(difference_error[:2]) < 5e-4)
+    assert abs(difference_error[2]) < 2.5e-3
+    assert corrected.diagnostics["psm_correction_failed_updates"] == 0
+    assert "psm_correction_mm" not in plain.diagnostics
+
+
+def test_a_frame_with_other_keypoints_than_the_stream_spec_is_refused_with_the_fix(glove) -> None:
+    session = GtsamWindowMethod().open_session(StreamSpec.from_recording(glove), psm_correction_mm=2.0)
+    frame = next(glove.frames())
+    short = dataclasses.replace(
+        frame, points_ecm=frame.points_ecm[1:], pixels=frame.pixels[1:], confidence=frame.confidence[1:]
+    )
+    with pytest.raises(ValidationError, match="ordered as the stream spec's keypoint_names"):
+        session.update(short)
