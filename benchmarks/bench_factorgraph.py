@@ -113,6 +113,16 @@ CAUSAL_START = 300
 (pnp on frames 0..t, t <= 200), which dominates an RMS over the recording."""
 
 
+def true_hand_eye(recording) -> Estimate:
+    """The simulator's true ``T_cam_ecm`` as an estimate: with erroneous kinematics its clean-pixel and tip
+    errors are the kinematic errors' own, the floor no hand-eye is measured against."""
+    n = recording.n_frames
+    return Estimate(
+        method="truth", T_cam_ecm=recording.truth.T_cam_ecm, latency_s=np.zeros(n), online=False,
+        recording=recording.name,
+    )  # fmt: skip
+
+
 def _late_scores(recording, estimate, start: int = CAUSAL_START) -> str:
     """Clean px / tip mm / reference px RMS over frames ``start:``."""
     errors = frame_errors(estimate, recording)
@@ -132,11 +142,12 @@ def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | 
     )
     print("pnp-causal: pnp re-solved every 100 frames on the frames before (the static estimate a live user has)")
     print("gtsam-window +psm: with psm_correction_mm=2 (the arms' relative shift, filtered online; presets only)")
+    print("true hand-eye: the simulator's T_cam_ecm scored the same way (on the presets, the kinematic errors' own)")
     print(
         "| recording | seed | pnp-causal | gtsam-window | gtsam-window +psm | pnp (all frames, not causal) | "
-        "init frame |"
+        "true hand-eye | init frame |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     cases = [(p, lambda seed, p=p: simulate(p, frames=preset_frames, seed=seed), {}) for p in PRESETS] + [
         ("synthetic-constant", lambda seed: synthetic_recording(frames, seed)[0], SYNTHETIC_WINDOW),
         ("synthetic-drift", lambda seed: synthetic_recording(frames, seed, drift=True)[0], SYNTHETIC_WINDOW),
@@ -156,6 +167,7 @@ def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | 
                 _late_scores(recording, window),
                 corrected,
                 _late_scores(recording, get_method("pnp").solve(recording)),
+                _late_scores(recording, true_hand_eye(recording)),
                 str(window.diagnostics["init_frame"]),
             ]
             print(f"| {name} | {seed} | {' | '.join(cells)} |")
@@ -171,11 +183,12 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     print("window's); on the presets it takes the kinematics as exact, so their errors are far above it")
     print("+psm: with psm_correction_mm=2 (each arm's kinematic shift; presets only): the window filters the arms'")
     print("relative shift online, the batch estimates a constant shift per arm")
+    print("true hand-eye: clean px / tip mm of the simulator's T_cam_ecm (on the presets, the kinematic errors' own)")
     print(
         "| recording | seed | pnp | gtsam-window | gtsam-window +psm | gtsam-batch | gtsam-batch +psm | "
-        "CRB static / causal | window s | batch s |"
+        "CRB static / causal | true hand-eye | window s | batch s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     # presets: the defaults; the synthetic rig (exact kinematics): the detector's noise
     presets = [(p, lambda seed, p=p: simulate(p, frames=preset_frames, seed=seed), {}, {}) for p in PRESETS]
     synthetic = [
@@ -212,7 +225,9 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
             bound = case_bound(recording)
             causal = np.sqrt(np.nanmean(np.asarray(bound["reference_px_causal_per_frame"])[100:] ** 2))
             crb = f"{bound['static']['reference_px']:.2f} / {causal:.2f}"
-            print(f"| {name} | {seed} | {' | '.join(cells)} | {crb} | {times[1]:.1f} | {times[3]:.1f} |")
+            truth_clean, truth_tip, _, _ = _scores(recording, true_hand_eye(recording))
+            truth = f"{truth_clean:.2f} / {truth_tip:.2f}"
+            print(f"| {name} | {seed} | {' | '.join(cells)} | {crb} | {truth} | {times[1]:.1f} | {times[3]:.1f} |")
 
 
 def bound_table(seeds: int, frames: int) -> None:

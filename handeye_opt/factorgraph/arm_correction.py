@@ -21,8 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .factors import LeanCamera
-from .prequential import residuals
-from .selection import robust_weight
+from .prequential import residuals, weighted_rows
 
 
 @dataclass(frozen=True)
@@ -106,17 +105,16 @@ class ArmCorrectionFilter:
         if not len(points_ecm):
             return
         at = residuals(self.T_cam_ecm, points_ecm + self.shifts[arm], pixels, sigmas, camera, with_jacobian=True)
-        valid = np.isfinite(at.distance)
-        if not valid.any():
+        rows = weighted_rows(at, self._robust, self._robust_k)
+        if rows is None:
             return
-        root_weights = np.sqrt(robust_weight(at.distance[valid], self._robust, self._robust_k))
-        J_pose = at.jacobian[valid] * root_weights[:, None, None]  # (M, 2, 6)
+        J_pose, r, valid = rows
         # d(pixel)/d(shift of the point's arm) is the pose Jacobian's translation block, J_pi R
         J_shifts = np.zeros((len(J_pose), 2, self.shifts.size))
         for row, a in enumerate(arm[valid].tolist()):
             J_shifts[row, :, 3 * a : 3 * a + 3] = J_pose[row, :, 3:]
         J = np.concatenate([J_pose, J_shifts @ self._basis], axis=2).reshape(-1, self._size)
-        r = (at.whitened[valid] * root_weights[:, None]).reshape(-1)
+        r = r.reshape(-1)
         try:
             information = np.linalg.inv(self._covariance) + J.T @ J
             covariance = np.linalg.inv(information)

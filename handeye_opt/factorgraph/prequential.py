@@ -104,6 +104,19 @@ def _project(
     return np.array(pixels).reshape(-1, 2), J_pi
 
 
+def weighted_rows(
+    at: Residuals, robust: str, robust_k: float | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None:
+    """The Gauss-Newton rows of the detections in front of the camera, as GTSAM linearises a robust
+    factor: Jacobian ``(M, 2, 6)`` and residual ``(M, 2)`` scaled by the root of the kernel's IRLS weight,
+    and the mask ``(K,)`` of those detections; None when there are none. ``at`` needs its Jacobian."""
+    valid = np.isfinite(at.distance)
+    if not valid.any():
+        return None
+    root_weights = np.sqrt(robust_weight(at.distance[valid], robust, robust_k))
+    return at.jacobian[valid] * root_weights[:, None, None], at.whitened[valid] * root_weights[:, None], valid
+
+
 class StaticFilter:
     """A constant hand-eye ``T_cam_ecm (4, 4)`` and its information ``(6, 6)``, refined frame by frame.
 
@@ -141,13 +154,12 @@ class StaticFilter:
     def update(self, at_estimate: Residuals) -> None:
         """One step with a frame's residuals at :attr:`T_cam_ecm` (with Jacobians); a failed step is
         counted and the frame skipped."""
-        valid = np.isfinite(at_estimate.distance)
-        if not valid.any():
+        rows = weighted_rows(at_estimate, self._robust, self._robust_k)
+        if rows is None:
             return
-        root_weights = np.sqrt(robust_weight(at_estimate.distance[valid], self._robust, self._robust_k))
-        J = (at_estimate.jacobian[valid] * root_weights[:, None, None]).reshape(-1, 6)
+        J, r = rows[0].reshape(-1, 6), rows[1].reshape(-1)
         information = self.information + J.T @ J
-        gradient = J.T @ (at_estimate.whitened[valid] * root_weights[:, None]).reshape(-1)
+        gradient = J.T @ r
         try:
             step = -np.linalg.solve(information, gradient)
         except np.linalg.LinAlgError:
