@@ -61,6 +61,28 @@ def test_the_filter_splits_an_arms_offset_and_gives_the_hand_eye_the_common_part
     np.testing.assert_allclose(common, -b / 2, atol=3e-4)
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_window_recovers_an_arms_offset_and_the_hand_eye_with_it(seed: int) -> None:
+    # as above, through the window: its initial PnP on the disagreeing arms is ~50 mm off on this rig,
+    # so the correction starts from the joint fit of pose and shifts to the buffered frames (without it
+    # the hand-eye was still 1-6 mm off after 600 frames). Shifts within 4 of their sigmas (measured
+    # 0.1-2.2, seeds 0-3); the hand-eye within 1 mm of X_true Trans(-b / 2) (measured 0.03-0.52 mm: the
+    # window follows the shifts' small changes after the start at its random walk's pace)
+    recording, _ = synthetic_recording(600, seed=seed)
+    b = np.array([3.0, -2.0, 1.0]) * 1e-3
+    reported = dict(recording.T_ecm_psm)
+    reported["psm1"] = reported["psm1"].copy()
+    reported["psm1"][:, :3, 3] += b
+    biased = dataclasses.replace(recording, T_ecm_psm=reported)
+    estimate = GtsamWindowMethod().solve(biased, sigma_px=SIGMA_PX, psm_correction_mm=5.0)
+    shifts = {psm: np.array(mm) * 1e-3 for psm, mm in estimate.diagnostics["psm_correction_mm"].items()}
+    sigmas = {psm: np.array(mm) * 1e-3 for psm, mm in estimate.diagnostics["psm_correction_sigma_mm"].items()}
+    assert np.all(np.abs(shifts["psm1"] + b / 2) < 4.0 * sigmas["psm1"])
+    assert np.all(np.abs(shifts["psm2"] - b / 2) < 4.0 * sigmas["psm2"])
+    common = (np.linalg.inv(recording.truth.T_cam_ecm[-1]) @ estimate.T_cam_ecm[-1])[:3, 3]
+    np.testing.assert_allclose(common, -b / 2, atol=1e-3)
+
+
 @pytest.fixture(scope="module")
 def glove():
     return simulate("glove-suturing", frames=1200, seed=0)
@@ -75,9 +97,10 @@ def tip_rms_mm(estimate, recording, start: int = 300) -> float:
 def test_the_window_takes_the_arms_relative_kinematic_error_and_its_tips_move_closer(glove) -> None:
     # glove-suturing seed 0: the arms' kinematic errors differ by ~5 mm, and the plain window's hand-eye
     # explains that by moving the camera along its axis (tips 9.9 mm off after the start-up); with the
-    # correction the tips are 3.4 mm off (measured). The estimated difference b_2 - b_1 is minus the
-    # kinematics' mean error difference: within 0.5 mm across the optical axis (measured 0.4), the
-    # axis component less determined and the errors rigid only to ~1 mm (measured 1.3 mm off)
+    # correction they are 2.9 mm off (measured). The estimated difference b_2 - b_1 is minus the
+    # kinematics' mean error difference: within 0.5 mm across the optical axis (measured 0.07 and 0.35),
+    # the axis component less determined and the errors rigid only to ~1 mm (measured 0.1 mm off here,
+    # 1.3-2.4 mm on seeds 1-2)
     plain = GtsamWindowMethod().solve(glove)
     corrected = GtsamWindowMethod().solve(glove, psm_correction_mm=2.0)
     assert tip_rms_mm(corrected, glove) < 0.5 * tip_rms_mm(plain, glove)

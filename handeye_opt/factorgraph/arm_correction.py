@@ -81,6 +81,60 @@ class ArmCorrectionFilter:
         self._covariance[:6, :6] = covariance
         self.T_cam_ecm = np.array(T_cam_ecm, dtype=np.float64)
 
+    def start_from_frames(
+        self,
+        T_cam_ecm: NDArray[np.float64],
+        pose_covariance: NDArray[np.float64],
+        points_ecm: NDArray[np.float64],
+        arm: NDArray[np.intp],
+        pixels: NDArray[np.float64],
+        sigmas: NDArray[np.float64],
+        camera: LeanCamera,
+        iterations: int = 10,
+    ) -> bool:
+        """Start from the joint fit of the hand-eye and the shifts to the detections ``(M, ...)`` of the
+        frames so far (uncorrected points), as one constant pose: robust Gauss-Newton from ``T_cam_ecm``
+        under the priors (the pose's ``pose_covariance (6, 6)``, the shifts'), its posterior as the
+        filter's state. A PnP on arms that disagree is biased beyond its covariance; this is not. Returns
+        False (the filter untouched) when the fit fails."""
+        prior = np.zeros((self._size, self._size))
+        prior[:6, :6] = pose_covariance
+        prior[6:, 6:] = np.eye(self._size - 6) * self.config.sigma_m**2
+        try:
+            prior_information = np.linalg.inv(prior)
+        except np.linalg.LinAlgError:
+            return False
+        start = gtsam.Pose3(T_cam_ecm)
+        T, contrasts = np.array(T_cam_ecm, dtype=np.float64), np.zeros(self._size - 6)
+        information = prior_information
+        for _ in range(iterations):
+            rows = self._rows(T, contrasts, points_ecm, arm, pixels, sigmas, camera)
+            if rows is None:
+                return False
+            J, r = rows
+            deviation = np.concatenate([start.localCoordinates(gtsam.Pose3(T)), contrasts])
+            information = prior_information + J.T @ J
+            try:
+                step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
+            except np.linalg.LinAlgError:
+                return False
+            T = gtsam.Pose3(T).retract(step[:6]).matrix()
+            contrasts = contrasts + step[6:]
+            if not np.isfinite(T).all():
+                return False
+            if np.abs(step).max() < 1e-7:  # rad, m
+                break
+        covariance = np.linalg.inv(information)
+        self.T_cam_ecm = T
+        self._covariance = 0.5 * (covariance + covariance.T)
+        self._set_contrasts(contrasts)
+        return True
+
+    @property
+    def pose_covariance(self) -> NDArray[np.float64]:
+        """Marginal tangent covariance ``(6, 6)`` of :attr:`T_cam_ecm`."""
+        return self._covariance[:6, :6].copy()
+
     def shift_sigmas(self) -> NDArray[np.float64]:
         """Standard deviations ``(A, 3)`` m of the shifts."""
         shifts_cov = self._basis @ self._covariance[6:, 6:] @ self._basis.T
@@ -102,19 +156,10 @@ class ArmCorrectionFilter:
         c = self.config
         self._covariance[:3, :3] += np.eye(3) * (c.q_rot**2 * dt)
         self._covariance[3:6, 3:6] += np.eye(3) * (c.q_trans**2 * dt)
-        if not len(points_ecm):
-            return
-        at = residuals(self.T_cam_ecm, points_ecm + self.shifts[arm], pixels, sigmas, camera, with_jacobian=True)
-        rows = weighted_rows(at, self._robust, self._robust_k)
+        rows = self._rows(self.T_cam_ecm, self._contrasts, points_ecm, arm, pixels, sigmas, camera)
         if rows is None:
             return
-        J_pose, r, valid = rows
-        # d(pixel)/d(shift of the point's arm) is the pose Jacobian's translation block, J_pi R
-        J_shifts = np.zeros((len(J_pose), 2, self.shifts.size))
-        for row, a in enumerate(arm[valid].tolist()):
-            J_shifts[row, :, 3 * a : 3 * a + 3] = J_pose[row, :, 3:]
-        J = np.concatenate([J_pose, J_shifts @ self._basis], axis=2).reshape(-1, self._size)
-        r = r.reshape(-1)
+        J, r = rows
         try:
             information = np.linalg.inv(self._covariance) + J.T @ J
             covariance = np.linalg.inv(information)
@@ -128,5 +173,34 @@ class ArmCorrectionFilter:
             return
         self.T_cam_ecm = T
         self._covariance = 0.5 * (covariance + covariance.T)
-        self._contrasts = self._contrasts + step[6:]
-        self.shifts = (self._basis @ self._contrasts).reshape(-1, 3)
+        self._set_contrasts(self._contrasts + step[6:])
+
+    def _set_contrasts(self, contrasts: NDArray[np.float64]) -> None:
+        self._contrasts = contrasts
+        self.shifts = (self._basis @ contrasts).reshape(-1, 3)
+
+    def _rows(
+        self,
+        T_cam_ecm: NDArray[np.float64],
+        contrasts: NDArray[np.float64],
+        points_ecm: NDArray[np.float64],
+        arm: NDArray[np.intp],
+        pixels: NDArray[np.float64],
+        sigmas: NDArray[np.float64],
+        camera: LeanCamera,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the state, or None."""
+        if not len(points_ecm):
+            return None
+        shifts = (self._basis @ contrasts).reshape(-1, 3)
+        at = residuals(T_cam_ecm, points_ecm + shifts[arm], pixels, sigmas, camera, with_jacobian=True)
+        rows = weighted_rows(at, self._robust, self._robust_k)
+        if rows is None:
+            return None
+        J_pose, r, valid = rows
+        # d(pixel)/d(shift of the point's arm) is the pose Jacobian's translation block, J_pi R
+        J_shifts = np.zeros((len(J_pose), 2, shifts.size))
+        for row, a in enumerate(arm[valid].tolist()):
+            J_shifts[row, :, 3 * a : 3 * a + 3] = J_pose[row, :, 3:]
+        J = np.concatenate([J_pose, J_shifts @ self._basis], axis=2).reshape(-1, self._size)
+        return J, r.reshape(-1)

@@ -191,7 +191,7 @@ class WindowSession:
             if not self._try_initialise():
                 return FrameEstimate(self._T.copy(), predicted.copy(), self._cov.copy())
             self._reset_static()
-            if self._arms is not None:  # from the graph's start: the shifts from here on
+            if self._arms is not None and not self._arms.started:  # init=nominal, or the joint fit failed
                 self._arms.start(self._T, self._cov)
         return self._output(predicted, static_predicted)
 
@@ -258,6 +258,8 @@ class WindowSession:
             # latest frame (its detections already in the summary), which keeps the first update small and
             # well conditioned for Cholesky
             prior_cov = 4.0 * init.covariance
+            if self._arms is not None and self._start_arm_correction(frames, init.T_cam_ecm, init.covariance):
+                self._T, prior_cov = self._arms.T_cam_ecm, 4.0 * self._arms.pose_covariance
             frames = [_without_detections(frames[-1])]
         else:
             prior_cov = self._prior_cov
@@ -320,6 +322,19 @@ class WindowSession:
                 f"{len(self._keypoint_arm)} ({', '.join(self.spec.keypoint_names)}); the arm correction needs "
                 "every frame ordered as the stream spec's keypoint_names"
             )
+
+    def _start_arm_correction(
+        self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64], pnp_covariance: NDArray[np.float64]
+    ) -> bool:
+        """The arm correction from the buffered frames (points still uncorrected): the PnP refit with the
+        arms' shifts free, under the weak first-pose prior; the graph then starts from its pose."""
+        started = self._arms.start_from_frames(
+            T_cam_ecm, self._prior_cov,
+            np.concatenate([f.points_ecm for f in frames]), np.concatenate([f.arm for f in frames]),
+            np.concatenate([f.pixels for f in frames]),
+            detection_sigmas(self._g, np.concatenate([f.confidence for f in frames])), self._lean,
+        )  # fmt: skip
+        return started
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, predicted: NDArray[np.float64]) -> NDArray[np.float64] | None:
