@@ -22,9 +22,7 @@ from .factors import LeanCamera
 from .graph import GraphConfig
 from .selection import robust_loss, robust_weight
 
-_LEVI_CIVITA = np.zeros((3, 3, 3))
-_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
-_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+_ZERO_ROWS = ((0.0,) * 6, (0.0,) * 6)
 
 _MIN_EFFECTIVE_FRAMES = 10.0
 """The drift model is not chosen on fewer (effective) scored frames than this."""
@@ -70,38 +68,43 @@ def residuals(
 ) -> Residuals:
     """The residuals of detections ``(K, 3)`` m, ``(K, 2)`` px with sigmas ``(K,)`` px at ``T_cam_ecm``.
 
-    The projection runs point by point with the factors' scalar camera (for the few detections of one
-    frame ~10x faster than the vectorised model, and the arithmetic of :func:`.factors.reprojection_factor`);
-    the pose Jacobian ``J_pi [-R [p]_x, R] = [p x (J_pi R), J_pi R]`` for all points at once.
+    Point by point in scalar arithmetic with the factors' camera (:func:`.factors.reprojection_factor`'s
+    model): for the few detections of one frame several times faster than array operations, and run on
+    every frame. The pose Jacobian is ``J_pi [-R [p]_x, R] = [p x (J_pi R), J_pi R]`` row by row.
     """
-    R = T_cam_ecm[:3, :3]
-    projected, J_pi = _project(points_ecm @ R.T + T_cam_ecm[:3, 3], camera, with_jacobian)
-    whitened = (projected - pixels) / sigmas[:, None]
-    distance = np.hypot(whitened[:, 0], whitened[:, 1])
-    if not np.isfinite(distance).all():
-        whitened[~np.isfinite(distance)] = 0.0
-    jacobian = None
-    if J_pi is not None:
-        translation = J_pi @ R  # (K, 2, 3)
-        rotation = np.einsum("ijk,nj,nak->nai", _LEVI_CIVITA, points_ecm, translation)  # p x (J_pi R) per row
-        jacobian = np.concatenate([rotation, translation], axis=2) / sigmas[:, None, None]
-    return Residuals(distance, whitened, jacobian)
-
-
-def _project(
-    points_cam: NDArray[np.float64], camera: LeanCamera, with_jacobian: bool
-) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-    """Pixels ``(K, 2)`` (NaN behind the camera) and, if asked, ``d(u, v)/d(X, Y, Z)`` ``(K, 2, 3)``."""
-    pixels, jacobians = [], []
-    for X, Y, Z in points_cam.tolist():
-        if Z > 1e-6:
-            u, v, jac = camera.project(X, Y, Z)
-        else:
-            u, v, jac = math.nan, math.nan, (0.0,) * 6
-        pixels.append((u, v))
-        jacobians.append(jac)
-    J_pi = np.array(jacobians).reshape(-1, 2, 3) if with_jacobian else None
-    return np.array(pixels).reshape(-1, 2), J_pi
+    (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz) = T_cam_ecm[:3].tolist()
+    distance, whitened, jacobian = [], [], []
+    for (px, py, pz), (u0, v0), sigma in zip(points_ecm.tolist(), pixels.tolist(), sigmas.tolist(), strict=True):
+        Z = r20 * px + r21 * py + r22 * pz + tz
+        if not Z > 1e-6:  # behind the camera (or NaN): no residual, no gradient
+            distance.append(math.nan)
+            whitened.append((0.0, 0.0))
+            jacobian.append(_ZERO_ROWS)
+            continue
+        X = r00 * px + r01 * py + r02 * pz + tx
+        Y = r10 * px + r11 * py + r12 * pz + ty
+        u, v, (a, b, c, d, e, f) = camera.project(X, Y, Z)
+        wu, wv = (u - u0) / sigma, (v - v0) / sigma
+        norm = math.hypot(wu, wv)
+        distance.append(norm)
+        whitened.append((wu, wv) if math.isfinite(norm) else (0.0, 0.0))
+        if with_jacobian:
+            inv = 1.0 / sigma
+            # translation block J_pi R / sigma, then the rotation block p x (that row)
+            t0 = ((a * r00 + b * r10 + c * r20) * inv, (a * r01 + b * r11 + c * r21) * inv,
+                  (a * r02 + b * r12 + c * r22) * inv)  # fmt: skip
+            t1 = ((d * r00 + e * r10 + f * r20) * inv, (d * r01 + e * r11 + f * r21) * inv,
+                  (d * r02 + e * r12 + f * r22) * inv)  # fmt: skip
+            jacobian.append((
+                (py * t0[2] - pz * t0[1], pz * t0[0] - px * t0[2], px * t0[1] - py * t0[0], *t0),
+                (py * t1[2] - pz * t1[1], pz * t1[0] - px * t1[2], px * t1[1] - py * t1[0], *t1),
+            ))  # fmt: skip
+    k = len(distance)
+    return Residuals(
+        np.array(distance, dtype=np.float64),
+        np.array(whitened, dtype=np.float64).reshape(k, 2),
+        np.array(jacobian, dtype=np.float64).reshape(k, 2, 6) if with_jacobian else None,
+    )
 
 
 def weighted_rows(
@@ -111,10 +114,14 @@ def weighted_rows(
     factor: Jacobian ``(M, 2, 6)`` and residual ``(M, 2)`` scaled by the root of the kernel's IRLS weight,
     and the mask ``(K,)`` of those detections; None when there are none. ``at`` needs its Jacobian."""
     valid = np.isfinite(at.distance)
-    if not valid.any():
+    if valid.all():  # the usual case: no copies
+        jacobian, whitened, distance = at.jacobian, at.whitened, at.distance
+    elif valid.any():
+        jacobian, whitened, distance = at.jacobian[valid], at.whitened[valid], at.distance[valid]
+    else:
         return None
-    root_weights = np.sqrt(robust_weight(at.distance[valid], robust, robust_k))
-    return at.jacobian[valid] * root_weights[:, None, None], at.whitened[valid] * root_weights[:, None], valid
+    root_weights = np.sqrt(robust_weight(distance, robust, robust_k))
+    return jacobian * root_weights[:, None, None], whitened * root_weights[:, None], valid
 
 
 class StaticFilter:
@@ -170,7 +177,7 @@ class StaticFilter:
             self.failed_updates += 1
             return
         self.T_cam_ecm = T
-        self.information = 0.5 * (information + information.T)
+        self.information = information  # symmetric: J^T J is (numpy's product of a matrix with its transpose)
 
 
 def prediction_costs(static: Residuals, drift: Residuals, graph: GraphConfig) -> tuple[float, float, int]:
