@@ -88,6 +88,23 @@ def test_a_jump_is_declared_within_the_bound_and_followed_to_the_noise(jumped) -
     assert rms(errors[start:]) < 3.0 * crb
 
 
+def test_with_the_arm_correction_a_jump_restarts_the_pose_and_keeps_the_shifts(jumped) -> None:
+    # the camera moves, the arms do not: after the restart the correction's pose starts again from the
+    # recent data's and its shifts carry on. The kinematics are exact, so the shifts stay at their noise
+    # (~0.1 mm on this rig), and the free shifts cost the pose precision (2-6 px before the jump against
+    # 0.5-1.7 without them, seeds 5-7); after the jump the window is back at least to that level
+    # (measured 0.4-1.2x the last 100 frames before it, seeds 5-7)
+    recording, _ = jumped
+    errors, diagnostics = run(recording, psm_correction_mm=2.0)
+    assert diagnostics["changes_detected"] == 1 and diagnostics["psm_correction_failed_updates"] == 0
+    before = rms(errors[JUMP_FRAME - 100 : JUMP_FRAME])
+    assert rms(errors[JUMP_FRAME + SETTLED :]) < 2.0 * before
+    for shift, sigma in zip(
+        diagnostics["psm_correction_mm"].values(), diagnostics["psm_correction_sigma_mm"].values(), strict=True
+    ):
+        assert np.all(np.abs(shift) < 4.0 * np.array(sigma) + 0.05)
+
+
 def test_without_change_detection_the_jump_is_held_out_by_the_kernel(jumped) -> None:
     # the failure the detector exists for: the Cauchy kernel rejects every post-jump detection and the
     # random walk holds the old pose, so the error stays near the jump's ~45 px on the reference points

@@ -14,6 +14,7 @@ is a translation of the hand-eye, and is left to it. With one arm there is nothi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import gtsam
@@ -134,6 +135,15 @@ class ArmCorrectionFilter:
     def pose_covariance(self) -> NDArray[np.float64]:
         """Marginal tangent covariance ``(6, 6)`` of :attr:`T_cam_ecm`."""
         return self._covariance[:6, :6].copy()
+
+    def distance2(self, shifts: NDArray[np.float64]) -> float:
+        """Squared Mahalanobis distance of the estimate from zero-sum ``shifts (A, 3)`` m, in the
+        contrasts' covariance (chi-square with ``3 (A - 1)`` degrees of freedom if ``shifts`` were right)."""
+        difference = self._contrasts - self._basis.T @ np.asarray(shifts, dtype=np.float64).reshape(-1)
+        try:
+            return float(difference @ np.linalg.solve(self._covariance[6:, 6:], difference))
+        except np.linalg.LinAlgError:
+            return math.inf
 
     def shift_sigmas(self) -> NDArray[np.float64]:
         """Standard deviations ``(A, 3)`` m of the shifts."""

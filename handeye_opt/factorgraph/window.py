@@ -134,6 +134,7 @@ class WindowSession:
         self._arm_psms = tuple(dict.fromkeys(spec.keypoint_psms))
         self._keypoint_arm = np.array([self._arm_psms.index(p) for p in spec.keypoint_psms], dtype=np.intp)
         self._arms = None
+        self._applied_shifts: NDArray[np.float64] | None = None
         if config.arm_correction is not None and len(self._arm_psms) >= 2:
             g = self._g
             self._arms = ArmCorrectionFilter(len(self._arm_psms), config.arm_correction, g.robust, g.robust_k)
@@ -145,6 +146,7 @@ class WindowSession:
             "changes_detected": 0, "last_change_frame": None, "last_change_onset_frame": None,
             "change_restart_failures": 0, "change_check_errors": 0,
             "static_choice": self._static is not None, "frames_static_output": 0, "static_resets": 0,
+            "psm_correction_refreshes": 0,
         }  # fmt: skip
 
     # ------------------------------------------------------------------ public API
@@ -161,8 +163,8 @@ class WindowSession:
         kinematic_points = points
         if self._arms is not None:
             self._check_keypoints(frame.index, len(points))
-            if self._arms.started:
-                points = points + self._arms.shifts[self._keypoint_arm]
+            if self._applied_shifts is not None:
+                points = points + self._applied_shifts[self._keypoint_arm]
         use = usable_detections(points, pixels, confidence, self._g.min_confidence, self._counts)
         self._counts.detections += int(np.isfinite(pixels).all(axis=1).sum())
         initialised = self._stats["init_frame"] is not None
@@ -186,13 +188,16 @@ class WindowSession:
             if self._arms is not None:
                 sigmas = detection_sigmas(self._g, pending.confidence)
                 self._arms.update(kinematic_points[use], pending.arm, pending.pixels, sigmas, self._lean, dt)
+                self._refresh_shifts()
         else:
             self._buffer.append(pending)
             if not self._try_initialise():
                 return FrameEstimate(self._T.copy(), predicted.copy(), self._cov.copy())
             self._reset_static()
-            if self._arms is not None and not self._arms.started:  # init=nominal, or the joint fit failed
-                self._arms.start(self._T, self._cov)
+            if self._arms is not None:
+                if not self._arms.started:  # init=nominal, or the joint fit failed
+                    self._arms.start(self._T, self._cov)
+                self._applied_shifts = self._arms.shifts.copy()
         return self._output(predicted, static_predicted)
 
     def diagnostics(self) -> dict[str, Any]:
@@ -322,6 +327,19 @@ class WindowSession:
                 f"{len(self._keypoint_arm)} ({', '.join(self.spec.keypoint_names)}); the arm correction needs "
                 "every frame ordered as the stream spec's keypoint_names"
             )
+
+    def _refresh_shifts(self) -> None:
+        """Apply the correction's latest shifts once they have moved from those applied by more than their
+        uncertainty (squared Mahalanobis distance above its degrees of freedom). Between refreshes every
+        frame's points carry the same shifts, so the static alternative's summary stays one of a constant
+        point set; on a refresh it restarts from the window's state, as every horizon while drifting."""
+        if self._arms.distance2(self._applied_shifts) <= self._arms.shifts.size - 3:
+            return
+        self._applied_shifts = self._arms.shifts.copy()
+        self._stats["psm_correction_refreshes"] += 1
+        if self._static is not None:
+            self._static.reset(self._T, self._cov)
+            self._since_static_reset = 0
 
     def _start_arm_correction(
         self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64], pnp_covariance: NDArray[np.float64]
