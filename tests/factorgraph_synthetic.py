@@ -7,6 +7,8 @@ a fraction of outliers (uniform over the image) and of misses (NaN).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from handeye_opt.camera import Camera
@@ -113,3 +115,12 @@ def synthetic_recording(
         name=f"synthetic-{'walk' if walk else 'drift' if drift else 'constant'}-{seed}",
     )
     return recording.validate(), inlier
+
+
+def with_arm_offset(recording: Recording, psm: str, offset_m: np.ndarray) -> Recording:
+    """The recording with ``psm``'s reported kinematics shifted by ``offset_m (3,)`` in the ECM frame (its
+    truth and detections unchanged): an arm whose kinematics err by a constant translation."""
+    reported = dict(recording.T_ecm_psm)
+    reported[psm] = reported[psm].copy()
+    reported[psm][:, :3, 3] += offset_m
+    return dataclasses.replace(recording, T_ecm_psm=reported)

@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording
+from factorgraph_synthetic import synthetic_recording, with_arm_offset
 
 from handeye_opt.errors import ValidationError
 from handeye_opt.factorgraph.arm_correction import ArmCorrectionConfig, ArmCorrectionFilter, zero_sum_basis
@@ -70,10 +70,7 @@ def test_the_window_recovers_an_arms_offset_and_the_hand_eye_with_it(seed: int) 
     # window follows the shifts' small changes after the start at its random walk's pace)
     recording, _ = synthetic_recording(600, seed=seed)
     b = np.array([3.0, -2.0, 1.0]) * 1e-3
-    reported = dict(recording.T_ecm_psm)
-    reported["psm1"] = reported["psm1"].copy()
-    reported["psm1"][:, :3, 3] += b
-    biased = dataclasses.replace(recording, T_ecm_psm=reported)
+    biased = with_arm_offset(recording, "psm1", b)
     estimate = GtsamWindowMethod().solve(biased, sigma_px=SIGMA_PX, psm_correction_mm=5.0)
     shifts = {psm: np.array(mm) * 1e-3 for psm, mm in estimate.diagnostics["psm_correction_mm"].items()}
     sigmas = {psm: np.array(mm) * 1e-3 for psm, mm in estimate.diagnostics["psm_correction_sigma_mm"].items()}
@@ -81,6 +78,8 @@ def test_the_window_recovers_an_arms_offset_and_the_hand_eye_with_it(seed: int) 
     assert np.all(np.abs(shifts["psm2"] - b / 2) < 4.0 * sigmas["psm2"])
     common = (np.linalg.inv(recording.truth.T_cam_ecm[-1]) @ estimate.T_cam_ecm[-1])[:3, 3]
     np.testing.assert_allclose(common, -b / 2, atol=1e-3)
+    # the applied shifts follow the estimate in a few refreshes (measured 2-9, seeds 0-3), not every frame
+    assert 1 <= estimate.diagnostics["psm_correction_refreshes"] <= 20
 
 
 @pytest.fixture(scope="module")

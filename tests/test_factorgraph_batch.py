@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording
+from factorgraph_synthetic import synthetic_recording, with_arm_offset
 
 from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph import bounds
@@ -149,10 +149,7 @@ def test_arm_corrections_take_each_arms_kinematic_offset_and_the_hand_eye_its_co
     # ~0.1 mm, and the 50-mm pose prior pulls the split by (5 / 50)^2 = 1 %: 0.3 mm is the failure line
     recording, _ = synthetic_recording(600, seed=0)
     b = np.array([3.0, -2.0, 1.0]) * 1e-3
-    reported = dict(recording.T_ecm_psm)
-    reported["psm1"] = reported["psm1"].copy()
-    reported["psm1"][:, :3, 3] += b
-    biased = dataclasses.replace(recording, T_ecm_psm=reported)
+    biased = with_arm_offset(recording, "psm1", b)
     corrected = GtsamBatchMethod().solve(biased, sigma_px=SIGMA_PX, psm_correction_mm=5.0)
     b1, b2 = (np.array(corrected.diagnostics["psm_correction_mm"][psm]) * 1e-3 for psm in ("psm1", "psm2"))
     np.testing.assert_allclose(b1, -b / 2, atol=3e-4)

@@ -135,6 +135,7 @@ class WindowSession:
         self._keypoint_arm = np.array([self._arm_psms.index(p) for p in spec.keypoint_psms], dtype=np.intp)
         self._arms = None
         self._applied_shifts: NDArray[np.float64] | None = None
+        self._shift_refreshes = 0
         if config.arm_correction is not None and len(self._arm_psms) >= 2:
             g = self._g
             self._arms = ArmCorrectionFilter(len(self._arm_psms), config.arm_correction, g.robust, g.robust_k)
@@ -146,7 +147,6 @@ class WindowSession:
             "changes_detected": 0, "last_change_frame": None, "last_change_onset_frame": None,
             "change_restart_failures": 0, "change_check_errors": 0,
             "static_choice": self._static is not None, "frames_static_output": 0, "static_resets": 0,
-            "psm_correction_refreshes": 0,
         }  # fmt: skip
 
     # ------------------------------------------------------------------ public API
@@ -219,6 +219,7 @@ class WindowSession:
                 psm: np.round(sigmas[i], 3).tolist() for i, psm in enumerate(self._arm_psms)
             }
             out["psm_correction_failed_updates"] = self._arms.failed_updates
+            out["psm_correction_refreshes"] = self._shift_refreshes
         out["window"] = self.config.window
         out["smoother"] = self.config.smoother
         if self._g.estimate_offset:
@@ -336,7 +337,7 @@ class WindowSession:
         if self._arms.distance2(self._applied_shifts) <= self._arms.shifts.size - 3:
             return
         self._applied_shifts = self._arms.shifts.copy()
-        self._stats["psm_correction_refreshes"] += 1
+        self._shift_refreshes += 1
         if self._static is not None:
             self._static.reset(self._T, self._cov)
             self._since_static_reset = 0
