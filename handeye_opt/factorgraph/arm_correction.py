@@ -136,9 +136,14 @@ class ArmCorrectionFilter:
         """Marginal tangent covariance ``(6, 6)`` of :attr:`T_cam_ecm`."""
         return self._covariance[:6, :6].copy()
 
+    @property
+    def degrees_of_freedom(self) -> int:
+        """Number of contrasts estimated, ``3 (A - 1)``."""
+        return self._size - 6
+
     def distance2(self, shifts: NDArray[np.float64]) -> float:
         """Squared Mahalanobis distance of the estimate from zero-sum ``shifts (A, 3)`` m, in the
-        contrasts' covariance (chi-square with ``3 (A - 1)`` degrees of freedom if ``shifts`` were right)."""
+        contrasts' covariance (chi-square with :attr:`degrees_of_freedom` if ``shifts`` were right)."""
         difference = self._contrasts - self._basis.T @ np.asarray(shifts, dtype=np.float64).reshape(-1)
         try:
             return float(difference @ np.linalg.solve(self._covariance[6:, 6:], difference))

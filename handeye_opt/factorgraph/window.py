@@ -264,7 +264,7 @@ class WindowSession:
             # latest frame (its detections already in the summary), which keeps the first update small and
             # well conditioned for Cholesky
             prior_cov = 4.0 * init.covariance
-            if self._arms is not None and self._start_arm_correction(frames, init.T_cam_ecm, init.covariance):
+            if self._arms is not None and self._start_arm_correction(frames, init.T_cam_ecm):
                 self._T, prior_cov = self._arms.T_cam_ecm, 4.0 * self._arms.pose_covariance
             frames = [_without_detections(frames[-1])]
         else:
@@ -334,7 +334,7 @@ class WindowSession:
         uncertainty (squared Mahalanobis distance above its degrees of freedom). Between refreshes every
         frame's points carry the same shifts, so the static alternative's summary stays one of a constant
         point set; on a refresh it restarts from the window's state, as every horizon while drifting."""
-        if self._arms.distance2(self._applied_shifts) <= self._arms.shifts.size - 3:
+        if self._arms.distance2(self._applied_shifts) <= self._arms.degrees_of_freedom:
             return
         self._applied_shifts = self._arms.shifts.copy()
         self._shift_refreshes += 1
@@ -342,18 +342,15 @@ class WindowSession:
             self._static.reset(self._T, self._cov)
             self._since_static_reset = 0
 
-    def _start_arm_correction(
-        self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64], pnp_covariance: NDArray[np.float64]
-    ) -> bool:
-        """The arm correction from the buffered frames (points still uncorrected): the PnP refit with the
-        arms' shifts free, under the weak first-pose prior; the graph then starts from its pose."""
-        started = self._arms.start_from_frames(
+    def _start_arm_correction(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
+        """The arm correction from the buffered frames (points still uncorrected): the PnP pose refitted
+        with the arms' shifts free, under the weak first-pose prior; the graph then starts from its pose."""
+        return self._arms.start_from_frames(
             T_cam_ecm, self._prior_cov,
             np.concatenate([f.points_ecm for f in frames]), np.concatenate([f.arm for f in frames]),
             np.concatenate([f.pixels for f in frames]),
             detection_sigmas(self._g, np.concatenate([f.confidence for f in frames])), self._lean,
         )  # fmt: skip
-        return started
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, predicted: NDArray[np.float64]) -> NDArray[np.float64] | None:
