@@ -9,7 +9,12 @@ import pytest
 from factorgraph_synthetic import synthetic_recording, with_arm_offset
 
 from handeye_opt.errors import ValidationError
-from handeye_opt.factorgraph.arm_correction import ArmCorrectionConfig, ArmCorrectionFilter, zero_sum_basis
+from handeye_opt.factorgraph.arm_correction import (
+    ArmCorrectionConfig,
+    ArmCorrectionFilter,
+    ArmDetections,
+    zero_sum_basis,
+)
 from handeye_opt.factorgraph.factors import LeanCamera
 from handeye_opt.factorgraph.methods import GtsamWindowMethod
 from handeye_opt.methods.base import StreamSpec
@@ -30,7 +35,9 @@ def test_the_contrast_basis_is_orthonormal_and_its_shifts_sum_to_zero(arms: int)
 
 def test_one_arm_has_nothing_to_correct() -> None:
     with pytest.raises(ValueError, match="at least 2 arms"):
-        ArmCorrectionFilter(1, ArmCorrectionConfig(2e-3, 1e-4, 1e-5), "cauchy", None)
+        ArmCorrectionFilter(
+            1, ArmCorrectionConfig(2e-3, 1e-4, 1e-5), LeanCamera(1000.0, 1000.0, 960.0, 540.0), "cauchy", None
+        )
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -46,12 +53,12 @@ def test_the_filter_splits_an_arms_offset_and_gives_the_hand_eye_the_common_part
     points = np.stack([recording.points_ecm(n) for n in names], axis=1) + np.where(arm[:, None] == 0, b, 0.0)
     pixels = np.stack([recording.keypoints[n].pixels for n in names], axis=1)
     camera = LeanCamera.from_camera(recording.camera)
-    arm_filter = ArmCorrectionFilter(2, ArmCorrectionConfig(5e-3, 1e-6, 1e-7), "cauchy", None)
+    arm_filter = ArmCorrectionFilter(2, ArmCorrectionConfig(5e-3, 1e-6, 1e-7), camera, "cauchy", None)
     arm_filter.start(recording.truth.T_cam_ecm[0], np.diag([np.radians(1.0)] * 3 + [5e-3] * 3) ** 2)
     for t in range(recording.n_frames):
         seen = np.isfinite(pixels[t]).all(axis=1)
         sigmas = np.full(int(seen.sum()), SIGMA_PX)
-        arm_filter.update(points[t, seen], arm[seen], pixels[t, seen], sigmas, camera, 1.0 / 30.0)
+        arm_filter.update(ArmDetections(points[t, seen], arm[seen], pixels[t, seen], sigmas), 1.0 / 30.0)
     assert arm_filter.failed_updates == 0
     np.testing.assert_allclose(arm_filter.shifts.sum(axis=0), 0.0, atol=1e-12)
     sigma = arm_filter.shift_sigmas()

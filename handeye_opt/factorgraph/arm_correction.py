@@ -15,7 +15,7 @@ is a translation of the hand-eye, and is left to it. With one arm there is nothi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import gtsam
 import numpy as np
@@ -36,6 +36,22 @@ class ArmCorrectionConfig:
     q_trans: float
 
 
+@dataclass(frozen=True)
+class ArmDetections:
+    """Used detections for the arm correction: their uncorrected kinematic points ``(K, 3)`` m in the ECM
+    frame, each one's arm ``(K,)`` (index into the filter's arms), pixels ``(K, 2)`` and sigmas ``(K,)`` px."""
+
+    points_ecm: NDArray[np.float64]
+    arm: NDArray[np.intp]
+    pixels: NDArray[np.float64]
+    sigmas: NDArray[np.float64]
+
+    @classmethod
+    def concatenate(cls, parts: list[ArmDetections]) -> ArmDetections:
+        """Several frames' detections as one set."""
+        return cls(*(np.concatenate([getattr(part, f.name) for part in parts]) for f in fields(cls)))
+
+
 def zero_sum_basis(arms: int) -> NDArray[np.float64]:
     """Orthonormal ``(3 A, 3 (A - 1))`` map from contrasts to the arms' stacked shifts, which sum to zero."""
     helmert = np.linalg.svd(np.eye(arms) - 1.0 / arms)[0][:, : arms - 1]  # (A, A - 1), columns sum to 0
@@ -52,14 +68,19 @@ class ArmCorrectionFilter:
         Number of arms, at least 2.
     config : ArmCorrectionConfig
         The shifts' prior and the hand-eye's random walk.
+    camera : LeanCamera
+        The camera's model, as the reprojection factors'.
     robust, robust_k
         The reprojection factors' kernel (as :class:`~handeye_opt.factorgraph.graph.GraphConfig`).
     """
 
-    def __init__(self, arms: int, config: ArmCorrectionConfig, robust: str, robust_k: float | None) -> None:
+    def __init__(
+        self, arms: int, config: ArmCorrectionConfig, camera: LeanCamera, robust: str, robust_k: float | None
+    ) -> None:
         if arms < 2:
             raise ValueError(f"an arm correction needs at least 2 arms, got {arms}")
         self.config = config
+        self._camera = camera
         self._robust, self._robust_k = robust, robust_k
         self._basis = zero_sum_basis(arms)
         self._size = 6 + self._basis.shape[1]
@@ -86,15 +107,11 @@ class ArmCorrectionFilter:
         self,
         T_cam_ecm: NDArray[np.float64],
         pose_covariance: NDArray[np.float64],
-        points_ecm: NDArray[np.float64],
-        arm: NDArray[np.intp],
-        pixels: NDArray[np.float64],
-        sigmas: NDArray[np.float64],
-        camera: LeanCamera,
+        detections: ArmDetections,
         iterations: int = 10,
     ) -> bool:
-        """Start from the joint fit of the hand-eye and the shifts to the detections ``(M, ...)`` of the
-        frames so far (uncorrected points), as one constant pose: robust Gauss-Newton from ``T_cam_ecm``
+        """Start from the joint fit of the hand-eye and the shifts to the frames so far, as one constant
+        pose: robust Gauss-Newton from ``T_cam_ecm``
         under the priors (the pose's ``pose_covariance (6, 6)``, the shifts'), its posterior as the
         filter's state. A PnP on arms that disagree is biased beyond its covariance; this is not. Returns
         False (the filter untouched) when the fit fails."""
@@ -109,7 +126,7 @@ class ArmCorrectionFilter:
         T, contrasts = np.array(T_cam_ecm, dtype=np.float64), np.zeros(self._size - 6)
         information = prior_information
         for _ in range(iterations):
-            rows = self._rows(T, contrasts, points_ecm, arm, pixels, sigmas, camera)
+            rows = self._rows(T, contrasts, detections)
             if rows is None:
                 return False
             J, r = rows
@@ -155,23 +172,14 @@ class ArmCorrectionFilter:
         shifts_cov = self._basis @ self._covariance[6:, 6:] @ self._basis.T
         return np.sqrt(np.diag(shifts_cov)).reshape(-1, 3)
 
-    def update(
-        self,
-        points_ecm: NDArray[np.float64],
-        arm: NDArray[np.intp],
-        pixels: NDArray[np.float64],
-        sigmas: NDArray[np.float64],
-        camera: LeanCamera,
-        dt: float,
-    ) -> None:
-        """One frame: the uncorrected points ``(K, 3)`` m of arms ``arm (K,)``, their detections ``(K, 2)``
-        px with sigmas ``(K,)`` px, ``dt`` s since the last frame. A failed step is counted and skipped."""
+    def update(self, detections: ArmDetections, dt: float) -> None:
+        """One frame's detections, ``dt`` s after the last frame. A failed step is counted and skipped."""
         if self.T_cam_ecm is None:
             return
         c = self.config
         self._covariance[:3, :3] += np.eye(3) * (c.q_rot**2 * dt)
         self._covariance[3:6, 3:6] += np.eye(3) * (c.q_trans**2 * dt)
-        rows = self._rows(self.T_cam_ecm, self._contrasts, points_ecm, arm, pixels, sigmas, camera)
+        rows = self._rows(self.T_cam_ecm, self._contrasts, detections)
         if rows is None:
             return
         J, r = rows
@@ -195,27 +203,21 @@ class ArmCorrectionFilter:
         self.shifts = (self._basis @ contrasts).reshape(-1, 3)
 
     def _rows(
-        self,
-        T_cam_ecm: NDArray[np.float64],
-        contrasts: NDArray[np.float64],
-        points_ecm: NDArray[np.float64],
-        arm: NDArray[np.intp],
-        pixels: NDArray[np.float64],
-        sigmas: NDArray[np.float64],
-        camera: LeanCamera,
+        self, T_cam_ecm: NDArray[np.float64], contrasts: NDArray[np.float64], detections: ArmDetections
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the state, or None."""
-        if not len(points_ecm):
+        d = detections
+        if not len(d.points_ecm):
             return None
         shifts = (self._basis @ contrasts).reshape(-1, 3)
-        at = residuals(T_cam_ecm, points_ecm + shifts[arm], pixels, sigmas, camera, with_jacobian=True)
+        at = residuals(T_cam_ecm, d.points_ecm + shifts[d.arm], d.pixels, d.sigmas, self._camera, with_jacobian=True)
         rows = weighted_rows(at, self._robust, self._robust_k)
         if rows is None:
             return None
         J_pose, r, valid = rows
         # d(pixel)/d(shift of the point's arm) is the pose Jacobian's translation block, J_pi R
         J_shifts = np.zeros((len(J_pose), 2, shifts.size))
-        for row, a in enumerate(arm[valid].tolist()):
+        for row, a in enumerate(d.arm[valid].tolist()):
             J_shifts[row, :, 3 * a : 3 * a + 3] = J_pose[row, :, 3:]
         J = np.concatenate([J_pose, J_shifts @ self._basis], axis=2).reshape(-1, self._size)
         return J, r.reshape(-1)

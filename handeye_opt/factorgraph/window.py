@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from ..errors import ValidationError
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
-from .arm_correction import ArmCorrectionConfig, ArmCorrectionFilter
+from .arm_correction import ArmCorrectionConfig, ArmCorrectionFilter, ArmDetections
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
 from .factors import CallbackCounters, LeanCamera, axis_prior, offset_prior, pose_prior, velocity_prior
 from .fixed_lag import ChainSmoother, TimestampedLagSmoother
@@ -138,7 +138,9 @@ class WindowSession:
         self._shift_refreshes = 0
         if config.arm_correction is not None and len(self._arm_psms) >= 2:
             g = self._g
-            self._arms = ArmCorrectionFilter(len(self._arm_psms), config.arm_correction, g.robust, g.robust_k)
+            self._arms = ArmCorrectionFilter(
+                len(self._arm_psms), config.arm_correction, self._lean, g.robust, g.robust_k
+            )
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_attempts": 0,
@@ -187,7 +189,7 @@ class WindowSession:
             self._follow_drift()
             if self._arms is not None:
                 sigmas = detection_sigmas(self._g, pending.confidence)
-                self._arms.update(kinematic_points[use], pending.arm, pending.pixels, sigmas, self._lean, dt)
+                self._arms.update(ArmDetections(kinematic_points[use], pending.arm, pending.pixels, sigmas), dt)
                 self._refresh_shifts()
         else:
             self._buffer.append(pending)
@@ -345,12 +347,10 @@ class WindowSession:
     def _start_arm_correction(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
         """The arm correction from the buffered frames (points still uncorrected): the PnP pose refitted
         with the arms' shifts free, under the weak first-pose prior; the graph then starts from its pose."""
-        return self._arms.start_from_frames(
-            T_cam_ecm, self._prior_cov,
-            np.concatenate([f.points_ecm for f in frames]), np.concatenate([f.arm for f in frames]),
-            np.concatenate([f.pixels for f in frames]),
-            detection_sigmas(self._g, np.concatenate([f.confidence for f in frames])), self._lean,
-        )  # fmt: skip
+        detections = ArmDetections.concatenate(
+            [ArmDetections(f.points_ecm, f.arm, f.pixels, detection_sigmas(self._g, f.confidence)) for f in frames]
+        )
+        return self._arms.start_from_frames(T_cam_ecm, self._prior_cov, detections)
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, predicted: NDArray[np.float64]) -> NDArray[np.float64] | None:
