@@ -76,6 +76,8 @@ class _PendingFrame:
     points_ecm: NDArray[np.float64]
     pixels: NDArray[np.float64]
     confidence: NDArray[np.float64]
+    sigmas: NDArray[np.float64]
+    """``sigma_px / sqrt(confidence)`` per detection (px), computed once for every consumer."""
     velocities_ecm: NDArray[np.float64] | None
     arm: NDArray[np.intp] | None = None
     """Each detection's arm (index into the session's arms), when the arm correction runs."""
@@ -176,8 +178,8 @@ class WindowSession:
         else:
             predicted = self._T
         pending = _PendingFrame(
-            frame.index, dt, points[use], pixels[use], confidence[use], None if velocities is None else velocities[use],
-            None if self._arms is None else self._keypoint_arm[use],
+            frame.index, dt, points[use], pixels[use], confidence[use], detection_sigmas(self._g, confidence[use]),
+            None if velocities is None else velocities[use], None if self._arms is None else self._keypoint_arm[use],
         )  # fmt: skip
         self._counts.used += int(use.sum())
         self._count_blackout(int(use.sum()))
@@ -188,8 +190,8 @@ class WindowSession:
             self._check_for_change(pending)
             self._follow_drift()
             if self._arms is not None:
-                sigmas = detection_sigmas(self._g, pending.confidence)
-                self._arms.update(ArmDetections(kinematic_points[use], pending.arm, pending.pixels, sigmas), dt)
+                detections = ArmDetections(kinematic_points[use], pending.arm, pending.pixels, pending.sigmas)
+                self._arms.update(detections, dt)
                 self._refresh_shifts()
         else:
             self._buffer.append(pending)
@@ -248,7 +250,7 @@ class WindowSession:
             if len(points) < 6:
                 return False
             pixels = np.concatenate([f.pixels for f in frames])
-            sigmas = detection_sigmas(self._g, np.concatenate([f.confidence for f in frames]))
+            sigmas = np.concatenate([f.sigmas for f in frames])
             init = pnp_initialisation(
                 points, pixels, sigmas, self.spec.camera,
                 T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
@@ -281,8 +283,7 @@ class WindowSession:
     # ------------------------------------------------------------------ change detection
     def _check_for_change(self, frame: _PendingFrame) -> None:
         """Record the frame's detections; on a due check that declares a change, restart the smoother."""
-        sigmas = detection_sigmas(self._g, frame.confidence)
-        self._change.add(frame.index, frame.dt, frame.points_ecm, frame.pixels, sigmas)
+        self._change.add(frame.index, frame.dt, frame.points_ecm, frame.pixels, frame.sigmas)
         if not self._change.due() or self._smoother is None:
             return
         try:
@@ -347,9 +348,7 @@ class WindowSession:
     def _start_arm_correction(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
         """The arm correction from the buffered frames (points still uncorrected): the PnP pose refitted
         with the arms' shifts free, under the weak first-pose prior; the graph then starts from its pose."""
-        detections = ArmDetections.concatenate(
-            [ArmDetections(f.points_ecm, f.arm, f.pixels, detection_sigmas(self._g, f.confidence)) for f in frames]
-        )
+        detections = ArmDetections.concatenate([ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas) for f in frames])
         return self._arms.start_from_frames(T_cam_ecm, self._prior_cov, detections)
 
     # ------------------------------------------------------------------ static alternative
@@ -359,8 +358,7 @@ class WindowSession:
             return None
         static_predicted = self._static.T_cam_ecm
         if len(frame.points_ecm):
-            sigmas = detection_sigmas(self._g, frame.confidence)
-            data = (frame.points_ecm, frame.pixels, sigmas, self._lean)
+            data = (frame.points_ecm, frame.pixels, frame.sigmas, self._lean)
             at_static = residuals(static_predicted, *data, with_jacobian=True)
             at_drift = residuals(predicted, *data, with_jacobian=False)
             static_cost, drift_cost, scored = prediction_costs(at_static, at_drift, self._g)
@@ -646,6 +644,7 @@ def _without_detections(frame: _PendingFrame) -> _PendingFrame:
         points_ecm=frame.points_ecm[:0],
         pixels=frame.pixels[:0],
         confidence=frame.confidence[:0],
+        sigmas=frame.sigmas[:0],
         velocities_ecm=None if frame.velocities_ecm is None else frame.velocities_ecm[:0],
     )
 
