@@ -338,8 +338,8 @@ class ChangeDetector:
             cov = np.linalg.inv(pose_information(T, points, self.camera, sigmas))
         except np.linalg.LinAlgError:
             return None
-        residuals = self.camera.project(points @ T[:3, :3].T + T[:3, 3]) - pixels
-        variance_factor = max(1.0, float(np.mean(np.sum(residuals**2, axis=1) / sigmas**2)) / 2.0)
+        u = self._normalised_residuals(T, points, pixels, sigmas)  # the inliers are in front of the camera
+        variance_factor = max(1.0, float(np.mean(u**2)) / 2.0)
         cov = variance_factor * 0.5 * (cov + cov.T)
         return cov if np.isfinite(cov).all() else None
 
