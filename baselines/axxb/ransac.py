@@ -29,9 +29,10 @@ def _inliers(motions: Motions, X: NDArray[np.float64], threshold_rad: float, thr
     return (rot <= threshold_rad) & (trans <= threshold_m)
 
 
-def _solve_subset(solver: Solver, motions: Motions, mask: NDArray[np.bool_]) -> NDArray[np.float64]:
-    """``solver`` on the motions where ``mask`` is true, with their rotation logs when ``motions`` has them."""
-    subset = motions.subset(mask)
+def _solve_subset(solver: Solver, motions: Motions, selection: NDArray[np.bool_ | np.intp]) -> NDArray[np.float64]:
+    """``solver`` on the motions ``selection`` picks (a mask or indices), with their rotation logs when
+    ``motions`` has them."""
+    subset = motions.subset(selection)
     return solver(subset.A, subset.B, subset.logs)
 
 
@@ -74,9 +75,7 @@ def ransac_motions(
     best = np.zeros(K, dtype=bool)
     for _ in range(iterations):
         sample = rng.choice(K, size=sample_size, replace=False)
-        sample_motions = motions.subset(sample)
-        X_sample = solve_park(sample_motions.A, sample_motions.B, sample_motions.logs)
-        inliers = _inliers(motions, X_sample, threshold_rad, threshold_m)
+        inliers = _inliers(motions, _solve_subset(solve_park, motions, sample), threshold_rad, threshold_m)
         if inliers.sum() > best.sum():
             best = inliers
     if best.sum() < 2:
