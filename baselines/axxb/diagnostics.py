@@ -160,11 +160,7 @@ def motion_residuals(
     A: NDArray[np.float64], B: NDArray[np.float64], X: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per-motion residuals of ``A_k X = X B_k``: rotation angle (K,) rad and translation (K,) m."""
-    AX = A @ X
-    XB = X @ B
-    rotation = rotation_angle(np.swapaxes(AX[:, :3, :3], 1, 2) @ XB[:, :3, :3])
-    gap = AX[:, :3, 3] - XB[:, :3, 3]
-    return rotation, np.sqrt((gap * gap).sum(axis=-1))
+    return rotation_residuals(A, B, X[:3, :3]), translation_residuals(A, B, X)
 
 
 def rotation_residuals(A: NDArray[np.float64], B: NDArray[np.float64], R_X: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -173,6 +169,15 @@ def rotation_residuals(A: NDArray[np.float64], B: NDArray[np.float64], R_X: NDAr
     The angle between ``R_A R_X`` and ``R_X R_B``: the rotation of X is all it depends on.
     """
     return rotation_angle(np.swapaxes(A[:, :3, :3] @ R_X, 1, 2) @ (R_X @ B[:, :3, :3]))
+
+
+def translation_residuals(
+    A: NDArray[np.float64], B: NDArray[np.float64], X: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The translation residuals (K,) m of :func:`motion_residuals`: ``|R_A t_X + t_A - R_X t_B - t_X|``."""
+    R_X, t_X = X[:3, :3], X[:3, 3]
+    gap = A[:, :3, :3] @ t_X + A[:, :3, 3] - B[:, :3, 3] @ R_X.T - t_X
+    return np.sqrt((gap * gap).sum(axis=-1))
 
 
 def median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -311,7 +316,7 @@ def inversion_check(
     if median_rows(rot_inverted[None])[0] >= bar:
         return
     X_inverted = make_transform(R_inverted, solve_translation(A, B_hand_inverted, R_inverted))
-    trans_inverted = motion_residuals(A, B_hand_inverted, X_inverted)[1]
+    trans_inverted = translation_residuals(A, B_hand_inverted, X_inverted)
     inverted = _fit_score(B_hand_inverted, (rot_inverted, trans_inverted))
     if inverted[2] < bar:
         raise ValidationError(
