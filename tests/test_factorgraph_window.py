@@ -128,6 +128,24 @@ def test_non_finite_frames_are_dropped_and_counted(constant) -> None:
     assert reference_errors_px(outputs[-1].T_cam_ecm[None], T_true, recording)[0] < 5.0
 
 
+@pytest.mark.parametrize("robust", ["cauchy", "huber"])
+def test_linearised_reprojection_factors_equal_the_nonlinear_ones(constant, robust) -> None:
+    # at the default threshold (0.1) a frame's detections enter iSAM2 as one linear factor at the
+    # prediction; just below it they are GTSAM's nonlinear robust factors, which iSAM2 linearises at the
+    # same point and never relinearises here (one callback per detection): the estimates must agree to
+    # rounding, outliers (robust weights) and the static alternative included
+    recording, _ = constant
+    short = recording.slice(0, 300)
+    linear = GtsamWindowMethod().solve(short, sigma_px=SIGMA_PX, robust=robust)
+    nonlinear = GtsamWindowMethod().solve(short, sigma_px=SIGMA_PX, robust=robust, relinearize=0.0999)
+    assert linear.diagnostics["callback_calls"] == 0
+    # each nonlinear factor linearised once: no more callbacks than detections
+    assert 0 < nonlinear.diagnostics["callback_calls"] <= nonlinear.diagnostics["detections_used"]
+    np.testing.assert_allclose(linear.T_cam_ecm, nonlinear.T_cam_ecm, atol=1e-9)
+    np.testing.assert_allclose(linear.covariance, nonlinear.covariance, rtol=1e-6, atol=1e-16)
+    assert linear.diagnostics["frames_static_output"] == nonlinear.diagnostics["frames_static_output"]
+
+
 class _FailingOnce:
     """Stands in for the smoother and raises on the first update, as GTSAM does on a bad system."""
 

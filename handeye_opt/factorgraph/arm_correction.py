@@ -83,6 +83,7 @@ class ArmCorrectionFilter:
         self._camera = camera
         self._robust, self._robust_k = robust, robust_k
         self._basis = zero_sum_basis(arms)
+        self._arm_basis = self._basis.reshape(arms, 3, -1)  # (A, 3, 3 (A - 1)): each arm's rows
         self._size = 6 + self._basis.shape[1]
         self._contrasts = np.zeros(self._basis.shape[1])
         self.shifts = np.zeros((arms, 3))
@@ -183,13 +184,16 @@ class ArmCorrectionFilter:
         if rows is None:
             return
         J, r = rows
+        # the information update (P^-1 + J^T J)^-1 in its Kalman form: one (2M, 2M) solve for the frame's
+        # 2M whitened rows instead of two (n, n) inversions
+        JP = J @ self._covariance
         try:
-            information = np.linalg.inv(self._covariance) + J.T @ J
-            covariance = np.linalg.inv(information)
+            gain_t = np.linalg.solve(JP @ J.T + np.eye(len(r)), JP)  # K^T, K = P J^T (J P J^T + I)^-1
         except np.linalg.LinAlgError:
             self.failed_updates += 1
             return
-        step = -covariance @ (J.T @ r)
+        covariance = self._covariance - gain_t.T @ JP
+        step = -gain_t.T @ r
         T = gtsam.Pose3(self.T_cam_ecm).retract(step[:6]).matrix()
         if not (np.isfinite(T).all() and np.isfinite(covariance).all()):
             self.failed_updates += 1
@@ -215,9 +219,8 @@ class ArmCorrectionFilter:
         if rows is None:
             return None
         J_pose, r, valid = rows
-        # d(pixel)/d(shift of the point's arm) is the pose Jacobian's translation block, J_pi R
-        J_shifts = np.zeros((len(J_pose), 2, shifts.size))
-        for row, a in enumerate(d.arm[valid].tolist()):
-            J_shifts[row, :, 3 * a : 3 * a + 3] = J_pose[row, :, 3:]
-        J = np.concatenate([J_pose, J_shifts @ self._basis], axis=2).reshape(-1, self._size)
+        # d(pixel)/d(shift of the point's arm) is the pose Jacobian's translation block J_pi R; through the
+        # basis rows of that arm it is the derivative in the contrasts
+        J_contrasts = J_pose[:, :, 3:] @ self._arm_basis[d.arm[valid]]
+        J = np.concatenate([J_pose, J_contrasts], axis=2).reshape(-1, self._size)
         return J, r.reshape(-1)

@@ -203,6 +203,22 @@ def reprojection_factor(
     return gtsam.CustomFactor(model, keys, error)
 
 
+def linearised_factor(
+    key: int, jacobian: NDArray[np.float64], residual: NDArray[np.float64], linearization: gtsam.Values
+) -> gtsam.LinearContainerFactor:
+    """One pose's factors as GTSAM linearises them at ``linearization`` (which holds ``key``), in one factor.
+
+    ``jacobian (M, 2, 6)`` and ``residual (M, 2)`` are the whitened (and robust-weighted) rows of ``M``
+    reprojection factors at that pose: the linear factor ``|J dxi + r|^2`` (``A = J``, ``b = -r``).
+    A ``gtsam.LinearContainerFactor`` evaluates it in C++ about its linearisation point, so iSAM2 never
+    calls back into Python for it, where each callback also copies the whole window's ``Values``.
+    """
+    rows = jacobian.reshape(-1, 6)
+    b = -residual.reshape(-1)
+    linear = gtsam.JacobianFactor(key, rows, b, gtsam.noiseModel.Unit.Create(len(b)))
+    return gtsam.LinearContainerFactor(linear, linearization)
+
+
 def _inactive(H: list | None, dims: list[int]) -> NDArray[np.float64]:
     if H is not None:
         for i, dim in enumerate(dims):

@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from ..camera import Camera
 from ..geometry import make_transform, point_jacobian, rotation_error, so3_exp, so3_log
+from .arm_correction import zero_sum_basis
 
 _MIN_POINTS = 6
 _RANSAC_IMAGE_FRACTION = 0.006  # RANSAC threshold cap, of the image diagonal (about 13 px at 1920x1080)
@@ -21,7 +22,9 @@ class Initialisation:
     """A PnP pose ``T_cam_ecm`` (4, 4), its tangent covariance (6, 6), inliers, RMS px, reference std px.
 
     ``accepted`` says whether the pose is determined well enough (reference std within the limit) to
-    start the graph; a pose that is not is still the best guess so far.
+    start the graph; a pose that is not is still the best guess so far. ``kinematic_covariance (6, 6)``
+    and ``kinematic_std_px`` add the arms' relative kinematic errors (:func:`kinematic_covariance`); they
+    equal ``covariance`` and ``std_px`` when none were given.
     """
 
     T_cam_ecm: NDArray[np.float64]
@@ -30,6 +33,8 @@ class Initialisation:
     rms_px: float
     std_px: float
     accepted: bool
+    kinematic_covariance: NDArray[np.float64]
+    kinematic_std_px: float
 
 
 def pose_information(
@@ -48,6 +53,44 @@ def pose_information(
     return np.einsum("m,mki,mkj->ij", w, J[ok], J[ok])
 
 
+def kinematic_covariance(
+    T_cam_ecm: NDArray[np.float64],
+    points_ecm: NDArray[np.float64],
+    arm: NDArray[np.intp],
+    camera: Camera,
+    sigmas_px: NDArray[np.float64],
+    arm_sigma_m: float,
+) -> NDArray[np.float64]:
+    """Pose covariance ``(6, 6)`` of a fit to ``points_ecm (M, 3)`` whose arms (``arm (M,)``) err relatively.
+
+    Each arm's points are shifted by an unknown constant ``b_a``, zero-sum over the arms (a shift common
+    to all is a translation of the hand-eye) with sigma ``arm_sigma_m`` per contrast and axis, as
+    :mod:`~handeye_opt.factorgraph.arm_correction` models them. A fit that ignores the shifts absorbs them:
+    ``d xi / d b = -H^-1 G`` with ``H`` the detections' information and ``G = sum J_x^T W J_b``, so the
+    covariance is ``H^-1 + (H^-1 G) Sigma_b (H^-1 G)^T`` (a consider covariance). Unlike ``H^-1`` it does
+    not shrink with more frames of the same motion: a narrow view leaves the arms' shifts and the camera's
+    depth confounded. With one arm it is ``H^-1``.
+    """
+    R, t = T_cam_ecm[:3, :3], T_cam_ecm[:3, 3]
+    p_cam = points_ecm @ R.T + t
+    _, J_pi = camera.project_with_jacobian(p_cam)
+    J_x = J_pi @ point_jacobian(R, points_ecm)  # (M, 2, 6)
+    J_b = J_pi @ R  # (M, 2, 3): pixel w.r.t. a shift of the point in the ECM frame
+    ok = np.isfinite(J_x).all(axis=(1, 2))
+    w = 1.0 / sigmas_px[ok] ** 2
+    H_inv = np.linalg.inv(np.einsum("m,mki,mkj->ij", w, J_x[ok], J_x[ok]))
+    arms = int(arm.max()) + 1 if len(arm) else 0
+    if arms < 2 or arm_sigma_m <= 0.0:
+        return H_inv
+    G = np.zeros((6, 3 * arms))
+    for a in range(arms):
+        on_arm = ok & (arm == a)
+        G[:, 3 * a : 3 * a + 3] = np.einsum("m,mki,mkj->ij", 1.0 / sigmas_px[on_arm] ** 2, J_x[on_arm], J_b[on_arm])
+    C = zero_sum_basis(arms)
+    S = H_inv @ G @ C  # pose sensitivity to the contrasts
+    return H_inv + arm_sigma_m**2 * S @ S.T
+
+
 def pnp_initialisation(
     points_ecm: NDArray[np.float64],
     pixels: NDArray[np.float64],
@@ -58,6 +101,8 @@ def pnp_initialisation(
     max_deviation_rad: float = np.pi,
     threshold_sigmas: float = 4.0,
     max_std_px: float = 10.0,
+    arm: NDArray[np.intp] | None = None,
+    arm_sigma_m: float = 0.0,
 ) -> Initialisation | None:
     """Robust PnP on ``points_ecm (M, 3)`` / ``pixels (M, 2)``: the best of two starts, each refined.
 
@@ -73,7 +118,8 @@ def pnp_initialisation(
     Returns ``None`` when there is no pose: fewer than 6 inliers, failed solves, points behind the
     camera, or the best pose too far from the nominal rig. A pose so poorly determined that its
     projected std on reference points spread over the image exceeds ``max_std_px`` comes back with
-    ``accepted=False`` (an online caller waits for more frames).
+    ``accepted=False`` (an online caller waits for more frames). With each point's ``arm (M,)`` and the
+    arms' relative kinematic sigma ``arm_sigma_m``, ``kinematic_std_px`` accounts for kinematic errors.
     """
     if len(points_ecm) < _MIN_POINTS:
         return None
@@ -112,7 +158,13 @@ def pnp_initialisation(
     depth = float(np.median((obj[mask] @ T[:3, :3].T + T[:3, 3])[:, 2]))
     std_px = reference_std_px(T, cov, camera, depth)
     accepted = bool(np.isfinite(std_px) and std_px <= max_std_px)
-    return Initialisation(T, 0.5 * (cov + cov.T), int(mask.sum()), rms, std_px, accepted)
+    cov = 0.5 * (cov + cov.T)
+    kinematic_cov, kinematic_std_px = cov, std_px
+    if arm is not None and arm_sigma_m > 0.0:
+        kinematic_cov = kinematic_covariance(T, obj[mask], arm[mask], camera, sigmas_px[mask], arm_sigma_m)
+        kinematic_cov = 0.5 * (kinematic_cov + kinematic_cov.T)
+        kinematic_std_px = reference_std_px(T, kinematic_cov, camera, depth)
+    return Initialisation(T, cov, int(mask.sum()), rms, std_px, accepted, kinematic_cov, kinematic_std_px)
 
 
 def refine_pose(

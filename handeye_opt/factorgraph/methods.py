@@ -79,7 +79,9 @@ WINDOW_PARAMS: dict[str, Param] = {
                                "zero-mean prior of this sigma per arm, mm, and correct each frame's points by it; "
                                "0 = off; needs two arms (see the docs: closer 3-D tips, larger clean-pixel error)",
                                float, minimum=0.0),
-    "relinearize": Param(0.1, "iSAM2 relinearisation threshold (tangent units: rad, m)", float, minimum=0.0),
+    "relinearize": Param(0.1, "iSAM2 relinearisation threshold (tangent units: rad, m); from 0.1 up the "
+                         "reprojection factors enter linearised at the prediction (iSAM2 never relinearised them "
+                         "there), below it they stay nonlinear", float, minimum=0.0),
     "factorization": Param("auto", "iSAM2 elimination: auto (qr for the smooth model, cholesky for the random "
                            "walk), cholesky (faster; qr is used after it reports an indeterminate system), qr",
                            str, choices=FACTORIZATIONS),

@@ -27,12 +27,28 @@ from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
 from .arm_correction import ArmCorrectionConfig, ArmCorrectionFilter, ArmDetections
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
-from .factors import CallbackCounters, LeanCamera, axis_prior, offset_prior, pose_prior, velocity_prior
+from .factors import (
+    CallbackCounters,
+    LeanCamera,
+    axis_prior,
+    linearised_factor,
+    offset_prior,
+    pose_prior,
+    velocity_prior,
+)
 from .fixed_lag import ChainSmoother, TimestampedLagSmoother
 from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, safe_dt, usable_detections
 from .initialise import nominal_transform, pnp_initialisation
 from .motion_model import pose_key, velocity_key
-from .prequential import ModelChoice, StaticChoiceConfig, StaticFilter, prediction_costs, residuals
+from .prequential import (
+    ModelChoice,
+    Residuals,
+    StaticChoiceConfig,
+    StaticFilter,
+    prediction_costs,
+    residuals,
+    weighted_rows,
+)
 from .time_offset import OFFSET_KEY, backward_velocities
 
 logger = logging.getLogger(__name__)
@@ -41,11 +57,19 @@ SMOOTHERS = ("isam2", "batch")
 INITIALISERS = ("pnp", "nominal")
 FACTORIZATIONS = ("auto", "cholesky", "qr")
 _GUESS_STD_PX = 50.0
-"""A PnP pose not yet accepted replaces the nominal output when its reference std is below this (px)."""
+"""A PnP pose not yet accepted replaces the nominal output when its reference std is below this (px),
+the arms' relative kinematic errors included."""
+_GUESS_ARM_SIGMA_M = 2e-3
+"""The arms' relative kinematic error (m, per arm and axis) a guess's std includes when the arm correction
+is off (``dvrk.md``: 2-5 mm RMS at the tips); with it on, its prior sigma."""
 _GATE_PATIENCE = 15
 """Frames in a row whose every detection is gated after which one frame is let through ungated."""
 _INIT_RETRY_FRACTION = 5
 """After a failed PnP initialisation over ``n`` buffered frames, the next is tried ``n / 5`` frames later."""
+_LINEARISE_FROM = 0.1
+"""At a relinearisation threshold of at least this (rad or m) the reprojection factors enter linearised:
+iSAM2 was measured never to relinearise them there (one callback per detection on the presets and the
+synthetic rigs); below it they stay nonlinear, so that a lower threshold means what it says."""
 _CHANGE_FRAMES_KEPT = 20
 """How many of the latest change frames ``diagnostics()["change_frames"]`` lists (bounded memory)."""
 
@@ -79,8 +103,8 @@ class _PendingFrame:
     sigmas: NDArray[np.float64]
     """``sigma_px / sqrt(confidence)`` per detection (px), computed once for every consumer."""
     velocities_ecm: NDArray[np.float64] | None
-    arm: NDArray[np.intp] | None = None
-    """Each detection's arm (index into the session's arms), when the arm correction runs."""
+    arm: NDArray[np.intp]
+    """Each detection's arm (index into the session's arms)."""
 
 
 class WindowSession:
@@ -119,6 +143,11 @@ class WindowSession:
         # "auto": QR for the smooth-drift chain, whose per-frame sigmas (~1e-6) make the normal equations
         # too ill-conditioned for GTSAM's Cholesky; Cholesky (faster) for the random walk
         self._use_qr = config.factorization == "qr" or (config.factorization == "auto" and self._g.motion.has_velocity)
+        self._linear_reprojection = (
+            config.relinearize_threshold >= _LINEARISE_FROM
+            and not self._g.estimate_offset
+            and config.smoother != "batch"
+        )
         self._all_gated_run = 0
         self._blackout = 0
         self._init_wait = 0
@@ -179,14 +208,16 @@ class WindowSession:
             predicted = self._T
         pending = _PendingFrame(
             frame.index, dt, points[use], pixels[use], confidence[use], detection_sigmas(self._g, confidence[use]),
-            None if velocities is None else velocities[use], None if self._arms is None else self._keypoint_arm[use],
+            None if velocities is None else velocities[use], self._keypoint_arm[use],
         )  # fmt: skip
         self._counts.used += int(use.sum())
         self._count_blackout(int(use.sum()))
         static_predicted = None
         if initialised:
-            static_predicted = self._predict_static(pending, predicted)
-            self._add([pending], predicted, dt)
+            # the frame's residuals at the prediction: the static choice's score and the graph's factors
+            at_predicted = self._residuals(pending, predicted)
+            static_predicted = self._predict_static(pending, at_predicted)
+            self._add(pending, predicted, dt, at_predicted)
             self._check_for_change(pending)
             self._follow_drift()
             if self._arms is not None:
@@ -251,15 +282,19 @@ class WindowSession:
                 return False
             pixels = np.concatenate([f.pixels for f in frames])
             sigmas = np.concatenate([f.sigmas for f in frames])
+            arm_sigma_m = self.config.arm_correction.sigma_m if self.config.arm_correction else _GUESS_ARM_SIGMA_M
             init = pnp_initialisation(
                 points, pixels, sigmas, self.spec.camera,
                 T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
+                arm=np.concatenate([f.arm for f in frames]), arm_sigma_m=arm_sigma_m,
             )  # fmt: skip
             if init is None:
                 return False
             if not init.accepted:
-                if init.std_px < _GUESS_STD_PX:  # a usable guess, output until the graph starts
-                    self._T, self._cov = init.T_cam_ecm, init.covariance
+                # a usable guess, output until the graph starts: on a narrow view the arms' kinematic errors
+                # put a PnP pose 15-40 mm off while its detections alone claim a few pixels
+                if init.kinematic_std_px < _GUESS_STD_PX:
+                    self._T, self._cov = init.T_cam_ecm, init.kinematic_covariance
                 return False
             self._T = init.T_cam_ecm
             self._stats["init_inliers"], self._stats["init_rms_px"] = init.inliers, init.rms_px
@@ -352,16 +387,16 @@ class WindowSession:
         return self._arms.start_from_frames(T_cam_ecm, self._prior_cov, detections)
 
     # ------------------------------------------------------------------ static alternative
-    def _predict_static(self, frame: _PendingFrame, predicted: NDArray[np.float64]) -> NDArray[np.float64] | None:
-        """Score both predictions of this frame, then let the static filter see it; its prediction."""
+    def _predict_static(self, frame: _PendingFrame, at_predicted: Residuals | None) -> NDArray[np.float64] | None:
+        """Score both predictions of this frame (the drift model's residuals ``at_predicted``), then let the
+        static filter see it; its prediction."""
         if self._static is None:
             return None
         static_predicted = self._static.T_cam_ecm
         if len(frame.points_ecm):
             data = (frame.points_ecm, frame.pixels, frame.sigmas, self._lean)
             at_static = residuals(static_predicted, *data, with_jacobian=True)
-            at_drift = residuals(predicted, *data, with_jacobian=False)
-            static_cost, drift_cost, scored = prediction_costs(at_static, at_drift, self._g)
+            static_cost, drift_cost, scored = prediction_costs(at_static, at_predicted, self._g)
             if scored:
                 self._choice.add(static_cost, drift_cost)
             self._static.update(at_static)
@@ -430,7 +465,7 @@ class WindowSession:
             graph.add(offset_prior(OFFSET_KEY, self._offset[1]))
         self._frames_in_window.clear()
         self._frames_in_window.append((self._step, frames[0].index))
-        self._frame_factors(graph, frames[0], key)
+        self._frame_factors(graph, values, frames[0], key, T0)
         for frame in frames[1:]:
             self._step_factors(graph, values, frame_keys, frame, T0)
         if self._smoother is not None:
@@ -450,7 +485,10 @@ class WindowSession:
         frame_keys: list[list[int]],
         frame: _PendingFrame,
         T: NDArray,
+        at_T: Residuals | None = None,
     ) -> None:
+        """The frame's variables at ``T``, its motion factors and its detections' factor (``at_T``: their
+        residuals at ``T``, when already computed)."""
         self._step += 1
         key = pose_key(self._step)
         values.insert(key, gtsam.Pose3(T))
@@ -472,26 +510,63 @@ class WindowSession:
         self._frames_in_window.append((self._step, frame.index))
         while len(self._frames_in_window) > self.config.window:
             self._frames_in_window.popleft()
-        self._frame_factors(graph, frame, key)
+        self._frame_factors(graph, values, frame, key, T, at_T)
 
-    def _frame_factors(self, graph: gtsam.NonlinearFactorGraph, frame: _PendingFrame, key: int) -> None:
-        offset_key = OFFSET_KEY if self._g.estimate_offset else None
-        for factor in reprojection_factors(
-            self._g, self._lean, key, frame.points_ecm, frame.pixels, frame.confidence, self._callbacks,
-            offset_key, frame.velocities_ecm,
-        ):  # fmt: skip
-            graph.add(factor)
+    def _frame_factors(
+        self,
+        graph: gtsam.NonlinearFactorGraph,
+        values: gtsam.Values,
+        frame: _PendingFrame,
+        key: int,
+        T: NDArray[np.float64],
+        at_T: Residuals | None = None,
+    ) -> None:
+        """The frame's reprojection factors, linearised at its initial value ``T`` (in ``values``).
 
-    def _add(self, frames: list[_PendingFrame], predicted: NDArray[np.float64], dt: float) -> None:
-        """Add frames to the running smoother; on a GTSAM error rebuild from the last good state."""
+        iSAM2 would linearise them there too, and relinearises a pose only when its estimate moves more
+        than ``relinearize`` (0.1 rad or m by default) from it, which a frame's pose does not within the
+        window; one linear factor per frame keeps Python out of iSAM2's update. They stay nonlinear (one
+        per detection) below that threshold (:data:`_LINEARISE_FROM`), with the time offset, whose
+        variable is shared by all frames and moves, and for the batch smoother, whose
+        Levenberg-Marquardt relinearises them on every iteration.
+        """
+        if not self._linear_reprojection:
+            offset_key = OFFSET_KEY if self._g.estimate_offset else None
+            for factor in reprojection_factors(
+                self._g, self._lean, key, frame.points_ecm, frame.pixels, frame.confidence, self._callbacks,
+                offset_key, frame.velocities_ecm,
+            ):  # fmt: skip
+                graph.add(factor)
+            return
+        if not len(frame.points_ecm):
+            return
+        at = at_T if at_T is not None else self._residuals(frame, T)
+        rows = weighted_rows(at, self._g.robust, self._g.robust_k)
+        invalid = np.isnan(at.distance)
+        if invalid.any():  # counted as the nonlinear factor's callback counts them
+            in_front = frame.points_ecm[invalid] @ T[2, :3] + T[2, 3] > 1e-6
+            self._callbacks.non_finite += int(in_front.sum())
+            self._callbacks.behind_camera += int((~in_front).sum())
+        if rows is not None:
+            graph.add(linearised_factor(key, rows[0], rows[1], values))
+
+    def _residuals(self, frame: _PendingFrame, T: NDArray[np.float64]) -> Residuals | None:
+        """The frame's detections' residuals and Jacobians at ``T``; None without detections."""
+        if not len(frame.points_ecm):
+            return None
+        return residuals(T, frame.points_ecm, frame.pixels, frame.sigmas, self._lean, with_jacobian=True)
+
+    def _add(
+        self, frame: _PendingFrame, predicted: NDArray[np.float64], dt: float, at_predicted: Residuals | None
+    ) -> None:
+        """Add a frame to the running smoother; on a GTSAM error rebuild from the last good state."""
         if self._smoother is None:
-            self._rebuild(frames, predicted, dt)
+            self._rebuild([frame], predicted, dt)
             return
         graph, values, frame_keys = gtsam.NonlinearFactorGraph(), gtsam.Values(), []
         step_before = self._step
         window_before = list(self._frames_in_window)
-        for frame in frames:
-            self._step_factors(graph, values, frame_keys, frame, predicted)
+        self._step_factors(graph, values, frame_keys, frame, predicted, at_predicted)
         try:
             self._smoother.update(graph, values, frame_keys)
             self._read_state()
@@ -499,7 +574,7 @@ class WindowSession:
             self._fail(exc)
             self._step = step_before
             self._frames_in_window = deque(window_before)
-            self._rebuild(frames, predicted, dt)
+            self._rebuild([frame], predicted, dt)
 
     def _rebuild(self, frames: list[_PendingFrame], predicted: NDArray[np.float64], dt: float) -> None:
         """A new smoother from the last good state, its covariance grown by the process noise."""
@@ -646,6 +721,7 @@ def _without_detections(frame: _PendingFrame) -> _PendingFrame:
         confidence=frame.confidence[:0],
         sigmas=frame.sigmas[:0],
         velocities_ecm=None if frame.velocities_ecm is None else frame.velocities_ecm[:0],
+        arm=frame.arm[:0],
     )
 
 
