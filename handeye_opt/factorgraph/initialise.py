@@ -44,13 +44,8 @@ def pose_information(
 
     ``sum_i J_i^T J_i / sigma_i^2`` with ``J_i = J_pi(p_cam) [-R [p]_x, R]`` (2, 6), GTSAM's tangent.
     """
-    R, t = T_cam_ecm[:3, :3], T_cam_ecm[:3, 3]
-    p_cam = points_ecm @ R.T + t
-    _, J_pi = camera.project_with_jacobian(p_cam)
-    J = J_pi @ point_jacobian(R, points_ecm)  # (M, 2, 6)
-    ok = np.isfinite(J).all(axis=(1, 2))
-    w = 1.0 / sigmas_px[ok] ** 2
-    return np.einsum("m,mki,mkj->ij", w, J[ok], J[ok])
+    J_x, _, ok = _detection_jacobians(T_cam_ecm, points_ecm, camera)
+    return _weighted_products(1.0 / sigmas_px[ok] ** 2, J_x[ok], J_x[ok])
 
 
 def kinematic_covariance(
@@ -71,24 +66,35 @@ def kinematic_covariance(
     not shrink with more frames of the same motion: a narrow view leaves the arms' shifts and the camera's
     depth confounded. With one arm it is ``H^-1``.
     """
-    R, t = T_cam_ecm[:3, :3], T_cam_ecm[:3, 3]
-    p_cam = points_ecm @ R.T + t
-    _, J_pi = camera.project_with_jacobian(p_cam)
-    J_x = J_pi @ point_jacobian(R, points_ecm)  # (M, 2, 6)
-    J_b = J_pi @ R  # (M, 2, 3): pixel w.r.t. a shift of the point in the ECM frame
-    ok = np.isfinite(J_x).all(axis=(1, 2))
-    w = 1.0 / sigmas_px[ok] ** 2
-    H_inv = np.linalg.inv(np.einsum("m,mki,mkj->ij", w, J_x[ok], J_x[ok]))
+    J_x, J_b, ok = _detection_jacobians(T_cam_ecm, points_ecm, camera)
+    w = 1.0 / sigmas_px**2
+    H_inv = np.linalg.inv(_weighted_products(w[ok], J_x[ok], J_x[ok]))
     arms = int(arm.max()) + 1 if len(arm) else 0
     if arms < 2 or arm_sigma_m <= 0.0:
         return H_inv
     G = np.zeros((6, 3 * arms))
     for a in range(arms):
         on_arm = ok & (arm == a)
-        G[:, 3 * a : 3 * a + 3] = np.einsum("m,mki,mkj->ij", 1.0 / sigmas_px[on_arm] ** 2, J_x[on_arm], J_b[on_arm])
+        G[:, 3 * a : 3 * a + 3] = _weighted_products(w[on_arm], J_x[on_arm], J_b[on_arm])
     C = zero_sum_basis(arms)
     S = H_inv @ G @ C  # pose sensitivity to the contrasts
     return H_inv + arm_sigma_m**2 * S @ S.T
+
+
+def _detection_jacobians(
+    T_cam_ecm: NDArray[np.float64], points_ecm: NDArray[np.float64], camera: Camera
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Each detection's pixel Jacobians in the pose tangent ``(M, 2, 6)`` and in its ECM point ``(M, 2, 3)``
+    (``J_pi R``), and where they are finite ``(M,)``."""
+    R, t = T_cam_ecm[:3, :3], T_cam_ecm[:3, 3]
+    _, J_pi = camera.project_with_jacobian(points_ecm @ R.T + t)
+    J_x = J_pi @ point_jacobian(R, points_ecm)
+    return J_x, J_pi @ R, np.isfinite(J_x).all(axis=(1, 2))
+
+
+def _weighted_products(w: NDArray[np.float64], A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``sum_m w_m A_m^T B_m`` of ``(M, 2, i)`` and ``(M, 2, j)`` rows, ``(i, j)``."""
+    return np.einsum("m,mki,mkj->ij", w, A, B)
 
 
 def pnp_initialisation(
