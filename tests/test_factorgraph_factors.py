@@ -11,9 +11,12 @@ from handeye_opt.factorgraph.factors import (
     LeanCamera,
     axis_prior,
     constant_velocity_factor,
+    detection_model,
+    linearised_factor,
     reprojection_factor,
 )
 from handeye_opt.factorgraph.motion_model import pose_key, velocity_key
+from handeye_opt.factorgraph.prequential import residuals, weighted_rows
 from handeye_opt.factorgraph.time_offset import OFFSET_KEY
 
 RNG = np.random.default_rng(7)
@@ -84,6 +87,39 @@ def test_reprojection_jacobians_match_finite_differences() -> None:
             for a, n in zip(analytic_jacobians(factor, values), numerical_jacobians(factor, values), strict=False):
                 np.testing.assert_allclose(a, n, rtol=1e-5, atol=1e-3)
     assert counters.exceptions == 0
+
+
+def test_linearised_factor_is_gtsams_linearisation_of_the_robust_factors() -> None:
+    # a frame's detections (one an outlier, one behind the camera) as one linear factor: its Hessian and
+    # gradient at the linearisation point, and its error a step away, are those of GTSAM's robust
+    # nonlinear factors linearised there (behind the camera: an inactive factor, left out)
+    lean = LeanCamera.from_camera(DVRK_HD)
+    T = random_pose()
+    values = gtsam.Values()
+    values.insert(pose_key(0), T)
+    cam_points = np.array([[0.01, -0.02, 0.1], [-0.03, 0.01, 0.14], [0.02, 0.02, 0.09], [0.0, 0.0, -0.05]])
+    points = np.array([T.transformTo(p) for p in cam_points])
+    pixels = DVRK_HD.project(cam_points[:3]) + np.array([[3.0, -4.0], [-2.0, 1.0], [60.0, 80.0]])
+    pixels = np.vstack([pixels, [800.0, 500.0]])
+    confidence = np.array([0.9, 0.5, 0.7, 0.8])
+    sigmas = 2.5 / np.sqrt(confidence)
+    for robust in ("cauchy", "huber"):
+        J, r, valid = weighted_rows(residuals(T.matrix(), points, pixels, sigmas, lean, with_jacobian=True),
+                                    robust, None)  # fmt: skip
+        assert valid.tolist() == [True, True, True, False]
+        linear = linearised_factor(pose_key(0), J, r, values).linearize(values)
+        graph = gtsam.GaussianFactorGraph()
+        for i in range(4):
+            model = detection_model(2.5, confidence[i], robust)
+            factor = reprojection_factor(pose_key(0), points[i], pixels[i], lean, model, CallbackCounters())
+            graph.push_back(factor.linearize(values))
+        A, b = linear.jacobian()
+        A_ref, b_ref = graph.jacobian()
+        np.testing.assert_allclose(A.T @ A, A_ref.T @ A_ref, rtol=1e-9)
+        np.testing.assert_allclose(A.T @ b, A_ref.T @ b_ref, rtol=1e-9, atol=1e-12)
+        step = gtsam.VectorValues()
+        step.insert(pose_key(0), RNG.normal(size=6) * 1e-4)
+        np.testing.assert_allclose(linear.error(step), graph.error(step), rtol=1e-9)
 
 
 def test_reprojection_error_is_pixel_residual() -> None:
