@@ -4,8 +4,9 @@ Every ``check_frames`` (C) frames the window's estimate is checked against the d
 ``window_frames`` (M) frames alone. The check fails when both
 
 * the robust kernel has let go of the data: fewer than ``collapse_fraction`` of the recent detections
-  are inliers (within ``threshold_sigmas``) of the window's estimate (the cheap part, evaluated first;
-  a check that passes here costs ~0.2 ms), and
+  were inliers (within ``threshold_sigmas``) of the window's prediction when they arrived, the point at
+  which the window linearises their factors and weighs them (the cheap part, evaluated first from
+  counts kept per frame; a check that passes here costs a few microseconds), and
 * the recent data agree on another pose: one pose fitted to the block independently of the smoother
   (:func:`~handeye_opt.factorgraph.initialise.refine_pose` from the window's estimate, robust PnP when
   that finds no majority) explains a majority of them, and the Mahalanobis distance of
@@ -82,8 +83,9 @@ class ChangeConfig:
 class ConsistencyCheck:
     """One check: the recent pose ``(4, 4)``, its covariance ``(6, 6)`` and the test statistics.
 
-    When most recent detections are inliers of the window's estimate the check passes without a fit:
-    the pose, its covariance, ``distance2`` and ``recent_inlier_fraction`` are then None / NaN.
+    When most recent detections were inliers of the window's predictions (``window_inlier_fraction``)
+    the check passes without a fit: the pose, its covariance, ``distance2`` and
+    ``recent_inlier_fraction`` are then None / NaN.
     """
 
     T_recent: NDArray[np.float64] | None
@@ -119,9 +121,9 @@ class ChangeDetector:
         self._threshold = config.chi2_threshold
         # the checks fit the last M frames; a restart looks for the change over the longest it can be ago
         # when declared in time (M + K C - 2 frames), so the history keeps M + K C frames
-        self._frames: deque[_Frame] = deque(
-            maxlen=max(config.window_frames + config.consecutive_checks * config.check_frames, 1)
-        )
+        kept = max(config.window_frames + config.consecutive_checks * config.check_frames, 1)
+        self._frames: deque[_Frame] = deque(maxlen=kept)
+        self._inlier_counts: deque[tuple[int, int]] = deque(maxlen=kept)  # per frame: (inliers, detections)
         self._clock = 0.0
         self._since_check = 0
         self._failed_run = 0
@@ -134,6 +136,7 @@ class ChangeDetector:
     def reset(self) -> None:
         """Forget the recent detections (after the smoother restarts): the next block starts afresh."""
         self._frames.clear()
+        self._inlier_counts.clear()
         self._since_check = 0
         self._failed_run = 0
 
@@ -144,12 +147,18 @@ class ChangeDetector:
         points_ecm: NDArray[np.float64],
         pixels: NDArray[np.float64],
         sigmas_px: NDArray[np.float64],
+        innovations: NDArray[np.float64],
     ) -> None:
-        """Record frame ``index``'s used detections (``(k, 3)`` m, ``(k, 2)`` px, ``(k,)`` px) after ``dt`` s."""
+        """Record frame ``index``'s used detections (``(k, 3)`` m, ``(k, 2)`` px, ``(k,)`` px) after ``dt`` s.
+
+        ``innovations (k,)`` are their whitened residual norms ``|r| / sigma`` at the window's prediction
+        of this frame (NaN behind the camera, an outlier).
+        """
         self._clock += dt
         k = len(sigmas_px)
         rows = np.column_stack([points_ecm, pixels, sigmas_px, np.full(k, self._clock), np.full(k, float(index))])
         self._frames.append(rows.astype(np.float64, copy=False))
+        self._inlier_counts.append((int(np.count_nonzero(innovations < self.config.threshold_sigmas)), k))
         self._since_check += 1
 
     def due(self) -> bool:
@@ -194,14 +203,16 @@ class ChangeDetector:
         motion: MotionModel,
         velocity: NDArray[np.float64] | None,
     ) -> ConsistencyCheck | None:
-        recent = list(self._frames)[-self.config.window_frames :]
-        block = _Block.of([f for f in recent if len(f)], self._clock)
-        if block is None:
+        m = self.config.window_frames
+        counts = list(self._inlier_counts)[-m:]
+        inliers, detections = sum(c[0] for c in counts), sum(c[1] for c in counts)
+        if detections < _MIN_POINTS:
             return None
-        window_fraction = float(self._inlier_mask(T_window, block).mean())
+        window_fraction = inliers / detections
         if window_fraction >= self.config.collapse_fraction:  # the kernel holds the data: the check passes
             self._ransac_wait, self._ransac_interval = 0, 1
-            return ConsistencyCheck(None, None, math.nan, math.nan, window_fraction, len(block.points), False, False)
+            return ConsistencyCheck(None, None, math.nan, math.nan, window_fraction, detections, False, False)
+        block = _Block.of([f for f in list(self._frames)[-m:] if len(f)], self._clock)
         fit = self._fit(T_window, block)
         if fit is None:  # the recent detections agree on no pose (an outlier burst): no verdict
             return None

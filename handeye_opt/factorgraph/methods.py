@@ -68,7 +68,7 @@ WINDOW_PARAMS: dict[str, Param] = {
     "change_false_alarm": Param(1e-6, "change detection: probability that a check's Mahalanobis distance exceeds "
                                 "its chi-square(6) threshold with no change", float, minimum=1e-15, maximum=0.5),
     "change_inlier_fraction": Param(0.25, "change detection: a check fails only when fewer than this fraction of "
-                                    "the recent detections are inliers (4 sigma) of the window's estimate", float,
+                                    "the recent detections were inliers (4 sigma) of the window's prediction", float,
                                     minimum=0.0, maximum=1.0),
     "static_choice": Param(True, "run a static hand-eye beside the motion model and output it while it predicts "
                            "each incoming frame's detections as well (3 standard errors); off with time_offset",

@@ -218,7 +218,7 @@ class WindowSession:
             at_predicted = self._residuals(pending, predicted)
             static_predicted = self._predict_static(pending, at_predicted)
             self._add(pending, predicted, dt, at_predicted)
-            self._check_for_change(pending)
+            self._check_for_change(pending, at_predicted)
             self._follow_drift()
             if self._arms is not None:
                 detections = ArmDetections(kinematic_points[use], pending.arm, pending.pixels, pending.sigmas)
@@ -316,9 +316,11 @@ class WindowSession:
         return True
 
     # ------------------------------------------------------------------ change detection
-    def _check_for_change(self, frame: _PendingFrame) -> None:
-        """Record the frame's detections; on a due check that declares a change, restart the smoother."""
-        self._change.add(frame.index, frame.dt, frame.points_ecm, frame.pixels, frame.sigmas)
+    def _check_for_change(self, frame: _PendingFrame, at_predicted: Residuals | None) -> None:
+        """Record the frame's detections and their innovations (``at_predicted``, None without detections);
+        on a due check that declares a change, restart the smoother."""
+        innovations = at_predicted.distance if at_predicted is not None else np.zeros(0)
+        self._change.add(frame.index, frame.dt, frame.points_ecm, frame.pixels, frame.sigmas, innovations)
         if not self._change.due() or self._smoother is None:
             return
         try:
