@@ -52,6 +52,11 @@ class ArmDetections:
         return cls(*(np.concatenate([getattr(part, f.name) for part in parts]) for f in fields(cls)))
 
 
+def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, list[float]]:
+    """Per-arm 3-vectors (m) as the diagnostics report them, ``{psm: [x, y, z]}`` in mm to the micrometre."""
+    return {psm: np.round(1e3 * np.asarray(v), 3).tolist() for psm, v in vectors_m.items()}
+
+
 def zero_sum_basis(arms: int) -> NDArray[np.float64]:
     """Orthonormal ``(3 A, 3 (A - 1))`` map from contrasts to the arms' stacked shifts, which sum to zero."""
     helmert = np.linalg.svd(np.eye(arms) - 1.0 / arms)[0][:, : arms - 1]  # (A, A - 1), columns sum to 0

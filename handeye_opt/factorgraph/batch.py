@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from ..errors import DegenerateMotionError
 from ..recording import Recording
+from .arm_correction import millimetres_by_psm
 from .factors import (
     CallbackCounters,
     LeanCamera,
@@ -261,11 +262,9 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     elapsed = time.perf_counter() - start
     diagnostics: dict[str, Any] = {"solver": config.solver, **solve_info, **counts.as_dict(), **counters.as_dict()}
     if corrections is not None:
-        diagnostics["psm_correction_mm"] = {psm: np.round(1e3 * b, 3).tolist() for psm, b in corrections.items()}
+        diagnostics["psm_correction_mm"] = millimetres_by_psm(corrections)
         if correction_sigmas is not None:
-            diagnostics["psm_correction_sigma_mm"] = {
-                psm: np.round(1e3 * sigma, 3).tolist() for psm, sigma in correction_sigmas.items()
-            }
+            diagnostics["psm_correction_sigma_mm"] = millimetres_by_psm(correction_sigmas)
     if offset is not None:
         diagnostics.update(time_offset_s=offset, time_offset_sigma_s=offset_sigma)
     return BatchResult(T, covariance, elapsed, diagnostics, offset, offset_sigma)

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from ..errors import ValidationError
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
-from .arm_correction import ArmCorrectionConfig, ArmCorrectionFilter, ArmDetections
+from .arm_correction import ArmCorrectionConfig, ArmCorrectionFilter, ArmDetections, millimetres_by_psm
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
 from .factors import (
     CallbackCounters,
@@ -248,11 +248,10 @@ class WindowSession:
         out["model_switches"] = self._choice.switches if self._choice else 0
         out["static_failed_updates"] = self._static.failed_updates if self._static else 0
         if self._arms is not None:
-            shifts, sigmas = 1e3 * self._arms.shifts, 1e3 * self._arms.shift_sigmas()
-            out["psm_correction_mm"] = {psm: np.round(shifts[i], 3).tolist() for i, psm in enumerate(self._arm_psms)}
-            out["psm_correction_sigma_mm"] = {
-                psm: np.round(sigmas[i], 3).tolist() for i, psm in enumerate(self._arm_psms)
-            }
+            out["psm_correction_mm"] = millimetres_by_psm(dict(zip(self._arm_psms, self._arms.shifts, strict=True)))
+            out["psm_correction_sigma_mm"] = millimetres_by_psm(
+                dict(zip(self._arm_psms, self._arms.shift_sigmas(), strict=True))
+            )
             out["psm_correction_failed_updates"] = self._arms.failed_updates
             out["psm_correction_refreshes"] = self._shift_refreshes
         out["window"] = self.config.window
