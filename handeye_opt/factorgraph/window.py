@@ -394,9 +394,8 @@ class WindowSession:
         if self._static is None:
             return None
         static_predicted = self._static.T_cam_ecm
-        if len(frame.points_ecm):
-            data = (frame.points_ecm, frame.pixels, frame.sigmas, self._lean)
-            at_static = residuals(static_predicted, *data, with_jacobian=True)
+        at_static = self._residuals(frame, static_predicted)
+        if at_static is not None:
             static_cost, drift_cost, scored = prediction_costs(at_static, at_predicted, self._g)
             if scored:
                 self._choice.add(static_cost, drift_cost)
