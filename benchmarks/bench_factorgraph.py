@@ -8,7 +8,8 @@ Prints four tables:
    causal clean-pixel reprojection RMS (px), 3-D tip error RMS (mm), reference-point error RMS (px)
    for pnp, gtsam-window (causal) and gtsam-batch (on the presets both also with ``psm_correction_mm=2``),
    beside the Cramer-Rao bounds; and (2b) the window after its start-up (frames 300:) against pnp
-   re-solved causally on the frames so far;
+   re-solved causally on the frames so far; (2c) the presets with setup-joint errors of 15 mm per arm,
+   the window with and without ``psm_correction_mm=15``;
 3. ratios to the physical limits on the synthetic rig: gtsam-batch / Cramer-Rao bound (constant), causal
    gtsam-window / smooth-drift posterior bound (drifting);
 4. consistency of the covariances: the fraction of frames whose truth lies inside the 95 % marginal
@@ -230,6 +231,34 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
             print(f"| {name} | {seed} | {' | '.join(cells)} | {crb} | {truth} | {times[1]:.1f} | {times[3]:.1f} |")
 
 
+SUJ_OVERRIDES = ["kinematic_error.suj_translation_mm=15"]
+"""Setup-joint registration error, 15 mm per arm (``dvrk.md``: up to 25 mm / 2 deg through the SUJ)."""
+SUJ_CORRECTION = {"psm_correction_mm": 15.0}
+"""The arm correction's prior at the setup-joint errors' scale."""
+
+
+def suj_table(seeds: int, frames: int) -> None:
+    """The presets with setup-joint errors: arms that disagree by centimetres."""
+    from handeye_opt.sim import simulate
+
+    print(
+        f"\n## 2c. Setup-joint errors ({SUJ_OVERRIDES[0]}, {frames} frames): clean px / tip mm / reference px "
+        "(RMS over all frames)"
+    )
+    print("gtsam-window +psm15: with psm_correction_mm=15, the arm correction at the errors' scale")
+    print("| recording | seed | pnp | gtsam-window | gtsam-window +psm15 | true hand-eye | init frame (+psm15) |")
+    print("|---|---|---|---|---|---|---|")
+    for preset in PRESETS:
+        for seed in range(seeds):
+            recording = simulate(preset, frames=frames, seed=seed, overrides=SUJ_OVERRIDES)
+            window = get_method("gtsam-window").solve(recording)
+            corrected = get_method("gtsam-window").solve(recording, **SUJ_CORRECTION)
+            estimates = (get_method("pnp").solve(recording), window, corrected, true_hand_eye(recording))
+            cells = ["{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, e)[:3]) for e in estimates]
+            starts = f"{window.diagnostics['init_frame']} ({corrected.diagnostics['init_frame']})"
+            print(f"| {preset} | {seed} | {' | '.join(cells)} | {starts} |", flush=True)
+
+
 def bound_table(seeds: int, frames: int) -> None:
     print(f"\n## 3. Ratios to the physical limits (synthetic rig, {frames} frames, sigma 2.5 px, 5 % outliers)")
     print("one realisation's error is ~bound * sqrt(chi2_6 / 6): a single seed's ratio spreads 0.4-1.9x; the")
@@ -314,9 +343,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--frames", type=int, default=2000, help="frames of the synthetic recordings")
     parser.add_argument("--preset-frames", type=int, default=3000, help="frames of the simulator presets")
+    parser.add_argument("--suj-frames", type=int, default=1500, help="frames of the setup-joint-error presets")
     parser.add_argument("--coverage-seeds", type=int, default=40, help="seeds of the batch's constant-truth row")
     parser.add_argument(
-        "--skip", nargs="*", default=[], choices=["latency", "accuracy", "causal", "bounds", "coverage"]
+        "--skip", nargs="*", default=[], choices=["latency", "accuracy", "causal", "suj", "bounds", "coverage"]
     )
     parser.add_argument("--cases", nargs="*", default=None, help="accuracy rows to run (default: all)")
     args = parser.parse_args()
@@ -326,6 +356,8 @@ def main() -> None:
         accuracy_table(args.seeds, args.frames, args.preset_frames, args.cases)
     if "causal" not in args.skip:
         causal_table(args.seeds, args.frames, args.preset_frames, args.cases)
+    if "suj" not in args.skip:
+        suj_table(args.seeds, args.suj_frames)
     if "bounds" not in args.skip:
         bound_table(args.seeds, args.frames)
     if "coverage" not in args.skip:

@@ -17,6 +17,7 @@ from handeye_opt.factorgraph.arm_correction import (
 )
 from handeye_opt.factorgraph.factors import LeanCamera
 from handeye_opt.factorgraph.methods import GtsamWindowMethod
+from handeye_opt.geometry import make_transform, rotation_error, so3_exp
 from handeye_opt.methods.base import StreamSpec
 from handeye_opt.scoring import frame_errors
 from handeye_opt.sim import simulate
@@ -87,6 +88,53 @@ def test_the_window_recovers_an_arms_offset_and_the_hand_eye_with_it(seed: int) 
     np.testing.assert_allclose(common, -b / 2, atol=1e-3)
     # the applied shifts follow the estimate in a few refreshes (measured 2-9, seeds 0-3), not every frame
     assert 1 <= estimate.diagnostics["psm_correction_refreshes"] <= 20
+
+
+def synthetic_detections(frames: int, seed: int, b: np.ndarray):
+    """The synthetic rig's detections over ``frames`` with psm1's points shifted by ``b`` (m): the
+    recording, the stacked :class:`ArmDetections` and the filter's camera."""
+    recording, _ = synthetic_recording(frames, seed=seed)
+    names = list(recording.keypoints)
+    arm = np.array([0 if recording.keypoints[n].psm == "psm1" else 1 for n in names])
+    points = np.stack([recording.points_ecm(n) for n in names], axis=1) + np.where(arm[:, None] == 0, b, 0.0)
+    pixels = np.stack([recording.keypoints[n].pixels for n in names], axis=1)
+    seen = np.isfinite(pixels).all(axis=2)
+    arms = np.broadcast_to(arm, seen.shape)
+    detections = ArmDetections(points[seen], arms[seen], pixels[seen], np.full(int(seen.sum()), SIGMA_PX))
+    return recording, detections, LeanCamera.from_camera(recording.camera)
+
+
+@pytest.mark.parametrize("nominal_deg", [0.0, 60.0])
+def test_a_joint_start_beyond_the_nominal_tolerance_is_refused(nominal_deg: float) -> None:
+    # the joint fit obeys the check a PnP start does: a nominal rig 60 deg from the fitted pose (beyond the
+    # 30 deg tolerance) refuses it and leaves the filter unstarted; at the truth it starts, at the offset
+    recording, detections, camera = synthetic_detections(200, 0, np.array([3.0, -2.0, 1.0]) * 1e-3)
+    T_true = recording.truth.T_cam_ecm[0]
+    T_nominal = make_transform(so3_exp(np.radians([0.0, 0.0, nominal_deg])), np.zeros(3)) @ T_true
+    arm_filter = ArmCorrectionFilter(2, ArmCorrectionConfig(5e-3, 1e-6, 1e-7), camera, "cauchy", None)
+    started = arm_filter.start_from_frames(
+        T_true, np.diag([np.radians(5.0)] * 3 + [2e-2] * 3) ** 2, detections,
+        T_nominal=T_nominal, max_deviation_rad=np.radians(30.0),
+    )  # fmt: skip
+    assert started == (nominal_deg == 0.0) and arm_filter.started == started
+    if started:  # b_1 = -b / 2, b_2 = b / 2 (as the filter's), within 4 of the fit's sigmas
+        b = np.array([3.0, -2.0, 1.0]) * 1e-3
+        errors = arm_filter.shifts - np.stack([-b / 2, b / 2])
+        assert np.all(np.abs(errors) < 4.0 * arm_filter.shift_sigmas())
+
+
+def test_on_arms_centimetres_apart_the_joint_start_descends_instead_of_leaping_away() -> None:
+    # setup-joint errors of 15 mm per arm on two tips: the PnP start is 17.7 deg off (a single pose for
+    # arms that disagree), and a full Gauss-Newton step from it leapt to 69 deg with 40 % of the points
+    # behind the camera (the window output that pose). Halved until the robust cost falls, the fit is
+    # 1.2 deg off (measured; 1.2-3.8 deg on seeds 0 and 3 at 470 and 700 frames: the arms' other
+    # kinematic errors, ~1 deg of joint offsets, are not in the model), 5 deg is the failure line
+    recording = simulate("glove-suturing", frames=470, seed=0, overrides=["kinematic_error.suj_translation_mm=15"])
+    estimate = GtsamWindowMethod().solve(recording, psm_correction_mm=15.0)
+    start = estimate.diagnostics["init_frame"]
+    assert start is not None
+    errors = np.degrees(rotation_error(estimate.T_cam_ecm[start:], recording.truth.T_cam_ecm[start:]))
+    assert errors.max() < 5.0
 
 
 @pytest.fixture(scope="module")

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 
+import gtsam
 import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording
 
 from handeye_opt.errors import ParameterError
 from handeye_opt.factorgraph import bounds, window
-from handeye_opt.factorgraph.change import ChangeConfig
+from handeye_opt.factorgraph.change import ChangeConfig, ChangeDetector
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS, GtsamWindowMethod
+from handeye_opt.factorgraph.motion_model import RandomWalk
 from handeye_opt.geometry import compose, make_transform, so3_exp, transform_points
 from handeye_opt.recording import Keypoint, Truth
 from handeye_opt.scoring import frame_errors
@@ -147,3 +149,34 @@ def test_change_parameters_are_validated() -> None:
         method.resolve_params({"change_checks": 0})
     with pytest.raises(ParameterError, match="change_inlier_fraction"):
         method.resolve_params({"change_inlier_fraction": 1.5})
+
+
+@pytest.mark.parametrize("refused", [False, True])
+def test_a_recent_pose_beyond_the_nominal_tolerance_is_no_verdict(jumped, refused) -> None:
+    # the block's detections agree on the jumped camera, the window holds the old one (all innovations
+    # outliers): with the nominal rig at the truth the fit finds the new pose and the check fails; with
+    # the nominal rig 60 deg away the same fit is refused (LM from the window and RANSAC alike), as a PnP
+    # start would be, so there is no verdict and no restart there (on two tips of arms centimetres apart
+    # such restarts walked the window 90-180 degrees away)
+    recording, _ = jumped
+    T_true = recording.truth.T_cam_ecm[-1]
+    T_nominal = (
+        compose(make_transform(so3_exp(np.radians([0.0, 0.0, 60.0])), np.zeros(3)), T_true) if refused else T_true
+    )
+    detector = ChangeDetector(DEFAULTS, recording.camera, T_nominal, np.radians(30.0))
+    for frame in list(recording.frames())[-DEFAULTS.window_frames :]:
+        seen = np.isfinite(frame.pixels).all(axis=1)
+        sigmas = np.full(int(seen.sum()), SIGMA_PX)
+        detector.add(
+            frame.index, 1.0 / 30.0, frame.points_ecm[seen], frame.pixels[seen], sigmas, np.full(len(sigmas), 99.0)
+        )
+    T_before = recording.truth.T_cam_ecm[0]
+    check, _ = detector.check(T_before, np.diag([1e-6] * 3 + [1e-8] * 3), RandomWalk(2e-4, 2e-5))
+    if refused:
+        assert check is None
+    else:
+        assert check is not None and check.failed
+        # the new pose within the fit's own 99.9 % region (chi-square(6) 22.5), the old one far outside
+        for T, inside in ((T_true, True), (T_before, False)):
+            d = gtsam.Pose3.Logmap(gtsam.Pose3(T).between(gtsam.Pose3(check.T_recent)))
+            assert (d @ np.linalg.solve(check.covariance, d) < 22.5) == inside

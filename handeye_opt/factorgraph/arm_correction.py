@@ -21,8 +21,13 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from ..geometry import rotation_error
 from .factors import LeanCamera
-from .prequential import residuals, weighted_rows
+from .prequential import Residuals, residuals, weighted_rows
+from .selection import robust_loss
+
+_MAX_HALVINGS = 10
+"""A joint-fit step is halved at most this many times (to 1/1024) in search of a lower cost."""
 
 
 @dataclass(frozen=True)
@@ -114,13 +119,21 @@ class ArmCorrectionFilter:
         T_cam_ecm: NDArray[np.float64],
         pose_covariance: NDArray[np.float64],
         detections: ArmDetections,
+        *,
+        T_nominal: NDArray[np.float64] | None = None,
+        max_deviation_rad: float = math.pi,
         iterations: int = 10,
     ) -> bool:
         """Start from the joint fit of the hand-eye and the shifts to the frames so far, as one constant
-        pose: robust Gauss-Newton from ``T_cam_ecm``
-        under the priors (the pose's ``pose_covariance (6, 6)``, the shifts'), its posterior as the
-        filter's state. A PnP on arms that disagree is biased beyond its covariance; this is not. Returns
-        False (the filter untouched) when the fit fails."""
+        pose: robust Gauss-Newton from ``T_cam_ecm`` under the priors (the pose's ``pose_covariance
+        (6, 6)``, the shifts'), its posterior as the filter's state. A PnP on arms that disagree is biased
+        beyond its covariance; this is not.
+
+        Each step is halved until it lowers the robust cost with every point in front of the camera
+        (on two tips an undamped step can leap to a pose behind which half the points vanish). Returns
+        False (the filter untouched) when the fit fails or its rotation is more than
+        ``max_deviation_rad`` from the nominal rig ``T_nominal (4, 4)``'s, as a PnP start would be.
+        """
         prior = np.zeros((self._size, self._size))
         prior[:6, :6] = pose_covariance
         prior[6:, 6:] = np.eye(self._size - 6) * self.config.sigma_m**2
@@ -129,25 +142,43 @@ class ArmCorrectionFilter:
         except np.linalg.LinAlgError:
             return False
         start = gtsam.Pose3(T_cam_ecm)
+
+        def deviation(T: NDArray[np.float64], contrasts: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.concatenate([start.localCoordinates(gtsam.Pose3(T)), contrasts])
+
+        def cost(T: NDArray[np.float64], contrasts: NDArray[np.float64]) -> float:
+            u = self._residuals(T, contrasts, detections, with_jacobian=False).distance
+            if not np.isfinite(u).all():  # a point behind the camera: not a start
+                return math.inf
+            d = deviation(T, contrasts)
+            return float(robust_loss(u, self._robust, self._robust_k).sum() + 0.5 * d @ prior_information @ d)
+
         T, contrasts = np.array(T_cam_ecm, dtype=np.float64), np.zeros(self._size - 6)
+        current = cost(T, contrasts)
         information = prior_information
         for _ in range(iterations):
             rows = self._rows(T, contrasts, detections)
-            if rows is None:
+            if rows is None or not math.isfinite(current):
                 return False
             J, r = rows
-            deviation = np.concatenate([start.localCoordinates(gtsam.Pose3(T)), contrasts])
             information = prior_information + J.T @ J
             try:
-                step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
+                step = -np.linalg.solve(information, prior_information @ deviation(T, contrasts) + J.T @ r)
             except np.linalg.LinAlgError:
                 return False
-            T = gtsam.Pose3(T).retract(step[:6]).matrix()
-            contrasts = contrasts + step[6:]
-            if not np.isfinite(T).all():
-                return False
+            for _halving in range(_MAX_HALVINGS):
+                T_next = gtsam.Pose3(T).retract(step[:6]).matrix()
+                trial = cost(T_next, contrasts + step[6:]) if np.isfinite(T_next).all() else math.inf
+                if trial <= current:
+                    break
+                step = 0.5 * step
+            else:
+                break  # no descent along the step: as far as Gauss-Newton goes
+            T, contrasts, current = T_next, contrasts + step[6:], trial
             if np.abs(step).max() < 1e-7:  # rad, m
                 break
+        if T_nominal is not None and rotation_error(T, T_nominal) > max_deviation_rad:
+            return False
         covariance = np.linalg.inv(information)
         self.T_cam_ecm = T
         self._covariance = 0.5 * (covariance + covariance.T)
@@ -211,21 +242,33 @@ class ArmCorrectionFilter:
         self._contrasts = contrasts
         self.shifts = (self._basis @ contrasts).reshape(-1, 3)
 
+    def _residuals(
+        self,
+        T_cam_ecm: NDArray[np.float64],
+        contrasts: NDArray[np.float64],
+        detections: ArmDetections,
+        *,
+        with_jacobian: bool,
+    ) -> Residuals:
+        """The detections' residuals at the pose with each point shifted by its arm's shift."""
+        shifts = (self._basis @ contrasts).reshape(-1, 3)
+        d = detections
+        points = d.points_ecm + shifts[d.arm]
+        return residuals(T_cam_ecm, points, d.pixels, d.sigmas, self._camera, with_jacobian=with_jacobian)
+
     def _rows(
         self, T_cam_ecm: NDArray[np.float64], contrasts: NDArray[np.float64], detections: ArmDetections
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the state, or None."""
-        d = detections
-        if not len(d.points_ecm):
+        if not len(detections.points_ecm):
             return None
-        shifts = (self._basis @ contrasts).reshape(-1, 3)
-        at = residuals(T_cam_ecm, d.points_ecm + shifts[d.arm], d.pixels, d.sigmas, self._camera, with_jacobian=True)
+        at = self._residuals(T_cam_ecm, contrasts, detections, with_jacobian=True)
         rows = weighted_rows(at, self._robust, self._robust_k)
         if rows is None:
             return None
         J_pose, r, valid = rows
         # d(pixel)/d(shift of the point's arm) is the pose Jacobian's translation block J_pi R; through the
         # basis rows of that arm it is the derivative in the contrasts
-        J_contrasts = J_pose[:, :, 3:] @ self._arm_basis[d.arm[valid]]
+        J_contrasts = J_pose[:, :, 3:] @ self._arm_basis[detections.arm[valid]]
         J = np.concatenate([J_pose, J_contrasts], axis=2).reshape(-1, self._size)
         return J, r.reshape(-1)

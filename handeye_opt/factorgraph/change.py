@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from ..camera import Camera
+from ..geometry import rotation_error
 from .initialise import pnp_initialisation, pose_information, refine_pose
 from .motion_model import MotionModel
 
@@ -106,9 +107,9 @@ class ChangeDetector:
     config : ChangeConfig
     camera : Camera
     T_nominal : (4, 4) array
-        The nominal rig, the check of a RANSAC pose.
+        The nominal rig, the check of every pose a check fits or a restart starts from.
     nominal_tolerance_rad : float
-        RANSAC poses further than this from the nominal rotation are refused.
+        Poses further than this from the nominal rotation are refused (as a PnP start is).
     """
 
     def __init__(
@@ -263,7 +264,7 @@ class ChangeDetector:
                 threshold_sigmas=self.config.threshold_sigmas,
             )  # fmt: skip
             mask = None if refined is None else refined[1]
-            if mask is not None and mask.mean() >= _MAJORITY:
+            if mask is not None and mask.mean() >= _MAJORITY and self._plausible(refined[0]):
                 cov = self._fit_covariance(refined[0], mask, block)
                 if cov is not None:
                     prior = _RESTART_INFLATION * cov + block_noise(motion, float(block.ages.max()))
@@ -308,14 +309,16 @@ class ChangeDetector:
         """A pose most of the block's detections agree on: ``(T (4, 4), inlier mask (n,), by RANSAC)`` or None.
 
         LM from the window's estimate first (it follows a jump of a few degrees); robust PnP (RANSAC and
-        the nominal rig, checked against it) when that finds no majority. RANSAC is what a check costs
+        the nominal rig) when that finds no majority; either pose is refused beyond the nominal tolerance
+        (a window restarted from such a pose, on two tips of arms centimetres apart, walked away to 90-180
+        degrees in a few restarts). RANSAC is what a check costs
         most (~20 ms on ~60 detections, against ~0.2 ms for a passed check), and in an outlier burst it
         finds nothing check after check, so after each RANSAC without a majority the next one waits twice
         as many collapsed checks (1, 2, 4, then every 8th); a passed check or a found pose resets it.
         """
         k = self.config.threshold_sigmas
         refined = refine_pose(block.points, block.pixels, block.sigmas, self.camera, T_window, threshold_sigmas=k)
-        if refined is not None and refined[1].mean() >= _MAJORITY:
+        if refined is not None and refined[1].mean() >= _MAJORITY and self._plausible(refined[0]):
             self._ransac_interval = 1
             return refined[0], refined[1], False
         self._ransac_wait -= 1
@@ -333,6 +336,10 @@ class ChangeDetector:
             return None
         self._ransac_interval = 1
         return init.T_cam_ecm, mask, True
+
+    def _plausible(self, T: NDArray[np.float64]) -> bool:
+        """Whether a pose's rotation is within the nominal tolerance of the nominal rig's (as a PnP start's)."""
+        return bool(rotation_error(T, self.T_nominal) <= self.nominal_tolerance_rad)
 
     def _fit_covariance(
         self, T: NDArray[np.float64], mask: NDArray[np.bool_], block: _Block

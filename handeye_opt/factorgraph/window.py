@@ -383,9 +383,13 @@ class WindowSession:
 
     def _start_arm_correction(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
         """The arm correction from the buffered frames (points still uncorrected): the PnP pose refitted
-        with the arms' shifts free, under the weak first-pose prior; the graph then starts from its pose."""
+        with the arms' shifts free, under the weak first-pose prior and the PnP's nominal-rig check; the
+        graph then starts from its pose."""
         detections = ArmDetections.concatenate([ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas) for f in frames])
-        return self._arms.start_from_frames(T_cam_ecm, self._prior_cov, detections)
+        return self._arms.start_from_frames(
+            T_cam_ecm, self._prior_cov, detections,
+            T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, at_predicted: Residuals | None) -> NDArray[np.float64] | None:
