@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import gtsam
 import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording, with_arm_offset
@@ -17,7 +18,7 @@ from handeye_opt.factorgraph.arm_correction import (
 )
 from handeye_opt.factorgraph.factors import LeanCamera
 from handeye_opt.factorgraph.methods import GtsamWindowMethod
-from handeye_opt.geometry import make_transform, rotation_error, so3_exp
+from handeye_opt.geometry import make_transform, so3_exp
 from handeye_opt.methods.base import StreamSpec
 from handeye_opt.scoring import frame_errors
 from handeye_opt.sim import simulate
@@ -107,34 +108,42 @@ def synthetic_detections(frames: int, seed: int, b: np.ndarray):
 @pytest.mark.parametrize("nominal_deg", [0.0, 60.0])
 def test_a_joint_start_beyond_the_nominal_tolerance_is_refused(nominal_deg: float) -> None:
     # the joint fit obeys the check a PnP start does: a nominal rig 60 deg from the fitted pose (beyond the
-    # 30 deg tolerance) refuses it and leaves the filter unstarted; at the truth it starts, at the offset
+    # 30 deg tolerance) refuses it; at the truth it is the offset's, and it starts the filter (a fit alone
+    # leaves the filter as it was)
     recording, detections, camera = synthetic_detections(200, 0, np.array([3.0, -2.0, 1.0]) * 1e-3)
     T_true = recording.truth.T_cam_ecm[0]
     T_nominal = make_transform(so3_exp(np.radians([0.0, 0.0, nominal_deg])), np.zeros(3)) @ T_true
     arm_filter = ArmCorrectionFilter(2, ArmCorrectionConfig(5e-3, 1e-6, 1e-7), camera, "cauchy", None)
-    started = arm_filter.start_from_frames(
+    fit = arm_filter.joint_fit(
         T_true, np.diag([np.radians(5.0)] * 3 + [2e-2] * 3) ** 2, detections,
         T_nominal=T_nominal, max_deviation_rad=np.radians(30.0),
     )  # fmt: skip
-    assert started == (nominal_deg == 0.0) and arm_filter.started == started
+    assert (fit is not None) == (nominal_deg == 0.0) and not arm_filter.started
+    if fit is not None:
+        arm_filter.start_from_fit(fit)
+    started = arm_filter.started
     if started:  # b_1 = -b / 2, b_2 = b / 2 (as the filter's), within 4 of the fit's sigmas
         b = np.array([3.0, -2.0, 1.0]) * 1e-3
         errors = arm_filter.shifts - np.stack([-b / 2, b / 2])
         assert np.all(np.abs(errors) < 4.0 * arm_filter.shift_sigmas())
 
 
-def test_on_arms_centimetres_apart_the_joint_start_descends_instead_of_leaping_away() -> None:
-    # setup-joint errors of 15 mm per arm on two tips: the PnP start is 17.7 deg off (a single pose for
-    # arms that disagree), and a full Gauss-Newton step from it leapt to 69 deg with 40 % of the points
-    # behind the camera (the window output that pose). Halved until the robust cost falls, the fit is
-    # 1.2 deg off (measured; 1.2-3.8 deg on seeds 0 and 3 at 470 and 700 frames: the arms' other
-    # kinematic errors, ~1 deg of joint offsets, are not in the model), 5 deg is the failure line
-    recording = simulate("glove-suturing", frames=470, seed=0, overrides=["kinematic_error.suj_translation_mm=15"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_on_arms_centimetres_apart_the_window_starts_from_the_joint_fit(seed: int) -> None:
+    # setup-joint errors of 15 mm per arm on two tips: no single pose is within the 30 deg nominal check
+    # (PnP poses 60-160 deg off; the window waited until frame 431, or 1391 on seed 1), and a full
+    # Gauss-Newton step from a PnP 17.7 deg off leapt to 69 deg with 40 % of the points behind the camera.
+    # The joint fit of pose and shifts from the nominal rig, its steps halved until the cost falls, starts
+    # the window by frame 216 (measured 150-259, seeds 0-3) with its rotation inside its own 99 % region
+    # (chi-square(3) 11.3; measured 1.1-4.0)
+    recording = simulate("glove-suturing", frames=470, seed=seed, overrides=["kinematic_error.suj_translation_mm=15"])
     estimate = GtsamWindowMethod().solve(recording, psm_correction_mm=15.0)
     start = estimate.diagnostics["init_frame"]
-    assert start is not None
-    errors = np.degrees(rotation_error(estimate.T_cam_ecm[start:], recording.truth.T_cam_ecm[start:]))
-    assert errors.max() < 5.0
+    assert estimate.diagnostics["init_joint_fit"] and start <= 300
+    xi = gtsam.Pose3.Logmap(
+        gtsam.Pose3(recording.truth.T_cam_ecm[start]).between(gtsam.Pose3(estimate.T_cam_ecm[start]))
+    )
+    assert xi[:3] @ np.linalg.solve(estimate.covariance[start][:3, :3], xi[:3]) < 11.3
 
 
 @pytest.fixture(scope="module")

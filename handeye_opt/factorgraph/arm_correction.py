@@ -57,6 +57,23 @@ class ArmDetections:
         return cls(*(np.concatenate([getattr(part, f.name) for part in parts]) for f in fields(cls)))
 
 
+@dataclass(frozen=True)
+class JointFit:
+    """A joint fit of the hand-eye ``T_cam_ecm (4, 4)`` and the arms' shifts (``contrasts (3 (A - 1),)``,
+    ``shifts (A, 3)`` m in the ECM frame) to several frames' detections, and its posterior ``covariance``
+    ``(6 + 3 (A - 1), 6 + 3 (A - 1))`` (pose tangent first)."""
+
+    T_cam_ecm: NDArray[np.float64]
+    contrasts: NDArray[np.float64]
+    shifts: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+
+    @property
+    def pose_covariance(self) -> NDArray[np.float64]:
+        """Marginal tangent covariance ``(6, 6)`` of the pose."""
+        return self.covariance[:6, :6]
+
+
 def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, list[float]]:
     """Per-arm 3-vectors (m) as the diagnostics report them, ``{psm: [x, y, z]}`` in mm to the micrometre."""
     return {psm: np.round(1e3 * np.asarray(v), 3).tolist() for psm, v in vectors_m.items()}
@@ -114,7 +131,7 @@ class ArmCorrectionFilter:
         self._covariance[:6, :6] = covariance
         self.T_cam_ecm = np.array(T_cam_ecm, dtype=np.float64)
 
-    def start_from_frames(
+    def joint_fit(
         self,
         T_cam_ecm: NDArray[np.float64],
         pose_covariance: NDArray[np.float64],
@@ -123,16 +140,16 @@ class ArmCorrectionFilter:
         T_nominal: NDArray[np.float64] | None = None,
         max_deviation_rad: float = math.pi,
         iterations: int = 10,
-    ) -> bool:
-        """Start from the joint fit of the hand-eye and the shifts to the frames so far, as one constant
-        pose: robust Gauss-Newton from ``T_cam_ecm`` under the priors (the pose's ``pose_covariance
-        (6, 6)``, the shifts'), its posterior as the filter's state. A PnP on arms that disagree is biased
-        beyond its covariance; this is not.
+    ) -> JointFit | None:
+        """The joint fit of the hand-eye and the shifts to the frames so far, as one constant pose: robust
+        Gauss-Newton from ``T_cam_ecm`` under the priors (the pose's ``pose_covariance (6, 6)`` about
+        ``T_cam_ecm``, the shifts'). A PnP on arms that disagree is biased beyond its covariance; this is
+        not. The filter is untouched (:meth:`start_from_fit` starts it).
 
         Each step is halved until it lowers the robust cost with every point in front of the camera
-        (on two tips an undamped step can leap to a pose behind which half the points vanish). Returns
-        False (the filter untouched) when the fit fails or its rotation is more than
-        ``max_deviation_rad`` from the nominal rig ``T_nominal (4, 4)``'s, as a PnP start would be.
+        (on two tips an undamped step can leap to a pose behind which half the points vanish). None when
+        the fit fails or its rotation is more than ``max_deviation_rad`` from the nominal rig ``T_nominal
+        (4, 4)``'s, as for a PnP start.
         """
         prior = np.zeros((self._size, self._size))
         prior[:6, :6] = pose_covariance
@@ -140,7 +157,7 @@ class ArmCorrectionFilter:
         try:
             prior_information = np.linalg.inv(prior)
         except np.linalg.LinAlgError:
-            return False
+            return None
         start = gtsam.Pose3(T_cam_ecm)
 
         def deviation(T: NDArray[np.float64], contrasts: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -159,13 +176,13 @@ class ArmCorrectionFilter:
         for _ in range(iterations):
             rows = self._rows(T, contrasts, detections)
             if rows is None or not math.isfinite(current):
-                return False
+                return None
             J, r = rows
             information = prior_information + J.T @ J
             try:
                 step = -np.linalg.solve(information, prior_information @ deviation(T, contrasts) + J.T @ r)
             except np.linalg.LinAlgError:
-                return False
+                return None
             for _halving in range(_MAX_HALVINGS):
                 T_next = gtsam.Pose3(T).retract(step[:6]).matrix()
                 trial = cost(T_next, contrasts + step[6:]) if np.isfinite(T_next).all() else math.inf
@@ -178,12 +195,19 @@ class ArmCorrectionFilter:
             if np.abs(step).max() < 1e-7:  # rad, m
                 break
         if T_nominal is not None and rotation_error(T, T_nominal) > max_deviation_rad:
-            return False
-        covariance = np.linalg.inv(information)
-        self.T_cam_ecm = T
-        self._covariance = 0.5 * (covariance + covariance.T)
-        self._set_contrasts(contrasts)
-        return True
+            return None
+        try:
+            covariance = np.linalg.inv(information)
+        except np.linalg.LinAlgError:
+            return None
+        shifts = (self._basis @ contrasts).reshape(-1, 3)
+        return JointFit(T, contrasts, shifts, 0.5 * (covariance + covariance.T))
+
+    def start_from_fit(self, fit: JointFit) -> None:
+        """Start from a :meth:`joint_fit`: its pose, shifts and posterior covariance are the filter's state."""
+        self.T_cam_ecm = fit.T_cam_ecm
+        self._covariance = fit.covariance.copy()
+        self._set_contrasts(fit.contrasts)
 
     @property
     def pose_covariance(self) -> NDArray[np.float64]:

@@ -13,6 +13,9 @@ from ..geometry import make_transform, point_jacobian, rotation_error, so3_exp, 
 from .arm_correction import zero_sum_basis
 
 _MIN_POINTS = 6
+MAX_START_STD_PX = 10.0
+"""A start (PnP, or the arm correction's joint fit) is accepted when its detections alone determine it to a
+reference std (px) of at most this."""
 _RANSAC_IMAGE_FRACTION = 0.006  # RANSAC threshold cap, of the image diagonal (about 13 px at 1920x1080)
 _REFERENCE_GRID = (0.2, 0.5, 0.8)  # as handeye_opt.scoring.reference_points_cam
 
@@ -106,7 +109,7 @@ def pnp_initialisation(
     T_nominal: NDArray[np.float64] | None = None,
     max_deviation_rad: float = np.pi,
     threshold_sigmas: float = 4.0,
-    max_std_px: float = 10.0,
+    max_std_px: float = MAX_START_STD_PX,
     arm: NDArray[np.intp] | None = None,
     arm_sigma_m: float = 0.0,
 ) -> Initialisation | None:
@@ -155,22 +158,34 @@ def pnp_initialisation(
     if T_nominal is not None and rotation_error(best[0], T_nominal) > max_deviation_rad:
         return None
     T, mask, rms = best
-    try:
-        cov = np.linalg.inv(pose_information(T, obj[mask], camera, sigmas_px[mask]))
-    except np.linalg.LinAlgError:
+    determined = detections_covariance(T, obj[mask], camera, sigmas_px[mask])
+    if determined is None:
         return None
-    if not np.isfinite(cov).all():
-        return None
-    depth = float(np.median((obj[mask] @ T[:3, :3].T + T[:3, 3])[:, 2]))
-    std_px = reference_std_px(T, cov, camera, depth)
+    cov, std_px, depth = determined
     accepted = bool(np.isfinite(std_px) and std_px <= max_std_px)
-    cov = 0.5 * (cov + cov.T)
     kinematic_cov, kinematic_std_px = cov, std_px
     if arm is not None and arm_sigma_m > 0.0:
         kinematic_cov = kinematic_covariance(T, obj[mask], arm[mask], camera, sigmas_px[mask], arm_sigma_m)
         kinematic_cov = 0.5 * (kinematic_cov + kinematic_cov.T)
         kinematic_std_px = reference_std_px(T, kinematic_cov, camera, depth)
     return Initialisation(T, cov, int(mask.sum()), rms, std_px, accepted, kinematic_cov, kinematic_std_px)
+
+
+def detections_covariance(
+    T_cam_ecm: NDArray[np.float64], points_ecm: NDArray[np.float64], camera: Camera, sigmas_px: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float, float] | None:
+    """How well detections of ``points_ecm (M, 3)`` determine the pose: the inverse Fisher information
+    ``(6, 6)``, its reference std (px, :func:`reference_std_px`) at the points' median depth, that depth (m).
+    None when the information is singular."""
+    try:
+        cov = np.linalg.inv(pose_information(T_cam_ecm, points_ecm, camera, sigmas_px))
+    except np.linalg.LinAlgError:
+        return None
+    if not np.isfinite(cov).all():
+        return None
+    cov = 0.5 * (cov + cov.T)
+    depth = float(np.median((points_ecm @ T_cam_ecm[:3, :3].T + T_cam_ecm[:3, 3])[:, 2]))
+    return cov, reference_std_px(T_cam_ecm, cov, camera, depth), depth
 
 
 def refine_pose(

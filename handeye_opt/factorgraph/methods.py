@@ -77,7 +77,8 @@ WINDOW_PARAMS: dict[str, Param] = {
                               minimum=1e-3),
     "psm_correction_mm": Param(0.0, "estimate the arms' relative kinematic shift (ECM frame) online under a "
                                "zero-mean prior of this sigma per arm, mm, and correct each frame's points by it; "
-                               "0 = off; needs two arms (see the docs: closer 3-D tips, larger clean-pixel error)",
+                               "0 = off; needs two arms (see the docs: closer 3-D tips, larger clean-pixel error; "
+                               "needed when the arms' poses come through the setup joints, 2-15 all work there)",
                                float, minimum=0.0),
     "relinearize": Param(0.1, "iSAM2 relinearisation threshold (tangent units: rad, m); from 0.1 up the "
                          "reprojection factors enter linearised at the prediction (iSAM2 never relinearised them "

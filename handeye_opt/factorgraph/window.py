@@ -25,7 +25,13 @@ from numpy.typing import NDArray
 from ..errors import ValidationError
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
-from .arm_correction import ArmCorrectionConfig, ArmCorrectionFilter, ArmDetections, millimetres_by_psm
+from .arm_correction import (
+    ArmCorrectionConfig,
+    ArmCorrectionFilter,
+    ArmDetections,
+    JointFit,
+    millimetres_by_psm,
+)
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
 from .factors import (
     CallbackCounters,
@@ -38,7 +44,7 @@ from .factors import (
 )
 from .fixed_lag import ChainSmoother, TimestampedLagSmoother
 from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, safe_dt, usable_detections
-from .initialise import nominal_transform, pnp_initialisation
+from .initialise import MAX_START_STD_PX, detections_covariance, nominal_transform, pnp_initialisation
 from .motion_model import pose_key, velocity_key
 from .prequential import (
     ModelChoice,
@@ -66,6 +72,8 @@ _GATE_PATIENCE = 15
 """Frames in a row whose every detection is gated after which one frame is let through ungated."""
 _INIT_RETRY_FRACTION = 5
 """After a failed PnP initialisation over ``n`` buffered frames, the next is tried ``n / 5`` frames later."""
+_START_INLIER_SIGMAS = 4.0
+"""A joint-fit start counts the detections within this many sigmas as its inliers (as a PnP start's)."""
 _LINEARISE_FROM = 0.1
 """At a relinearisation threshold of at least this (rad or m) the reprojection factors enter linearised:
 iSAM2 was measured never to relinearise them there (one callback per detection on the presets and the
@@ -174,6 +182,7 @@ class WindowSession:
             )
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
+            "init_joint_fit": False,
             "init_attempts": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
@@ -288,7 +297,9 @@ class WindowSession:
                 arm=np.concatenate([f.arm for f in frames]), arm_sigma_m=arm_sigma_m,
             )  # fmt: skip
             if init is None:
-                return False
+                # no single pose within the nominal tolerance: with the arm correction, arms that disagree
+                # by centimetres (setup-joint errors) may still agree on one pose once each is shifted
+                return self._arms is not None and self._try_joint_start(frames)
             if not init.accepted:
                 # a usable guess, output until the graph starts: on a narrow view the arms' kinematic errors
                 # put a PnP pose 15-40 mm off while its detections alone claim a few pixels
@@ -302,16 +313,44 @@ class WindowSession:
             # latest frame (its detections already in the summary), which keeps the first update small and
             # well conditioned for Cholesky
             prior_cov = 4.0 * init.covariance
-            if self._arms is not None and self._start_arm_correction(frames, init.T_cam_ecm):
-                self._T, prior_cov = self._arms.T_cam_ecm, 4.0 * self._arms.pose_covariance
+            fit = self._joint_fit(frames, init.T_cam_ecm) if self._arms is not None else None
+            if fit is not None:
+                self._arms.start_from_fit(fit)
+                self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
             frames = [_without_detections(frames[-1])]
         else:
             prior_cov = self._prior_cov
+        self._begin(frames, prior_cov)
+        return True
+
+    def _begin(self, frames: list[_PendingFrame], prior_cov: NDArray[np.float64]) -> None:
+        """Start the graph at ``self._T`` under ``prior_cov (6, 6)`` on the initialisation's last frames."""
         self._stats["init_method"] = self.config.init
         self._stats["init_frame"] = frames[-1].index
         self._buffer.clear()
         self._start(frames, self._T, prior_cov, axis_prior_allowed=True)
         self._change.reset()
+
+    def _try_joint_start(self, frames: list[_PendingFrame]) -> bool:
+        """The arm correction's joint fit from the nominal rig, when no single pose was within the nominal
+        tolerance; it starts the window under the PnP's acceptance (the reference std of its detections
+        alone, at the fitted pose and shifts, within 10 px) and its nominal check."""
+        fit = self._joint_fit(frames, self._T_nominal)
+        if fit is None:
+            return False
+        points = np.concatenate([f.points_ecm + fit.shifts[f.arm] for f in frames])
+        pixels = np.concatenate([f.pixels for f in frames])
+        sigmas = np.concatenate([f.sigmas for f in frames])
+        distance = residuals(fit.T_cam_ecm, points, pixels, sigmas, self._lean, with_jacobian=False).distance
+        inliers = distance < _START_INLIER_SIGMAS  # NaN (behind the camera) is no inlier
+        determined = detections_covariance(fit.T_cam_ecm, points[inliers], self.spec.camera, sigmas[inliers])
+        if determined is None or not determined[1] <= MAX_START_STD_PX:
+            return False
+        self._arms.start_from_fit(fit)
+        self._T = fit.T_cam_ecm
+        rms_px = float(np.sqrt(np.mean((distance * sigmas)[inliers] ** 2)))
+        self._stats.update(init_inliers=int(inliers.sum()), init_rms_px=rms_px, init_joint_fit=True)
+        self._begin([_without_detections(frames[-1])], 4.0 * fit.pose_covariance)
         return True
 
     # ------------------------------------------------------------------ change detection
@@ -381,13 +420,12 @@ class WindowSession:
             self._static.reset(self._T, self._cov)
             self._since_static_reset = 0
 
-    def _start_arm_correction(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
-        """The arm correction from the buffered frames (points still uncorrected): the PnP pose refitted
-        with the arms' shifts free, under the weak first-pose prior and the PnP's nominal-rig check; the
-        graph then starts from its pose."""
+    def _joint_fit(self, frames: list[_PendingFrame], T_start: NDArray[np.float64]) -> JointFit | None:
+        """The buffered frames' joint fit of pose and arm shifts (points still uncorrected) from ``T_start``,
+        under the weak first-pose prior and the PnP's nominal-rig check."""
         detections = ArmDetections.concatenate([ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas) for f in frames])
-        return self._arms.start_from_frames(
-            T_cam_ecm, self._prior_cov, detections,
+        return self._arms.joint_fit(
+            T_start, self._prior_cov, detections,
             T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
         )  # fmt: skip
 
