@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import gtsam
 import numpy as np
@@ -187,3 +188,19 @@ def test_a_frame_with_other_keypoints_than_the_stream_spec_is_refused_with_the_f
     )
     with pytest.raises(ValidationError, match="ordered as the stream spec's keypoint_names"):
         session.update(short)
+
+
+def test_a_start_refused_over_a_full_buffer_says_to_correct_the_arms(caplog) -> None:
+    # without the correction the same recording's PnP starts stay beyond the nominal check over the full
+    # 300-frame buffer (the presets' last refusals came by 126 frames, seeds 0-9): one warning names the
+    # parameter; with the correction the joint fit starts the window and nothing is said
+    recording = simulate("glove-suturing", frames=400, seed=1, overrides=["kinematic_error.suj_translation_mm=15"])
+    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
+        plain = GtsamWindowMethod().solve(recording)
+    warnings = [r.getMessage() for r in caplog.records if "nominal_tolerance_deg" in r.getMessage()]
+    assert plain.diagnostics["init_frame"] is None and plain.diagnostics["init_refused_nominal"] >= 3
+    assert len(warnings) == 1 and "psm_correction_mm" in warnings[0]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
+        corrected = GtsamWindowMethod().solve(recording, psm_correction_mm=2.0)
+    assert corrected.diagnostics["init_joint_fit"] and not caplog.records

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import ValidationError
+from ..geometry import rotation_error
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
 from .arm_correction import (
@@ -159,6 +160,7 @@ class WindowSession:
         self._all_gated_run = 0
         self._blackout = 0
         self._init_wait = 0
+        self._refusal_warned = False
         self._change = ChangeDetector(config.change, spec.camera, self._T_nominal, config.nominal_tolerance_rad)
         self._change_frames: deque[int] = deque(maxlen=_CHANGE_FRAMES_KEPT)
         # a static hand-eye beside the drift model, output while it predicts the frames at least as well;
@@ -183,7 +185,7 @@ class WindowSession:
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_joint_fit": False,
-            "init_attempts": 0,
+            "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
             "changes_detected": 0, "last_change_frame": None, "last_change_onset_frame": None,
@@ -292,10 +294,12 @@ class WindowSession:
             sigmas = np.concatenate([f.sigmas for f in frames])
             arm_sigma_m = self.config.arm_correction.sigma_m if self.config.arm_correction else _GUESS_ARM_SIGMA_M
             init = pnp_initialisation(
-                points, pixels, sigmas, self.spec.camera,
-                T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
+                points, pixels, sigmas, self.spec.camera, T_nominal=self._T_nominal,
                 arm=np.concatenate([f.arm for f in frames]), arm_sigma_m=arm_sigma_m,
             )  # fmt: skip
+            if init is not None and rotation_error(init.T_cam_ecm, self._T_nominal) > self.config.nominal_tolerance_rad:
+                self._refused_start(len(frames))
+                init = None
             if init is None:
                 # no single pose within the nominal tolerance: with the arm correction, arms that disagree
                 # by centimetres (setup-joint errors) may still agree on one pose once each is shifted
@@ -322,6 +326,22 @@ class WindowSession:
             prior_cov = self._prior_cov
         self._begin(frames, prior_cov)
         return True
+
+    def _refused_start(self, frames: int) -> None:
+        """Count a PnP start over ``frames`` buffered frames refused by the nominal check. Early refusals
+        are flipped solutions on few frames (measured up to 126 frames on the presets, seeds 0-9); over a
+        full buffer, without the arm correction, a warning says what else it can be (once per session)."""
+        self._stats["init_refused_nominal"] += 1
+        if frames < self.config.init_max_frames or self._arms is not None or self._refusal_warned:
+            return
+        self._refusal_warned = True
+        logger.warning(
+            "gtsam-window: the PnP start over %d buffered frames is more than nominal_tolerance_deg=%g from the "
+            "nominal rig, and the window has not started. A camera mounted otherwise is told by "
+            "nominal_roll_deg / nominal_tolerance_deg; arms whose kinematics disagree by centimetres (poses "
+            "through the setup joints) need psm_correction_mm (e.g. 2)",
+            frames, math.degrees(self.config.nominal_tolerance_rad),
+        )  # fmt: skip
 
     def _begin(self, frames: list[_PendingFrame], prior_cov: NDArray[np.float64]) -> None:
         """Start the graph at ``self._T`` under ``prior_cov (6, 6)`` on the initialisation's last frames."""
