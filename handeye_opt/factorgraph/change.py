@@ -310,11 +310,11 @@ class ChangeDetector:
 
         LM from the window's estimate first (it follows a jump of a few degrees); robust PnP (RANSAC and
         the nominal rig) when that finds no majority; either pose is refused beyond the nominal tolerance
-        (a window restarted from such a pose, on two tips of arms centimetres apart, walked away to 90-180
-        degrees in a few restarts). RANSAC is what a check costs
-        most (~20 ms on ~60 detections, against ~0.2 ms for a passed check), and in an outlier burst it
-        finds nothing check after check, so after each RANSAC without a majority the next one waits twice
-        as many collapsed checks (1, 2, 4, then every 8th); a passed check or a found pose resets it.
+        (a window restarted from such poses, on two tips of arms centimetres apart, walked 107-177 degrees
+        away). RANSAC is what a check costs most (~20 ms on ~60 detections, against ~0.2 ms for a passed
+        check), and in an outlier burst it finds nothing check after check, so after each RANSAC without a
+        majority the next one waits twice as many collapsed checks (1, 2, 4, then every 8th); a passed
+        check or a found pose resets it.
         """
         k = self.config.threshold_sigmas
         refined = refine_pose(block.points, block.pixels, block.sigmas, self.camera, T_window, threshold_sigmas=k)

@@ -73,6 +73,9 @@ _GATE_PATIENCE = 15
 """Frames in a row whose every detection is gated after which one frame is let through ungated."""
 _INIT_RETRY_FRACTION = 5
 """After a failed PnP initialisation over ``n`` buffered frames, the next is tried ``n / 5`` frames later."""
+_DISAGREEMENT_WARNED_MM = 10.0
+"""Without the arm correction, arms whose kinematics disagree by more than this at the start (mm) are warned
+of (measured 1.8-6.7 mm on the presets, 11-28 mm with setup-joint errors of 15 mm per arm)."""
 _START_INLIER_SIGMAS = 4.0
 """A joint-fit start counts the detections within this many sigmas as its inliers (as a PnP start's)."""
 _LINEARISE_FROM = 0.1
@@ -184,7 +187,7 @@ class WindowSession:
             )
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
-            "init_joint_fit": False,
+            "init_joint_fit": False, "arm_disagreement_mm": None,
             "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
@@ -317,10 +320,14 @@ class WindowSession:
             # latest frame (its detections already in the summary), which keeps the first update small and
             # well conditioned for Cholesky
             prior_cov = 4.0 * init.covariance
-            fit = self._joint_fit(frames, init.T_cam_ecm) if self._arms is not None else None
-            if fit is not None:
-                self._arms.start_from_fit(fit)
-                self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
+            if self._arms is not None:
+                fit = self._joint_fit(self._arms, frames, init.T_cam_ecm)
+                if fit is not None:
+                    self._arms.start_from_fit(fit)
+                    self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
+                    self._report_disagreement(fit)
+            elif len(self._arm_psms) >= 2:
+                self._check_disagreement(frames, init.T_cam_ecm)
             frames = [_without_detections(frames[-1])]
         else:
             prior_cov = self._prior_cov
@@ -355,7 +362,7 @@ class WindowSession:
         """The arm correction's joint fit from the nominal rig, when no single pose was within the nominal
         tolerance; it starts the window under the PnP's acceptance (the reference std of its detections
         alone, at the fitted pose and shifts, within 10 px) and its nominal check."""
-        fit = self._joint_fit(frames, self._T_nominal)
+        fit = self._joint_fit(self._arms, frames, self._T_nominal)
         if fit is None:
             return False
         points = np.concatenate([f.points_ecm + fit.shifts[f.arm] for f in frames])
@@ -370,6 +377,7 @@ class WindowSession:
         self._T = fit.T_cam_ecm
         rms_px = float(np.sqrt(np.mean((distance * sigmas)[inliers] ** 2)))
         self._stats.update(init_inliers=int(inliers.sum()), init_rms_px=rms_px, init_joint_fit=True)
+        self._report_disagreement(fit)
         self._begin([_without_detections(frames[-1])], 4.0 * fit.pose_covariance)
         return True
 
@@ -440,14 +448,39 @@ class WindowSession:
             self._static.reset(self._T, self._cov)
             self._since_static_reset = 0
 
-    def _joint_fit(self, frames: list[_PendingFrame], T_start: NDArray[np.float64]) -> JointFit | None:
+    def _joint_fit(
+        self, arms: ArmCorrectionFilter, frames: list[_PendingFrame], T_start: NDArray[np.float64]
+    ) -> JointFit | None:
         """The buffered frames' joint fit of pose and arm shifts (points still uncorrected) from ``T_start``,
         under the weak first-pose prior and the PnP's nominal-rig check."""
         detections = ArmDetections.concatenate([ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas) for f in frames])
-        return self._arms.joint_fit(
+        return arms.joint_fit(
             T_start, self._prior_cov, detections,
             T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
         )  # fmt: skip
+
+    def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> None:
+        """Without the arm correction, the joint fit it would start from (under the guesses' arm sigma),
+        once at the start: how far apart the arms' kinematics are."""
+        g = self._g
+        config = ArmCorrectionConfig(_GUESS_ARM_SIGMA_M, 0.0, 0.0)  # a single fit: no random walk
+        arms = ArmCorrectionFilter(len(self._arm_psms), config, self._lean, g.robust, g.robust_k)
+        fit = self._joint_fit(arms, frames, T_cam_ecm)
+        if fit is None:
+            return
+        self._report_disagreement(fit)
+        if self._stats["arm_disagreement_mm"] > _DISAGREEMENT_WARNED_MM:
+            logger.warning(
+                "gtsam-window: at the start the arms' kinematics disagree by %.0f mm (the largest difference "
+                "of two arms' shifts in a joint fit); one hand-eye cannot serve them, and the 3-D tips and the "
+                "hand-eye will be centimetres off: set psm_correction_mm (e.g. 2) to estimate the shifts",
+                self._stats["arm_disagreement_mm"],
+            )
+
+    def _report_disagreement(self, fit: JointFit) -> None:
+        """``arm_disagreement_mm``: the largest distance between two arms' shifts in the start's joint fit."""
+        differences = fit.shifts[:, None, :] - fit.shifts[None, :, :]
+        self._stats["arm_disagreement_mm"] = round(1e3 * float(np.linalg.norm(differences, axis=2).max()), 3)
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, at_predicted: Residuals | None) -> NDArray[np.float64] | None:
