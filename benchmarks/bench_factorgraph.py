@@ -9,7 +9,7 @@ Prints four tables:
    for pnp, gtsam-window (causal) and gtsam-batch (on the presets both also with ``psm_correction_mm=2``),
    beside the Cramer-Rao bounds; and (2b) the window after its start-up (frames 300:) against pnp
    re-solved causally on the frames so far; (2c) the presets with setup-joint errors of 15 mm per arm,
-   the window with and without ``psm_correction_mm=15``;
+   the window and the batch with and without ``psm_correction_mm=15``;
 3. ratios to the physical limits on the synthetic rig: gtsam-batch / Cramer-Rao bound (constant), causal
    gtsam-window / smooth-drift posterior bound (drifting);
 4. consistency of the covariances: the fraction of frames whose truth lies inside the 95 % marginal
@@ -239,22 +239,36 @@ SUJ_CORRECTION = {"psm_correction_mm": 15.0}
 
 def suj_table(seeds: int, frames: int) -> None:
     """The presets with setup-joint errors: arms that disagree by centimetres."""
+    from handeye_opt.errors import DegenerateMotionError
     from handeye_opt.sim import simulate
 
     print(
         f"\n## 2c. Setup-joint errors ({SUJ_OVERRIDES[0]}, {frames} frames): clean px / tip mm / reference px "
         "(RMS over all frames)"
     )
-    print("gtsam-window +psm15: with psm_correction_mm=15, the arm correction at the errors' scale")
-    print("| recording | seed | pnp | gtsam-window | gtsam-window +psm15 | true hand-eye | init frame (+psm15) |")
-    print("|---|---|---|---|---|---|---|")
+    print("+psm15: with psm_correction_mm=15, the arm correction at the errors' scale; refused: no start")
+    print(
+        "| recording | seed | pnp | gtsam-window | gtsam-window +psm15 | gtsam-batch | gtsam-batch +psm15 | "
+        "true hand-eye | window start (+psm15) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for preset in PRESETS:
         for seed in range(seeds):
             recording = simulate(preset, frames=frames, seed=seed, overrides=SUJ_OVERRIDES)
             window = get_method("gtsam-window").solve(recording)
             corrected = get_method("gtsam-window").solve(recording, **SUJ_CORRECTION)
-            estimates = (get_method("pnp").solve(recording), window, corrected, true_hand_eye(recording))
-            cells = ["{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, e)[:3]) for e in estimates]
+            try:
+                batch = get_method("gtsam-batch").solve(recording)
+            except DegenerateMotionError:
+                batch = None
+            estimates = (
+                get_method("pnp").solve(recording), window, corrected, batch,
+                get_method("gtsam-batch").solve(recording, **SUJ_CORRECTION), true_hand_eye(recording),
+            )  # fmt: skip
+            cells = [
+                "refused" if e is None else "{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, e)[:3])
+                for e in estimates
+            ]
             starts = f"{window.diagnostics['init_frame']} ({corrected.diagnostics['init_frame']})"
             print(f"| {preset} | {seed} | {' | '.join(cells)} | {starts} |", flush=True)
 

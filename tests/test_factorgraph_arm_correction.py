@@ -208,8 +208,8 @@ def test_a_start_refused_over_a_full_buffer_says_to_correct_the_arms(caplog) -> 
 
 def test_the_arms_disagreement_is_reported_at_the_start_and_warned_of_beyond_a_centimetre(glove, caplog) -> None:
     # without the correction the start's joint fit (under the guesses' 2 mm arm sigma) says how far apart
-    # the arms are: 5.1 mm on glove-suturing seed 0 (1.8-6.7 on the presets, seeds 0-5), 24 mm with
-    # setup-joint errors of 15 mm per arm (11-28 mm): the warning at 10 mm names the parameter
+    # the arms are: 4.4 mm on glove-suturing seed 0 (1.4-6.0 on the presets, seeds 0-5), 24 mm with
+    # setup-joint errors of 15 mm per arm (10.7-25.8 mm): the warning at 10 mm names the parameter
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
         plain = GtsamWindowMethod().solve(glove)
     assert 2.0 < plain.diagnostics["arm_disagreement_mm"] < 8.0 and not caplog.records

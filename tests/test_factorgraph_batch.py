@@ -17,6 +17,7 @@ from handeye_opt.factorgraph.selection import choose
 from handeye_opt.geometry import transform_points
 from handeye_opt.recording import Keypoint
 from handeye_opt.scoring import frame_errors, reference_errors_px
+from handeye_opt.sim import simulate
 
 SIGMA_PX = 2.5  # the synthetic rig's detector noise; its kinematics are exact, so no model error to add
 
@@ -165,3 +166,21 @@ def test_arm_corrections_take_each_arms_kinematic_offset_and_the_hand_eye_its_co
     clean_plain = rms(frame_errors(plain, recording)["keypoints"]["psm2_tip"]["reproj_clean_px"])
     assert clean_plain > 3.0
     assert "psm_correction_mm" not in plain.diagnostics
+
+
+def tip_rms_mm(estimate, recording) -> float:
+    return rms(np.concatenate([k["tip_error_mm"] for k in frame_errors(estimate, recording)["keypoints"].values()]))
+
+
+def test_on_arms_centimetres_apart_the_batch_starts_from_the_joint_fit() -> None:
+    # setup-joint errors of 15 mm per arm: no single PnP pose is within the nominal check. Uncorrected the
+    # batch cannot start, and says which parameter would let it; with the correction it starts from the
+    # joint fit of pose and shifts (from the nominal rig) and its tips are no further than the true
+    # hand-eye's, whose error is the kinematics' own (measured 0.72-0.98 of it, seeds 0-3)
+    recording = simulate("glove-suturing", frames=300, seed=1, overrides=["kinematic_error.suj_translation_mm=15"])
+    with pytest.raises(DegenerateMotionError, match="psm_correction_mm"):
+        GtsamBatchMethod().solve(recording)
+    estimate = GtsamBatchMethod().solve(recording, psm_correction_mm=15.0)
+    assert estimate.diagnostics["init_joint_fit"] and estimate.diagnostics["arm_disagreement_mm"] > 15.0
+    truth = dataclasses.replace(estimate, T_cam_ecm=recording.truth.T_cam_ecm, online=False)
+    assert tip_rms_mm(estimate, recording) < 1.1 * tip_rms_mm(truth, recording)

@@ -79,6 +79,29 @@ def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, l
     return {psm: np.round(1e3 * np.asarray(v), 3).tolist() for psm, v in vectors_m.items()}
 
 
+DISAGREEMENT_WARNED_MM = 10.0
+"""Arms whose kinematics disagree by more than this (mm) at the start are warned of when uncorrected
+(measured at the window's start 1.4-6.0 mm on the presets, seeds 0-5; 10.7-25.8 mm with setup-joint errors of
+15 mm per arm)."""
+
+
+def largest_difference_mm(shifts_m: NDArray[np.float64]) -> float:
+    """The largest distance between two arms' shifts ``(A, 3)`` m, in mm: how far apart their kinematics are."""
+    differences = shifts_m[:, None, :] - shifts_m[None, :, :]
+    return round(1e3 * float(np.linalg.norm(differences, axis=2).max()), 3)
+
+
+def disagreement_warning(method: str, difference_mm: float) -> str | None:
+    """The warning for uncorrected arms ``difference_mm`` apart, or None within :data:`DISAGREEMENT_WARNED_MM`."""
+    if not difference_mm > DISAGREEMENT_WARNED_MM:
+        return None
+    return (
+        f"{method}: at the start the arms' kinematics disagree by {difference_mm:.0f} mm (the largest "
+        "difference of two arms' shifts in a joint fit); one hand-eye cannot serve them, and the 3-D tips and "
+        "the hand-eye will be centimetres off: set psm_correction_mm (e.g. 2) to estimate the shifts"
+    )
+
+
 def zero_sum_basis(arms: int) -> NDArray[np.float64]:
     """Orthonormal ``(3 A, 3 (A - 1))`` map from contrasts to the arms' stacked shifts, which sum to zero."""
     helmert = np.linalg.svd(np.eye(arms) - 1.0 / arms)[0][:, : arms - 1]  # (A, A - 1), columns sum to 0

@@ -24,7 +24,14 @@ from numpy.typing import NDArray
 
 from ..errors import DegenerateMotionError
 from ..recording import Recording
-from .arm_correction import millimetres_by_psm
+from .arm_correction import (
+    ArmCorrectionConfig,
+    ArmCorrectionFilter,
+    ArmDetections,
+    disagreement_warning,
+    largest_difference_mm,
+    millimetres_by_psm,
+)
 from .factors import (
     CallbackCounters,
     LeanCamera,
@@ -35,7 +42,7 @@ from .factors import (
     velocity_prior,
 )
 from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, usable_detections
-from .initialise import nominal_transform, pnp_initialisation
+from .initialise import UNCORRECTED_ARM_SIGMA_M, nominal_transform, pnp_initialisation
 from .motion_model import RandomWalk, pose_key, velocity_key
 from .selection import candidate_configs, choose, heldout_cost, poses
 from .time_offset import OFFSET_KEY, central_velocities
@@ -92,12 +99,13 @@ def build_graph(
     counters: CallbackCounters,
     heldout: NDArray[np.bool_] | None = None,
     correction_sigma_m: float = 0.0,
+    corrections_init: dict[str, NDArray[np.float64]] | None = None,
 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The whole-recording graph and its initial values (frame t at ``T_init[t]``, ``(N, 4, 4)``).
 
     Frames flagged in ``heldout (N,)`` keep their variables and motion factors but not their detections.
     With ``correction_sigma_m > 0`` each arm gets a correction variable (:func:`correction_keys`) under a
-    zero-mean isotropic prior of that sigma (m).
+    zero-mean isotropic prior of that sigma (m), starting at ``corrections_init[psm] (3,)`` m (else 0).
     """
     n = recording.n_frames
     names = tuple(recording.keypoints)
@@ -120,8 +128,9 @@ def build_graph(
     keypoint_correction_keys = None
     if correction_sigma_m > 0:
         keys = correction_keys(recording)
-        for correction in keys.values():
-            values.insert(correction, np.zeros(3))
+        for psm, correction in keys.items():
+            start = np.zeros(3) if corrections_init is None else np.asarray(corrections_init[psm], dtype=np.float64)
+            values.insert(correction, start)
             graph.add(
                 gtsam.PriorFactorVector(
                     correction, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, correction_sigma_m)
@@ -221,20 +230,29 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     g = config.graph
     n = recording.n_frames
     counts, counters = FrameCounts(), CallbackCounters()
-    T_start = np.repeat(_initial_pose(recording, config)[None], n, axis=0)
+    T_initial, corrections, start_info = _initial_pose(recording, config)
+    T_start = np.repeat(T_initial[None], n, axis=0)
     # continuation: a loose random walk first lets every frame follow the data (a stiff drift model
     # started from one constant pose leaves the far frames in the robust kernel's tails for many
-    # iterations); its solution starts the solve with the requested model
+    # iterations); its solution starts the solve with the requested model. With the arm correction
+    # from a joint start the shifts are in it too (uncorrected, arms centimetres apart pull each frame's
+    # pose away; a full-recording LM from there was measured to diverge)
     loose = replace(g, motion=RandomWalk(CONTINUATION_Q_ROT, CONTINUATION_Q_TRANS), axis_sigma_rad=0.0)
-    graph, values = build_graph(recording, loose, T_start, FrameCounts(), CallbackCounters())
+    sigma_m = config.psm_correction_sigma_m if corrections is not None else 0.0
+    graph, values = build_graph(
+        recording, loose, T_start, FrameCounts(), CallbackCounters(), None, sigma_m, corrections
+    )
     values, first = _solve(graph, values, config)
     T_start = poses(values, n)
+    if corrections is not None:
+        corrections = corrections_of(recording, values)
     selection: dict[str, Any] = {}
     if config.select_drift and len(candidate_configs(g)) > 1 and n >= 4:
-        g, T_start, selection = _select_drift(recording, g, T_start, config)
+        g, T_start, selection = _select_drift(recording, g, T_start, config, corrections)
     graph, values = build_graph(
-        recording, g, T_start, counts, counters, correction_sigma_m=config.psm_correction_sigma_m
-    )
+        recording, g, T_start, counts, counters, correction_sigma_m=config.psm_correction_sigma_m,
+        corrections_init=corrections,
+    )  # fmt: skip
     values, solve_info = _solve(graph, values, config)
     solve_info["continuation_iterations"] = first["iterations"]
     solve_info.update(selection)
@@ -260,7 +278,13 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
                 for psm, key in correction_keys(recording).items()
             }
     elapsed = time.perf_counter() - start
-    diagnostics: dict[str, Any] = {"solver": config.solver, **solve_info, **counts.as_dict(), **counters.as_dict()}
+    diagnostics: dict[str, Any] = {
+        "solver": config.solver,
+        **start_info,
+        **solve_info,
+        **counts.as_dict(),
+        **counters.as_dict(),
+    }
     if corrections is not None:
         diagnostics["psm_correction_mm"] = millimetres_by_psm(corrections)
         if correction_sigmas is not None:
@@ -271,7 +295,11 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
 
 
 def _select_drift(
-    recording: Recording, g: GraphConfig, T_start: NDArray[np.float64], config: BatchConfig
+    recording: Recording,
+    g: GraphConfig,
+    T_start: NDArray[np.float64],
+    config: BatchConfig,
+    corrections: dict[str, NDArray[np.float64]] | None = None,
 ) -> tuple[GraphConfig, NDArray[np.float64], dict[str, Any]]:
     """The candidate acceleration noise with the least held-out (odd frames) robust reprojection cost."""
     n = recording.n_frames
@@ -279,8 +307,9 @@ def _select_drift(
     results = []
     for scale, candidate in candidate_configs(g):
         graph, values = build_graph(
-            recording, candidate, T_start, FrameCounts(), CallbackCounters(), heldout, config.psm_correction_sigma_m
-        )
+            recording, candidate, T_start, FrameCounts(), CallbackCounters(), heldout, config.psm_correction_sigma_m,
+            corrections,
+        )  # fmt: skip
         values, _ = _solve(graph, values, config)
         T = poses(values, n)
         cost = heldout_cost(recording, candidate, T, heldout, corrections_of(recording, values))
@@ -319,25 +348,58 @@ def _solve(
     return levenberg_marquardt(graph, values, config.max_iterations)
 
 
-def _initial_pose(recording: Recording, config: BatchConfig) -> NDArray[np.float64]:
-    """Robust PnP over every usable detection, checked against the nominal rig (no acceptance limit:
-    the graph that follows sees the same detections)."""
+def _initial_pose(
+    recording: Recording, config: BatchConfig
+) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]] | None, dict[str, Any]]:
+    """The start: a pose ``(4, 4)``, the arm corrections' initial values (``{psm: (3,)}`` m, None for
+    zeros) and its diagnostics.
+
+    Robust PnP over every usable detection, checked against the nominal rig (no acceptance limit: the
+    graph that follows sees the same detections). With two arms or more the pose and the arms' shifts are
+    also fitted jointly from it (as the window's arm correction starts), under the correction's sigma or,
+    without it, the guesses' 2 mm: how far apart the arms are (``arm_disagreement_mm``; uncorrected
+    beyond 10 mm, a warning). With the correction, that joint fit is the start (``init_joint_fit``), from
+    the nominal rig when no single pose is within the nominal check (arms centimetres apart).
+    """
     g = config.graph
     names = tuple(recording.keypoints)
     points = np.concatenate([recording.points_ecm(k) for k in names])
     pixels = np.concatenate([recording.keypoints[k].pixels for k in names])
     confidence = np.concatenate([recording.keypoints[k].confidence for k in names])
+    psms = tuple(dict.fromkeys(recording.keypoints[k].psm for k in names))
+    arm = np.concatenate([np.full(recording.n_frames, psms.index(recording.keypoints[k].psm)) for k in names])
     use = usable_detections(points, pixels, confidence, g.min_confidence, FrameCounts())
+    points, pixels, sigmas, arm = points[use], pixels[use], detection_sigmas(g, confidence[use]), arm[use]
     T_nominal = nominal_transform(recording.scope_axis_ecm, config.nominal_roll_rad)
     init = pnp_initialisation(
-        points[use], pixels[use], detection_sigmas(g, confidence[use]), recording.camera,
-        T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad,
-    )  # fmt: skip
-    if init is None:
-        raise DegenerateMotionError(
-            f"recording {recording.name!r}: no PnP pose of the hand-eye fits its {int(use.sum())} usable "
-            f"detections within {np.degrees(config.nominal_tolerance_rad):.0f} deg of the nominal rig; record "
-            "more frames with the instruments moving through the view, lower min_confidence, or set "
-            "nominal_roll_deg / nominal_tolerance_deg for a camera mounted differently"
-        )
-    return init.T_cam_ecm
+        points, pixels, sigmas, recording.camera, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
+    )
+    info: dict[str, Any] = {"init_joint_fit": False, "arm_disagreement_mm": None}
+    corrected = config.psm_correction_sigma_m > 0.0
+    fit = None
+    if len(psms) >= 2 and (init is not None or corrected):
+        sigma_m = config.psm_correction_sigma_m if corrected else UNCORRECTED_ARM_SIGMA_M
+        arms = ArmCorrectionFilter(len(psms), ArmCorrectionConfig(sigma_m, 0.0, 0.0), LeanCamera.from_camera(
+            recording.camera), g.robust, g.robust_k)  # fmt: skip
+        fit = arms.joint_fit(
+            init.T_cam_ecm if init is not None else T_nominal, np.diag(np.asarray(g.prior_sigmas) ** 2),
+            ArmDetections(points, arm, pixels, sigmas), T_nominal=T_nominal,
+            max_deviation_rad=config.nominal_tolerance_rad,
+        )  # fmt: skip
+    if fit is not None:
+        info["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
+        warning = None if corrected else disagreement_warning("gtsam-batch", info["arm_disagreement_mm"])
+        if warning is not None:
+            logger.warning(warning)
+    if corrected and fit is not None:  # the graph's own model, where a PnP on disagreeing arms is biased
+        info["init_joint_fit"] = True
+        return fit.T_cam_ecm, dict(zip(psms, fit.shifts, strict=True)), info
+    if init is not None:
+        return init.T_cam_ecm, None, info
+    raise DegenerateMotionError(
+        f"recording {recording.name!r}: no PnP pose of the hand-eye fits its {int(use.sum())} usable "
+        f"detections within {np.degrees(config.nominal_tolerance_rad):.0f} deg of the nominal rig; record "
+        "more frames with the instruments moving through the view, lower min_confidence, set "
+        "nominal_roll_deg / nominal_tolerance_deg for a camera mounted differently, or, for arms whose "
+        "kinematics disagree by centimetres (poses through the setup joints), psm_correction_mm (e.g. 2)"
+    )

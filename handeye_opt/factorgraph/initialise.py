@@ -16,6 +16,10 @@ _MIN_POINTS = 6
 MAX_START_STD_PX = 10.0
 """A start (PnP, or the arm correction's joint fit) is accepted when its detections alone determine it to a
 reference std (px) of at most this."""
+UNCORRECTED_ARM_SIGMA_M = 2e-3
+"""The arms' relative kinematic error (m, per arm and axis) assumed where the arm correction is off: in a
+PnP guess's std and in the start's check of how far apart the arms are (``dvrk.md``: 2-5 mm RMS at the
+tips)."""
 _RANSAC_IMAGE_FRACTION = 0.006  # RANSAC threshold cap, of the image diagonal (about 13 px at 1920x1080)
 _REFERENCE_GRID = (0.2, 0.5, 0.8)  # as handeye_opt.scoring.reference_points_cam
 

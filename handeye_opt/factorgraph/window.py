@@ -31,6 +31,8 @@ from .arm_correction import (
     ArmCorrectionFilter,
     ArmDetections,
     JointFit,
+    disagreement_warning,
+    largest_difference_mm,
     millimetres_by_psm,
 )
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
@@ -45,7 +47,13 @@ from .factors import (
 )
 from .fixed_lag import ChainSmoother, TimestampedLagSmoother
 from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, safe_dt, usable_detections
-from .initialise import MAX_START_STD_PX, detections_covariance, nominal_transform, pnp_initialisation
+from .initialise import (
+    MAX_START_STD_PX,
+    UNCORRECTED_ARM_SIGMA_M,
+    detections_covariance,
+    nominal_transform,
+    pnp_initialisation,
+)
 from .motion_model import pose_key, velocity_key
 from .prequential import (
     ModelChoice,
@@ -66,16 +74,13 @@ FACTORIZATIONS = ("auto", "cholesky", "qr")
 _GUESS_STD_PX = 50.0
 """A PnP pose not yet accepted replaces the nominal output when its reference std is below this (px),
 the arms' relative kinematic errors included."""
-_GUESS_ARM_SIGMA_M = 2e-3
-"""The arms' relative kinematic error (m, per arm and axis) a guess's std includes when the arm correction
-is off (``dvrk.md``: 2-5 mm RMS at the tips); with it on, its prior sigma."""
 _GATE_PATIENCE = 15
 """Frames in a row whose every detection is gated after which one frame is let through ungated."""
 _INIT_RETRY_FRACTION = 5
 """After a failed PnP initialisation over ``n`` buffered frames, the next is tried ``n / 5`` frames later."""
-_DISAGREEMENT_WARNED_MM = 10.0
-"""Without the arm correction, arms whose kinematics disagree by more than this at the start (mm) are warned
-of (measured 1.8-6.7 mm on the presets, 11-28 mm with setup-joint errors of 15 mm per arm)."""
+_DISAGREEMENT_DETECTIONS = 120
+"""The start's check of how far apart uncorrected arms are fits about this many detections (every k-th
+buffered frame): a few ms once, where all of a few hundred frames' cost 20 ms."""
 _START_INLIER_SIGMAS = 4.0
 """A joint-fit start counts the detections within this many sigmas as its inliers (as a PnP start's)."""
 _LINEARISE_FROM = 0.1
@@ -295,7 +300,7 @@ class WindowSession:
                 return False
             pixels = np.concatenate([f.pixels for f in frames])
             sigmas = np.concatenate([f.sigmas for f in frames])
-            arm_sigma_m = self.config.arm_correction.sigma_m if self.config.arm_correction else _GUESS_ARM_SIGMA_M
+            arm_sigma_m = self.config.arm_correction.sigma_m if self.config.arm_correction else UNCORRECTED_ARM_SIGMA_M
             init = pnp_initialisation(
                 points, pixels, sigmas, self.spec.camera, T_nominal=self._T_nominal,
                 arm=np.concatenate([f.arm for f in frames]), arm_sigma_m=arm_sigma_m,
@@ -461,26 +466,22 @@ class WindowSession:
 
     def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> None:
         """Without the arm correction, the joint fit it would start from (under the guesses' arm sigma),
-        once at the start: how far apart the arms' kinematics are."""
+        once at the start on every k-th buffered frame: how far apart the arms' kinematics are."""
         g = self._g
-        config = ArmCorrectionConfig(_GUESS_ARM_SIGMA_M, 0.0, 0.0)  # a single fit: no random walk
+        config = ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0)  # a single fit: no random walk
         arms = ArmCorrectionFilter(len(self._arm_psms), config, self._lean, g.robust, g.robust_k)
-        fit = self._joint_fit(arms, frames, T_cam_ecm)
+        stride = max(1, math.ceil(sum(len(f.sigmas) for f in frames) / _DISAGREEMENT_DETECTIONS))
+        fit = self._joint_fit(arms, frames[::stride], T_cam_ecm)
         if fit is None:
             return
         self._report_disagreement(fit)
-        if self._stats["arm_disagreement_mm"] > _DISAGREEMENT_WARNED_MM:
-            logger.warning(
-                "gtsam-window: at the start the arms' kinematics disagree by %.0f mm (the largest difference "
-                "of two arms' shifts in a joint fit); one hand-eye cannot serve them, and the 3-D tips and the "
-                "hand-eye will be centimetres off: set psm_correction_mm (e.g. 2) to estimate the shifts",
-                self._stats["arm_disagreement_mm"],
-            )
+        warning = disagreement_warning("gtsam-window", self._stats["arm_disagreement_mm"])
+        if warning is not None:
+            logger.warning(warning)
 
     def _report_disagreement(self, fit: JointFit) -> None:
-        """``arm_disagreement_mm``: the largest distance between two arms' shifts in the start's joint fit."""
-        differences = fit.shifts[:, None, :] - fit.shifts[None, :, :]
-        self._stats["arm_disagreement_mm"] = round(1e3 * float(np.linalg.norm(differences, axis=2).max()), 3)
+        """``arm_disagreement_mm`` from the start's joint fit."""
+        self._stats["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, at_predicted: Residuals | None) -> NDArray[np.float64] | None:
