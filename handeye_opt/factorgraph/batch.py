@@ -379,8 +379,8 @@ def _initial_pose(
     fit = None
     if len(psms) >= 2 and (init is not None or corrected):
         sigma_m = config.psm_correction_sigma_m if corrected else UNCORRECTED_ARM_SIGMA_M
-        arms = ArmCorrectionFilter(len(psms), ArmCorrectionConfig(sigma_m, 0.0, 0.0), LeanCamera.from_camera(
-            recording.camera), g.robust, g.robust_k)  # fmt: skip
+        lean = LeanCamera.from_camera(recording.camera)
+        arms = ArmCorrectionFilter(len(psms), ArmCorrectionConfig(sigma_m, 0.0, 0.0), lean, g.robust, g.robust_k)
         fit = arms.joint_fit(
             init.T_cam_ecm if init is not None else T_nominal, np.diag(np.asarray(g.prior_sigmas) ** 2),
             ArmDetections(points, arm, pixels, sigmas), T_nominal=T_nominal,

@@ -309,8 +309,8 @@ class WindowSession:
                 self._refused_start(len(frames))
                 init = None
             if init is None:
-                # no single pose within the nominal tolerance: with the arm correction, arms that disagree
-                # by centimetres (setup-joint errors) may still agree on one pose once each is shifted
+                # no single pose (or none within the nominal tolerance): with the arm correction, arms that
+                # disagree by centimetres (setup-joint errors) may still agree on one once each is shifted
                 return self._arms is not None and self._try_joint_start(frames)
             if not init.accepted:
                 # a usable guess, output until the graph starts: on a narrow view the arms' kinematic errors
