@@ -177,6 +177,7 @@ def test_measured_cp_round_trip(tmp_path, ros):
     np.testing.assert_allclose(rec.images[:, 5, 5], expected, atol=1)
     assert report.frames_kept == 45 and report.dropped == {}
     assert "psm1: measured kinematics from /PSM1/measured_cp" in report.line()
+    assert "setup joints" in report.line() and "psm_correction_mm=2" in report.line()
 
 
 @pytest.mark.parametrize("ros", [1, 2])
@@ -304,7 +305,9 @@ def test_cli_ros2_local_with_registration_file_and_compressed_images(tmp_path, c
     ]
     args = parser.parse_args(argv)
     assert args.run(args) == 0
-    assert "psm1: local kinematics from /PSM1/local/measured_cp" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "psm1: local kinematics from /PSM1/local/measured_cp" in out
+    assert "setup joints" not in out  # through a registration, not the setup joints
     rec = load_recording(tmp_path / "rec.h5", lazy_images=False)
     assert translation_error(rec.T_ecm_psm["psm1"], psm_pose(rec.time)).max() < 2 * TOL_M
     # PNG is lossless: the gray levels are OpenCV's BGR->gray of the frames exactly

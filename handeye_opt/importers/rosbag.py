@@ -345,6 +345,10 @@ def import_dvrk_bag(
             if chosen in ("local", "joints") and arm not in psm_base:
                 plan[arm] |= {"suj": found["suj"], "ecm": ecm}  # type: ignore[dict-item]
             report.note(f"{arm.lower()}: {chosen} kinematics from {found[chosen]}")
+        if any(entry["mode"] == "measured" or "suj" in entry for entry in plan.values()):
+            report.note(
+                "poses through the setup joints are centimetres off per arm: solve with --param psm_correction_mm=2"
+            )
         ecm_topic = resolve("ECM", "measured")
 
         wanted: dict[str, str] = {}
