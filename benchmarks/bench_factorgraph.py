@@ -9,7 +9,8 @@ Prints four tables:
    for pnp, gtsam-window (causal) and gtsam-batch (on the presets both also with ``psm_correction_mm=2``),
    beside the Cramer-Rao bounds; and (2b) the window after its start-up (frames 300:) against pnp
    re-solved causally on the frames so far; (2c) the presets with setup-joint errors of 15 mm per arm,
-   the window and the batch with and without ``psm_correction_mm=15``;
+   the window and the batch uncorrected, by default (the correction on by itself) and with
+   ``psm_correction_mm=15``;
 3. ratios to the physical limits on the synthetic rig: gtsam-batch / Cramer-Rao bound (constant), causal
    gtsam-window / smooth-drift posterior bound (drifting);
 4. consistency of the covariances: the fraction of frames whose truth lies inside the 95 % marginal
@@ -246,30 +247,32 @@ def suj_table(seeds: int, frames: int) -> None:
         f"\n## 2c. Setup-joint errors ({SUJ_OVERRIDES[0]}, {frames} frames): clean px / tip mm / reference px "
         "(RMS over all frames)"
     )
-    print("+psm15: with psm_correction_mm=15, the arm correction at the errors' scale; refused: no start")
     print(
-        "| recording | seed | pnp | gtsam-window | gtsam-window +psm15 | gtsam-batch | gtsam-batch +psm15 | "
-        "true hand-eye | window start (+psm15) |"
+        "uncorrected: psm_correction_auto=false; default: the correction turns itself on (2 mm) for arms more "
+        "than 10 mm apart; +psm15: psm_correction_mm=15; refused: no start"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print(
+        "| recording | seed | pnp | window uncorrected | window default | window +psm15 | batch uncorrected | "
+        "batch default | batch +psm15 | true hand-eye | window start (uncorrected / default) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    settings = ({"psm_correction_auto": False}, {}, SUJ_CORRECTION)
     for preset in PRESETS:
         for seed in range(seeds):
             recording = simulate(preset, frames=frames, seed=seed, overrides=SUJ_OVERRIDES)
-            window = get_method("gtsam-window").solve(recording)
-            corrected = get_method("gtsam-window").solve(recording, **SUJ_CORRECTION)
-            try:
-                batch = get_method("gtsam-batch").solve(recording)
-            except DegenerateMotionError:
-                batch = None
-            estimates = (
-                get_method("pnp").solve(recording), window, corrected, batch,
-                get_method("gtsam-batch").solve(recording, **SUJ_CORRECTION), true_hand_eye(recording),
-            )  # fmt: skip
+            windows = [get_method("gtsam-window").solve(recording, **params) for params in settings]
+            batches = []
+            for params in settings:
+                try:
+                    batches.append(get_method("gtsam-batch").solve(recording, **params))
+                except DegenerateMotionError:
+                    batches.append(None)
+            estimates = (get_method("pnp").solve(recording), *windows, *batches, true_hand_eye(recording))
             cells = [
                 "refused" if e is None else "{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, e)[:3])
                 for e in estimates
             ]
-            starts = f"{window.diagnostics['init_frame']} ({corrected.diagnostics['init_frame']})"
+            starts = f"{windows[0].diagnostics['init_frame']} / {windows[1].diagnostics['init_frame']}"
             print(f"| {preset} | {seed} | {' | '.join(cells)} | {starts} |", flush=True)
 
 

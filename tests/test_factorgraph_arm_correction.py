@@ -191,35 +191,51 @@ def test_a_frame_with_other_keypoints_than_the_stream_spec_is_refused_with_the_f
 
 
 def test_a_start_refused_over_a_full_buffer_says_to_correct_the_arms(caplog) -> None:
-    # without the correction the same recording's PnP starts stay beyond the nominal check over the full
-    # 300-frame buffer (the presets' last refusals came by 126 frames, seeds 0-9): one warning names the
-    # parameter; with the correction the joint fit starts the window and nothing is said
+    # with the automatic correction off, the same recording's PnP starts stay beyond the nominal check over
+    # the full 300-frame buffer (the presets' last refusals came by 126 frames, seeds 0-9): one warning
+    # names the parameter. By default the joint fit from the nominal rig finds the arms ~25 mm apart and
+    # turns the correction on (saying so); with it asked for, it starts the window and nothing is said
     recording = simulate("glove-suturing", frames=400, seed=1, overrides=["kinematic_error.suj_translation_mm=15"])
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
-        plain = GtsamWindowMethod().solve(recording)
+        plain = GtsamWindowMethod().solve(recording, psm_correction_auto=False)
     warnings = [r.getMessage() for r in caplog.records if "nominal_tolerance_deg" in r.getMessage()]
     assert plain.diagnostics["init_frame"] is None and plain.diagnostics["init_refused_nominal"] >= 3
     assert len(warnings) == 1 and "psm_correction_mm" in warnings[0]
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
-        corrected = GtsamWindowMethod().solve(recording, psm_correction_mm=2.0)
-    assert corrected.diagnostics["init_joint_fit"] and not caplog.records
-
-
-def test_the_arms_disagreement_is_reported_at_the_start_and_warned_of_beyond_a_centimetre(glove, caplog) -> None:
-    # without the correction the start's joint fit (under the guesses' 2 mm arm sigma) says how far apart
-    # the arms are: 4.4 mm on glove-suturing seed 0 (1.4-6.0 on the presets, seeds 0-5), 24 mm with
-    # setup-joint errors of 15 mm per arm (10.7-25.8 mm): the warning at 10 mm names the parameter
-    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
-        plain = GtsamWindowMethod().solve(glove)
-    assert 2.0 < plain.diagnostics["arm_disagreement_mm"] < 8.0 and not caplog.records
-    recording = simulate("glove-suturing", frames=470, seed=0, overrides=["kinematic_error.suj_translation_mm=15"])
-    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
-        far = GtsamWindowMethod().solve(recording)
-    assert far.diagnostics["arm_disagreement_mm"] > 15.0
-    assert [r for r in caplog.records if "disagree" in r.getMessage() and "psm_correction_mm" in r.getMessage()]
-    # with the correction the same number is the joint start's, and nothing is said
+        automatic = GtsamWindowMethod().solve(recording)
+    assert automatic.diagnostics["psm_correction_auto_on"] and automatic.diagnostics["init_joint_fit"]
+    assert automatic.diagnostics["init_frame"] <= 300 and "psm_correction_mm" in automatic.diagnostics
+    assert [r for r in caplog.records if "the arm correction is on" in r.getMessage()]
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
         corrected = GtsamWindowMethod().solve(recording, psm_correction_mm=2.0)
+    assert corrected.diagnostics["init_joint_fit"] and not corrected.diagnostics["psm_correction_auto_on"]
+    assert not caplog.records
+
+
+def test_the_arms_disagreement_is_reported_at_the_start_and_acted_on_beyond_a_centimetre(glove, caplog) -> None:
+    # without the correction the start's joint fit (under the guesses' 2 mm arm sigma) says how far apart
+    # the arms are: 4.4 mm on glove-suturing seed 0 (1.0-8.4 on the presets, seeds 0-9), 24 mm with
+    # setup-joint errors of 15 mm per arm (10.7-25.8 mm). Beyond 10 mm the correction turns on by itself;
+    # with that off, a warning names the parameter. The presets never turn it on
+    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
+        plain = GtsamWindowMethod().solve(glove)
+    assert 2.0 < plain.diagnostics["arm_disagreement_mm"] < 8.0 and not caplog.records
+    assert not plain.diagnostics["psm_correction_auto_on"] and "psm_correction_mm" not in plain.diagnostics
+    recording = simulate("glove-suturing", frames=470, seed=0, overrides=["kinematic_error.suj_translation_mm=15"])
+    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
+        far = GtsamWindowMethod().solve(recording, psm_correction_auto=False)
+    assert far.diagnostics["arm_disagreement_mm"] > 15.0 and not far.diagnostics["psm_correction_auto_on"]
+    assert [r for r in caplog.records if "disagree" in r.getMessage() and "psm_correction_mm" in r.getMessage()]
+    # by default the correction turns on and the tips come out as with it asked for (glove-suturing seed 0
+    # here: 12.9 mm against 80 mm uncorrected over 1500 frames); with it asked for, nothing is said
+    automatic = GtsamWindowMethod().solve(recording)
+    corrected = GtsamWindowMethod().solve(recording, psm_correction_mm=2.0)
+    assert automatic.diagnostics["psm_correction_auto_on"]
+    np.testing.assert_allclose(automatic.T_cam_ecm[-1], corrected.T_cam_ecm[-1], atol=1e-9)
+    assert tip_rms_mm(automatic, recording, start=0) < 0.5 * tip_rms_mm(far, recording, start=0)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
+        GtsamWindowMethod().solve(recording, psm_correction_mm=2.0)
     assert corrected.diagnostics["arm_disagreement_mm"] > 15.0 and not caplog.records

@@ -173,14 +173,18 @@ def tip_rms_mm(estimate, recording) -> float:
 
 
 def test_on_arms_centimetres_apart_the_batch_starts_from_the_joint_fit() -> None:
-    # setup-joint errors of 15 mm per arm: no single PnP pose is within the nominal check. Uncorrected the
-    # batch cannot start, and says which parameter would let it; with the correction it starts from the
-    # joint fit of pose and shifts (from the nominal rig) and its tips are no further than the true
-    # hand-eye's, whose error is the kinematics' own (measured 0.72-0.98 of it, seeds 0-3)
+    # setup-joint errors of 15 mm per arm: no single PnP pose is within the nominal check. Uncorrected
+    # (the automatic correction off) the batch cannot start, and says which parameter would let it; with
+    # the correction it starts from the joint fit of pose and shifts (from the nominal rig) and its tips
+    # are no further than the true hand-eye's, whose error is the kinematics' own (measured 0.72-0.98 of
+    # it, seeds 0-3). By default the correction turns on by itself (2 mm) for arms that far apart
     recording = simulate("glove-suturing", frames=300, seed=1, overrides=["kinematic_error.suj_translation_mm=15"])
     with pytest.raises(DegenerateMotionError, match="psm_correction_mm"):
-        GtsamBatchMethod().solve(recording)
+        GtsamBatchMethod().solve(recording, psm_correction_auto=False)
     estimate = GtsamBatchMethod().solve(recording, psm_correction_mm=15.0)
     assert estimate.diagnostics["init_joint_fit"] and estimate.diagnostics["arm_disagreement_mm"] > 15.0
     truth = dataclasses.replace(estimate, T_cam_ecm=recording.truth.T_cam_ecm, online=False)
     assert tip_rms_mm(estimate, recording) < 1.1 * tip_rms_mm(truth, recording)
+    automatic = GtsamBatchMethod().solve(recording)
+    assert automatic.diagnostics["psm_correction_auto_on"] and "psm_correction_mm" in automatic.diagnostics
+    assert tip_rms_mm(automatic, recording) < 1.1 * tip_rms_mm(truth, recording)

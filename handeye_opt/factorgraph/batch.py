@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from ..errors import DegenerateMotionError
 from ..recording import Recording
 from .arm_correction import (
+    DISAGREEMENT_WARNED_MM,
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
@@ -66,7 +67,8 @@ class BatchConfig:
     ``nominal_roll_rad``, ``nominal_tolerance_rad``: the nominal rig the PnP initialisation is checked
     against (see :func:`~handeye_opt.factorgraph.initialise.pnp_initialisation`).
     ``psm_correction_sigma_m``: when positive, each arm's kinematic points are shifted by a constant
-    3-vector in the ECM frame, estimated with this zero-mean prior (m); 0 leaves the kinematics as given.
+    3-vector in the ECM frame, estimated with this zero-mean prior (m); 0 leaves the kinematics as given,
+    unless ``psm_correction_auto`` turns the correction on (2 mm) for arms more than 10 mm apart.
     """
 
     graph: GraphConfig
@@ -77,6 +79,7 @@ class BatchConfig:
     nominal_roll_rad: float = math.pi
     nominal_tolerance_rad: float = math.radians(30.0)
     psm_correction_sigma_m: float = 0.0
+    psm_correction_auto: bool = False
 
 
 @dataclass(frozen=True)
@@ -230,7 +233,8 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     g = config.graph
     n = recording.n_frames
     counts, counters = FrameCounts(), CallbackCounters()
-    T_initial, corrections, start_info = _initial_pose(recording, config)
+    T_initial, corrections, correction_sigma_m, start_info = _initial_pose(recording, config)
+    config = replace(config, psm_correction_sigma_m=correction_sigma_m)  # the automatic correction's too
     T_start = np.repeat(T_initial[None], n, axis=0)
     # continuation: a loose random walk first lets every frame follow the data (a stiff drift model
     # started from one constant pose leaves the far frames in the robust kernel's tails for many
@@ -350,16 +354,17 @@ def _solve(
 
 def _initial_pose(
     recording: Recording, config: BatchConfig
-) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]] | None, dict[str, Any]]:
+) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]] | None, float, dict[str, Any]]:
     """The start: a pose ``(4, 4)``, the arm corrections' initial values (``{psm: (3,)}`` m, None for
-    zeros) and its diagnostics.
+    zeros), their prior sigma (m, 0 = no correction) and the start's diagnostics.
 
     Robust PnP over every usable detection, checked against the nominal rig (no acceptance limit: the
     graph that follows sees the same detections). With two arms or more the pose and the arms' shifts are
     also fitted jointly from it (as the window's arm correction starts), under the correction's sigma or,
-    without it, the guesses' 2 mm: how far apart the arms are (``arm_disagreement_mm``; uncorrected
-    beyond 10 mm, a warning). With the correction, that joint fit is the start (``init_joint_fit``), from
-    the nominal rig when no single pose is within the nominal check (arms centimetres apart).
+    without it, the guesses' 2 mm: how far apart the arms are (``arm_disagreement_mm``). Uncorrected
+    arms more than 10 mm apart turn the correction on at 2 mm (``psm_correction_auto``), or else are
+    warned of. With the correction the joint fit is the start (``init_joint_fit``), from the nominal rig
+    when no single pose is within the nominal check (arms centimetres apart).
     """
     g = config.graph
     names = tuple(recording.keypoints)
@@ -374,28 +379,37 @@ def _initial_pose(
     init = pnp_initialisation(
         points, pixels, sigmas, recording.camera, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
     )
-    info: dict[str, Any] = {"init_joint_fit": False, "arm_disagreement_mm": None}
-    corrected = config.psm_correction_sigma_m > 0.0
+    info: dict[str, Any] = {"init_joint_fit": False, "arm_disagreement_mm": None, "psm_correction_auto_on": False}
+    sigma_m = config.psm_correction_sigma_m
+    corrected = sigma_m > 0.0
+    auto = not corrected and config.psm_correction_auto
     fit = None
-    if len(psms) >= 2 and (init is not None or corrected):
-        sigma_m = config.psm_correction_sigma_m if corrected else UNCORRECTED_ARM_SIGMA_M
+    if len(psms) >= 2 and (init is not None or corrected or auto):
         lean = LeanCamera.from_camera(recording.camera)
-        arms = ArmCorrectionFilter(len(psms), ArmCorrectionConfig(sigma_m, 0.0, 0.0), lean, g.robust, g.robust_k)
+        fit_sigma_m = sigma_m if corrected else UNCORRECTED_ARM_SIGMA_M
+        arms = ArmCorrectionFilter(len(psms), ArmCorrectionConfig(fit_sigma_m, 0.0, 0.0), lean, g.robust, g.robust_k)
         fit = arms.joint_fit(
             init.T_cam_ecm if init is not None else T_nominal, np.diag(np.asarray(g.prior_sigmas) ** 2),
             ArmDetections(points, arm, pixels, sigmas), T_nominal=T_nominal,
             max_deviation_rad=config.nominal_tolerance_rad,
         )  # fmt: skip
     if fit is not None:
-        info["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
-        warning = None if corrected else disagreement_warning("gtsam-batch", info["arm_disagreement_mm"])
-        if warning is not None:
-            logger.warning(warning)
+        difference_mm = info["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
+        if not corrected and difference_mm > DISAGREEMENT_WARNED_MM:
+            if auto:
+                corrected, sigma_m = True, UNCORRECTED_ARM_SIGMA_M
+                info["psm_correction_auto_on"] = True
+                logger.warning(
+                    "gtsam-batch: the arms' kinematics disagree by %.0f mm; the arm correction is on (2 mm per "
+                    "arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)", difference_mm,
+                )  # fmt: skip
+            else:
+                logger.warning(disagreement_warning("gtsam-batch", difference_mm))
     if corrected and fit is not None:  # the graph's own model, where a PnP on disagreeing arms is biased
         info["init_joint_fit"] = True
-        return fit.T_cam_ecm, dict(zip(psms, fit.shifts, strict=True)), info
+        return fit.T_cam_ecm, dict(zip(psms, fit.shifts, strict=True)), sigma_m, info
     if init is not None:
-        return init.T_cam_ecm, None, info
+        return init.T_cam_ecm, None, sigma_m, info
     raise DegenerateMotionError(
         f"recording {recording.name!r}: no PnP pose of the hand-eye fits its {int(use.sum())} usable "
         f"detections within {np.degrees(config.nominal_tolerance_rad):.0f} deg of the nominal rig; record "

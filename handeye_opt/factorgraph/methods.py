@@ -17,6 +17,7 @@ from .batch import SOLVERS, BatchConfig, solve_batch
 from .change import ChangeConfig
 from .factors import ROBUST_KERNELS
 from .graph import GraphConfig
+from .initialise import UNCORRECTED_ARM_SIGMA_M
 from .motion_model import MOTION_MODELS, RandomWalk, SmoothDrift
 from .prequential import StaticChoiceConfig
 from .window import FACTORIZATIONS, INITIALISERS, SMOOTHERS, WindowConfig, WindowSession
@@ -50,6 +51,9 @@ COMMON_PARAMS: dict[str, Param] = {
                                    maximum=180.0),
     "time_offset": Param(False, "estimate a constant video-to-kinematics time offset", parse_bool),
     "offset_sigma_ms": Param(100.0, "prior sigma of the time offset, ms", float, minimum=1e-3),
+    "psm_correction_auto": Param(True, "with psm_correction_mm=0: turn the arm correction on (2 mm) when the start's "
+                                 "joint fit puts two arms more than 10 mm apart (poses through the setup joints)",
+                                 parse_bool),
 }  # fmt: skip
 
 WINDOW_PARAMS: dict[str, Param] = {
@@ -171,6 +175,11 @@ class GtsamWindowMethod(OnlineMethod):
                 if params["psm_correction_mm"] > 0
                 else None
             ),
+            auto_arm_correction=(
+                ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, params["q_rot"], params["q_trans"])
+                if params["psm_correction_auto"] and params["psm_correction_mm"] == 0
+                else None
+            ),
         )
         return WindowSession(spec, config)
 
@@ -192,6 +201,7 @@ class GtsamBatchMethod(Method):
             covariance=params["covariance"],
             select_drift=params["select_drift"],
             psm_correction_sigma_m=params["psm_correction_mm"] * 1e-3,
+            psm_correction_auto=params["psm_correction_auto"],
             nominal_roll_rad=math.radians(params["nominal_roll_deg"]),
             nominal_tolerance_rad=math.radians(params["nominal_tolerance_deg"]),
         )

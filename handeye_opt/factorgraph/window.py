@@ -27,6 +27,7 @@ from ..geometry import rotation_error
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
 from .arm_correction import (
+    DISAGREEMENT_WARNED_MM,
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
@@ -108,6 +109,9 @@ class WindowConfig:
     change: ChangeConfig = ChangeConfig()
     static_choice: StaticChoiceConfig | None = StaticChoiceConfig()
     arm_correction: ArmCorrectionConfig | None = None
+    auto_arm_correction: ArmCorrectionConfig | None = None
+    """Without ``arm_correction``: the correction turned on at the start when the arms are more than
+    :data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_WARNED_MM` apart."""
 
 
 @dataclass(frozen=True)
@@ -192,7 +196,7 @@ class WindowSession:
             )
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
-            "init_joint_fit": False, "arm_disagreement_mm": None,
+            "init_joint_fit": False, "arm_disagreement_mm": None, "psm_correction_auto_on": False,
             "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
@@ -311,7 +315,11 @@ class WindowSession:
             if init is None:
                 # no single pose (or none within the nominal tolerance): with the arm correction, arms that
                 # disagree by centimetres (setup-joint errors) may still agree on one once each is shifted
-                return self._arms is not None and self._try_joint_start(frames)
+                if self._arms is not None:
+                    return self._try_joint_start(self._arms, frames)
+                if self.config.auto_arm_correction is not None and len(self._arm_psms) >= 2:
+                    return self._try_joint_start(self._auto_arms(), frames, DISAGREEMENT_WARNED_MM)
+                return False
             if not init.accepted:
                 # a usable guess, output until the graph starts: on a narrow view the arms' kinematic errors
                 # put a PnP pose 15-40 mm off while its detections alone claim a few pixels
@@ -331,8 +339,14 @@ class WindowSession:
                     self._arms.start_from_fit(fit)
                     self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
                     self._report_disagreement(fit)
-            elif len(self._arm_psms) >= 2:
-                self._check_disagreement(frames, init.T_cam_ecm)
+            elif len(self._arm_psms) >= 2 and self._check_disagreement(frames, init.T_cam_ecm):
+                arms = self._auto_arms()
+                fit = self._joint_fit(arms, frames, init.T_cam_ecm)
+                if fit is not None:
+                    self._turn_on(arms)
+                    self._arms.start_from_fit(fit)
+                    self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
+                    self._report_disagreement(fit)
             frames = [_without_detections(frames[-1])]
         else:
             prior_cov = self._prior_cov
@@ -363,12 +377,16 @@ class WindowSession:
         self._start(frames, self._T, prior_cov, axis_prior_allowed=True)
         self._change.reset()
 
-    def _try_joint_start(self, frames: list[_PendingFrame]) -> bool:
+    def _try_joint_start(
+        self, arms: ArmCorrectionFilter, frames: list[_PendingFrame], min_difference_mm: float = 0.0
+    ) -> bool:
         """The arm correction's joint fit from the nominal rig, when no single pose was within the nominal
         tolerance; it starts the window under the PnP's acceptance (the reference std of its detections
-        alone, at the fitted pose and shifts, within 10 px) and its nominal check."""
-        fit = self._joint_fit(self._arms, frames, self._T_nominal)
-        if fit is None:
+        alone, at the fitted pose and shifts, within 10 px) and its nominal check. An automatic correction
+        (``arms`` not yet the session's) starts only when it puts two arms more than ``min_difference_mm``
+        apart."""
+        fit = self._joint_fit(arms, frames, self._T_nominal)
+        if fit is None or not largest_difference_mm(fit.shifts) > min_difference_mm:
             return False
         points = np.concatenate([f.points_ecm + fit.shifts[f.arm] for f in frames])
         pixels = np.concatenate([f.pixels for f in frames])
@@ -378,6 +396,8 @@ class WindowSession:
         determined = detections_covariance(fit.T_cam_ecm, points[inliers], self.spec.camera, sigmas[inliers])
         if determined is None or not determined[1] <= MAX_START_STD_PX:
             return False
+        if arms is not self._arms:
+            self._turn_on(arms)
         self._arms.start_from_fit(fit)
         self._T = fit.T_cam_ecm
         rms_px = float(np.sqrt(np.mean((distance * sigmas)[inliers] ** 2)))
@@ -464,20 +484,41 @@ class WindowSession:
             T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
         )  # fmt: skip
 
-    def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> None:
+    def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
         """Without the arm correction, the joint fit it would start from (under the guesses' arm sigma),
-        once at the start on every k-th buffered frame: how far apart the arms' kinematics are."""
+        once at the start on every k-th buffered frame: how far apart the arms' kinematics are. Whether
+        the correction turns on (the arms too far apart, and ``auto_arm_correction``); else a warning."""
         g = self._g
         config = ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0)  # a single fit: no random walk
         arms = ArmCorrectionFilter(len(self._arm_psms), config, self._lean, g.robust, g.robust_k)
         stride = max(1, math.ceil(sum(len(f.sigmas) for f in frames) / _DISAGREEMENT_DETECTIONS))
         fit = self._joint_fit(arms, frames[::stride], T_cam_ecm)
         if fit is None:
-            return
+            return False
         self._report_disagreement(fit)
+        if self.config.auto_arm_correction is not None:
+            return self._stats["arm_disagreement_mm"] > DISAGREEMENT_WARNED_MM
         warning = disagreement_warning("gtsam-window", self._stats["arm_disagreement_mm"])
         if warning is not None:
             logger.warning(warning)
+        return False
+
+    def _auto_arms(self) -> ArmCorrectionFilter:
+        """A fresh filter for the automatic correction (not yet the session's)."""
+        g = self._g
+        return ArmCorrectionFilter(
+            len(self._arm_psms), self.config.auto_arm_correction, self._lean, g.robust, g.robust_k
+        )
+
+    def _turn_on(self, arms: ArmCorrectionFilter) -> None:
+        """Make ``arms`` the session's arm correction (the automatic one), and say so."""
+        self._arms = arms
+        self._stats["psm_correction_auto_on"] = True
+        logger.warning(
+            "gtsam-window: at the start the arms' kinematics disagree by %.0f mm; the arm correction is on "
+            "(%.0f mm per arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)",
+            self._stats["arm_disagreement_mm"] or 0.0, 1e3 * arms.config.sigma_m,
+        )  # fmt: skip
 
     def _report_disagreement(self, fit: JointFit) -> None:
         """``arm_disagreement_mm`` from the start's joint fit."""
