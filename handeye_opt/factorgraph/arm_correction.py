@@ -80,9 +80,9 @@ def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, l
 
 
 DISAGREEMENT_WARNED_MM = 10.0
-"""Arms whose kinematics disagree by more than this (mm) at the start are warned of when uncorrected
-(measured at the window's start 1.4-6.0 mm on the presets, seeds 0-5; 10.7-25.8 mm with setup-joint errors of
-15 mm per arm)."""
+"""Uncorrected arms whose kinematics disagree by more than this (mm) at the start turn the correction on
+(``psm_correction_auto``) or are warned of (measured at the window's start 1.0-8.4 mm on the presets,
+seeds 0-9; 10.7-25.8 mm with setup-joint errors of 15 mm per arm)."""
 
 
 def largest_difference_mm(shifts_m: NDArray[np.float64]) -> float:
