@@ -333,20 +333,13 @@ class WindowSession:
             # latest frame (its detections already in the summary), which keeps the first update small and
             # well conditioned for Cholesky
             prior_cov = 4.0 * init.covariance
-            if self._arms is not None:
-                fit = self._joint_fit(self._arms, frames, init.T_cam_ecm)
-                if fit is not None:
-                    self._arms.start_from_fit(fit)
-                    self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
-                    self._report_disagreement(fit)
-            elif len(self._arm_psms) >= 2 and self._check_disagreement(frames, init.T_cam_ecm):
+            arms = self._arms
+            if arms is None and len(self._arm_psms) >= 2 and self._check_disagreement(frames, init.T_cam_ecm):
                 arms = self._auto_arms()
-                fit = self._joint_fit(arms, frames, init.T_cam_ecm)
-                if fit is not None:
-                    self._turn_on(arms)
-                    self._arms.start_from_fit(fit)
-                    self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
-                    self._report_disagreement(fit)
+            fit = self._joint_fit(arms, frames, init.T_cam_ecm) if arms is not None else None
+            if fit is not None:
+                self._start_arms(arms, fit)
+                self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
             frames = [_without_detections(frames[-1])]
         else:
             prior_cov = self._prior_cov
@@ -396,13 +389,10 @@ class WindowSession:
         determined = detections_covariance(fit.T_cam_ecm, points[inliers], self.spec.camera, sigmas[inliers])
         if determined is None or not determined[1] <= MAX_START_STD_PX:
             return False
-        if arms is not self._arms:
-            self._turn_on(arms)
-        self._arms.start_from_fit(fit)
+        self._start_arms(arms, fit)
         self._T = fit.T_cam_ecm
         rms_px = float(np.sqrt(np.mean((distance * sigmas)[inliers] ** 2)))
         self._stats.update(init_inliers=int(inliers.sum()), init_rms_px=rms_px, init_joint_fit=True)
-        self._report_disagreement(fit)
         self._begin([_without_detections(frames[-1])], 4.0 * fit.pose_covariance)
         return True
 
@@ -510,15 +500,19 @@ class WindowSession:
             len(self._arm_psms), self.config.auto_arm_correction, self._lean, g.robust, g.robust_k
         )
 
-    def _turn_on(self, arms: ArmCorrectionFilter) -> None:
-        """Make ``arms`` the session's arm correction (the automatic one), and say so."""
-        self._arms = arms
-        self._stats["psm_correction_auto_on"] = True
-        logger.warning(
-            "gtsam-window: at the start the arms' kinematics disagree by %.0f mm; the arm correction is on "
-            "(%.0f mm per arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)",
-            self._stats["arm_disagreement_mm"] or 0.0, 1e3 * arms.config.sigma_m,
-        )  # fmt: skip
+    def _start_arms(self, arms: ArmCorrectionFilter, fit: JointFit) -> None:
+        """Start the arm correction ``arms`` from the start's joint fit; an automatic one (not yet the
+        session's) becomes the session's, and a warning says so."""
+        self._report_disagreement(fit)
+        if arms is not self._arms:
+            self._arms = arms
+            self._stats["psm_correction_auto_on"] = True
+            logger.warning(
+                "gtsam-window: at the start the arms' kinematics disagree by %.0f mm; the arm correction is on "
+                "(%.0f mm per arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)",
+                self._stats["arm_disagreement_mm"], 1e3 * arms.config.sigma_m,
+            )  # fmt: skip
+        arms.start_from_fit(fit)
 
     def _report_disagreement(self, fit: JointFit) -> None:
         """``arm_disagreement_mm`` from the start's joint fit."""
