@@ -102,6 +102,15 @@ def disagreement_warning(method: str, difference_mm: float) -> str | None:
     )
 
 
+def auto_correction_warning(method: str, difference_mm: float, sigma_m: float) -> str:
+    """The warning that the correction turned itself on (prior ``sigma_m`` m per arm) for arms ``difference_mm``
+    apart (``psm_correction_auto``)."""
+    return (
+        f"{method}: at the start the arms' kinematics disagree by {difference_mm:.0f} mm; the arm correction is "
+        f"on ({1e3 * sigma_m:.0f} mm per arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)"
+    )
+
+
 def zero_sum_basis(arms: int) -> NDArray[np.float64]:
     """Orthonormal ``(3 A, 3 (A - 1))`` map from contrasts to the arms' stacked shifts, which sum to zero."""
     helmert = np.linalg.svd(np.eye(arms) - 1.0 / arms)[0][:, : arms - 1]  # (A, A - 1), columns sum to 0

@@ -29,6 +29,7 @@ from .arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
+    auto_correction_warning,
     disagreement_warning,
     largest_difference_mm,
     millimetres_by_psm,
@@ -399,10 +400,7 @@ def _initial_pose(
             if auto:
                 corrected, sigma_m = True, UNCORRECTED_ARM_SIGMA_M
                 info["psm_correction_auto_on"] = True
-                logger.warning(
-                    "gtsam-batch: the arms' kinematics disagree by %.0f mm; the arm correction is on (2 mm per "
-                    "arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)", difference_mm,
-                )  # fmt: skip
+                logger.warning(auto_correction_warning("gtsam-batch", difference_mm, sigma_m))
             else:
                 logger.warning(disagreement_warning("gtsam-batch", difference_mm))
     if corrected and fit is not None:  # the graph's own model, where a PnP on disagreeing arms is biased

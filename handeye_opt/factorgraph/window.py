@@ -32,6 +32,7 @@ from .arm_correction import (
     ArmCorrectionFilter,
     ArmDetections,
     JointFit,
+    auto_correction_warning,
     disagreement_warning,
     largest_difference_mm,
     millimetres_by_psm,
@@ -508,10 +509,8 @@ class WindowSession:
             self._arms = arms
             self._stats["psm_correction_auto_on"] = True
             logger.warning(
-                "gtsam-window: at the start the arms' kinematics disagree by %.0f mm; the arm correction is on "
-                "(%.0f mm per arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)",
-                self._stats["arm_disagreement_mm"], 1e3 * arms.config.sigma_m,
-            )  # fmt: skip
+                auto_correction_warning("gtsam-window", self._stats["arm_disagreement_mm"], arms.config.sigma_m)
+            )
         arms.start_from_fit(fit)
 
     def _report_disagreement(self, fit: JointFit) -> None:
