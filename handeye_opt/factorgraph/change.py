@@ -24,7 +24,6 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-import cv2
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +31,7 @@ from scipy.stats import chi2
 
 from ..camera import Camera
 from ..geometry import rotation_error
-from .initialise import pnp_initialisation, pose_information, refine_pose
+from .initialise import normalised_residuals, pnp_initialisation, pose_information, refine_pose
 from .motion_model import MotionModel
 
 _MIN_POINTS = 6
@@ -282,26 +281,9 @@ class ChangeDetector:
 
     def _cost(self, T: NDArray[np.float64], frame: _Frame) -> float:
         """Truncated quadratic cost ``sum min(u^2, k^2)`` of a frame's detections, ``u = |r| / sigma``."""
-        u = self._normalised_residuals(T, frame[:, :3], frame[:, 3:5], frame[:, 5])
+        u = normalised_residuals(self.camera, T, frame[:, :3], frame[:, 3:5], frame[:, 5])
         k = self.config.threshold_sigmas
         return float(np.sum(np.minimum(u, k) ** 2))
-
-    def _normalised_residuals(
-        self, T: NDArray[np.float64], points: NDArray[np.float64], pixels: NDArray[np.float64], sigmas: NDArray
-    ) -> NDArray[np.float64]:
-        """``|pi(T p) - z| / sigma`` ``(k,)``; inf for points behind the camera or non-finite projections.
-
-        ``cv2.projectPoints`` is the camera's OpenCV model (as :meth:`Camera.project`) at a fraction of its
-        cost for ~100 points, which keeps the periodic check well below the frame budget.
-        """
-        if not len(points):
-            return np.zeros(0)
-        rvec = cv2.Rodrigues(np.ascontiguousarray(T[:3, :3]))[0]
-        tvec = np.ascontiguousarray(T[:3, 3], dtype=np.float64)
-        projected, _ = cv2.projectPoints(np.ascontiguousarray(points), rvec, tvec, self.camera.K, self.camera.dist)
-        u = np.linalg.norm(projected.reshape(-1, 2) - pixels, axis=1) / sigmas
-        in_front = points @ T[2, :3] + T[2, 3] > 1e-6
-        return np.where(in_front & np.isfinite(u), u, np.inf)
 
     def _fit(
         self, T_window: NDArray[np.float64], block: _Block
@@ -356,14 +338,14 @@ class ChangeDetector:
             cov = np.linalg.inv(pose_information(T, points, self.camera, sigmas))
         except np.linalg.LinAlgError:
             return None
-        u = self._normalised_residuals(T, points, pixels, sigmas)  # the inliers are in front of the camera
+        u = normalised_residuals(self.camera, T, points, pixels, sigmas)  # the inliers are in front of the camera
         variance_factor = max(1.0, float(np.mean(u**2)) / 2.0)
         cov = variance_factor * 0.5 * (cov + cov.T)
         return cov if np.isfinite(cov).all() else None
 
     def _inlier_mask(self, T: NDArray[np.float64], block: _Block) -> NDArray[np.bool_]:
         """Detections within ``threshold_sigmas`` of their projection under ``T`` ``(n,)``."""
-        u = self._normalised_residuals(T, block.points, block.pixels, block.sigmas)
+        u = normalised_residuals(self.camera, T, block.points, block.pixels, block.sigmas)
         return u < self.config.threshold_sigmas
 
 

@@ -215,10 +215,7 @@ def refine_pose(
     tvec = np.asarray(T_start[:3, 3], dtype=np.float64).reshape(3, 1).copy()
     T, mask = T_start, None
     for _ in range(max_rounds):
-        p_cam = points_ecm @ T[:3, :3].T + T[:3, 3]
-        in_front = p_cam[:, 2] > 1e-6
-        u = np.linalg.norm(camera.project(p_cam) - pixels, axis=1) / sigmas_px
-        u = np.where(in_front & np.isfinite(u), u, np.inf)
+        u = normalised_residuals(camera, T, points_ecm, pixels, sigmas_px)
         gate = max(threshold_sigmas, 3.0 * float(np.median(u[np.isfinite(u)]))) if np.isfinite(u).any() else 0.0
         new_mask = u < gate
         if new_mask.sum() < _MIN_POINTS:
@@ -230,12 +227,36 @@ def refine_pose(
         T = make_transform(so3_exp(rvec.ravel()), tvec.ravel())
     # the inliers of the final pose at the final gate: a start too far off to converge within the rounds
     # keeps a wide gate, and its wide mask must not count as inliers
-    p_cam = points_ecm @ T[:3, :3].T + T[:3, 3]
-    residual = np.linalg.norm(camera.project(p_cam) - pixels, axis=1)
-    mask = (p_cam[:, 2] > 1e-6) & np.isfinite(residual) & (residual < threshold_sigmas * sigmas_px)
+    u = normalised_residuals(camera, T, points_ecm, pixels, sigmas_px)
+    mask = u < threshold_sigmas
     if mask.sum() < _MIN_POINTS:
         return None
-    return T, mask, float(np.sqrt(np.mean(residual[mask] ** 2)))
+    return T, mask, float(np.sqrt(np.mean((u[mask] * sigmas_px[mask]) ** 2)))
+
+
+def normalised_residuals(
+    camera: Camera,
+    T_cam_ecm: NDArray[np.float64],
+    points_ecm: NDArray[np.float64],
+    pixels: NDArray[np.float64],
+    sigmas_px: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``|pi(T p) - z| / sigma`` ``(M,)`` of points ``(M, 3)`` m against pixels ``(M, 2)``; inf for points
+    behind the camera or non-finite projections.
+
+    ``cv2.projectPoints`` is the camera's OpenCV model (as :meth:`Camera.project`) at a fraction of its
+    cost for ~100 points, which keeps the change checks well below the frame budget.
+    """
+    if not len(points_ecm):
+        return np.zeros(0)
+    rvec = cv2.Rodrigues(np.ascontiguousarray(T_cam_ecm[:3, :3]))[0]
+    tvec = np.ascontiguousarray(T_cam_ecm[:3, 3], dtype=np.float64)
+    points = np.ascontiguousarray(points_ecm, dtype=np.float64)
+    projected, _ = cv2.projectPoints(points, rvec, tvec, camera.K, camera.dist)
+    with np.errstate(invalid="ignore"):
+        u = np.linalg.norm(projected.reshape(-1, 2) - pixels, axis=1) / sigmas_px
+    in_front = points @ T_cam_ecm[2, :3] + T_cam_ecm[2, 3] > 1e-6
+    return np.where(in_front & np.isfinite(u), u, np.inf)
 
 
 def reference_std_px(
