@@ -11,15 +11,11 @@ import dataclasses
 
 import numpy as np
 
-from handeye_opt.camera import Camera
 from handeye_opt.geometry import T_CAM_ISI, inverse, make_transform, se3_exp, so3_exp, transform_points
 from handeye_opt.recording import Keypoint, Recording, Truth
+from handeye_opt.sim.cameras import CAMERA_MODELS
 
-DVRK_HD = Camera(
-    K=np.array([[1643.55, 0.0, 833.84], [0.0, 1632.81, 657.99], [0.0, 0.0, 1.0]]),
-    dist=np.array([-0.4044, 0.5816, -0.00498, 0.00232, -0.2155]),
-    image_size=(1920, 1080),
-)
+DVRK_HD = CAMERA_MODELS["dvrk-hd"]
 TIP_OFFSET = np.array([0.0, 0.0, 0.012])
 DRIFT_ROT_RAD = np.radians(0.54)
 DRIFT_TRANS_M = 2.15e-3

@@ -6,12 +6,9 @@ import numpy as np
 
 from handeye_opt import Camera, Keypoint, Recording, Truth
 from handeye_opt.geometry import compose, inverse, make_transform, se3_exp, so3_exp
+from handeye_opt.sim.cameras import CAMERA_MODELS
 
-DVRK_HD = Camera(
-    np.array([[1643.55, 0.0, 833.84], [0.0, 1632.81, 657.99], [0.0, 0.0, 1.0]]),
-    np.array([-0.4044, 0.5816, -0.00498, 0.00232, -0.2155]),
-    (1920, 1080),
-)
+DVRK_HD = CAMERA_MODELS["dvrk-hd"]
 TIP_OFFSET = np.array([0.0, 0.0, 0.0102])
 T_CAM_ECM = make_transform(so3_exp([0.02, -0.015, 3.12]), [0.004, -0.003, 0.006])
 

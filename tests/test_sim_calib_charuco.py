@@ -5,16 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handeye_opt.camera import Camera
 from handeye_opt.errors import ValidationError
 from handeye_opt.geometry import make_transform, se3_log, so3_exp
+from handeye_opt.sim.cameras import CAMERA_MODELS
 from handeye_opt.sim.charuco import CharucoTarget, board_on_ray, pose_covariance
 
-CAMERA = Camera(
-    np.array([[1643.55, 0.0, 833.84], [0.0, 1632.81, 657.99], [0.0, 0.0, 1.0]]),
-    np.array([-0.4044, 0.5816, -0.00498, 0.00232, -0.2155]),
-    (1920, 1080),
-)
+CAMERA = CAMERA_MODELS["dvrk-hd"]
 VIEW = CAMERA.resized((640, 360))
 TARGET = CharucoTarget((7, 5), 0.008, 0.006, "DICT_4X4_50")
 
