@@ -131,6 +131,14 @@ def frame_errors(
     Returns ``{"causal": bool, "keypoints": {name: {"reproj_px", "reproj_clean_px", "tip_error_mm",
     "low_confidence"}}, "handeye": {"rotation_deg", "translation_mm", "reference_px"}}``, arrays ``(N,)``.
     """
+    if not isinstance(estimate, Estimate) or not isinstance(recording, Recording):
+        raise ValidationError(
+            f"score(estimate, recording): got ({type(estimate).__name__}, {type(recording).__name__}); "
+            "pass the method's Estimate first and its Recording second"
+        )
+    if not 0.0 <= min_confidence <= 1.0:
+        raise ValidationError(f"min_confidence={min_confidence!r}: a detector confidence, in [0, 1]")
+    recording.validate()
     if estimate.n_frames != recording.n_frames:
         raise ValidationError(
             f"estimate {estimate.method!r} has {estimate.n_frames} frames but recording {recording.name!r} has "

@@ -123,6 +123,23 @@ def test_frame_count_mismatch_is_an_error():
         score(Estimate.static("test", rec[:10], np.eye(4), 0.0), rec)
 
 
+def test_score_refuses_swapped_arguments_an_invalid_recording_and_a_bad_threshold():
+    rec = synthetic_recording(30, seed=6)
+    est = Estimate.static("test", rec, np.eye(4), 0.0)
+    with pytest.raises(ValidationError, match=r"got \(Recording, Estimate\); pass the method's Estimate first"):
+        score(rec, est)
+    for threshold in (float("nan"), 2.0, -0.1):
+        with pytest.raises(ValidationError, match="min_confidence=.*in \\[0, 1\\]"):
+            score(est, rec, min_confidence=threshold)
+    conf = rec.keypoints["psm1_tip"].confidence.copy()
+    conf[3] = 7.0
+    bad = dataclasses.replace(
+        rec, keypoints={**rec.keypoints, "psm1_tip": dataclasses.replace(rec.keypoints["psm1_tip"], confidence=conf)}
+    )
+    with pytest.raises(ValidationError, match="psm1_tip/confidence at frame 3: 7.0 is outside"):
+        score(est, bad)
+
+
 def test_score_without_truth_has_detection_metrics_only():
     rec = dataclasses.replace(synthetic_recording(30, seed=7), truth=None)
     s = score(Estimate.static("test", rec, np.eye(4), 0.0), rec)

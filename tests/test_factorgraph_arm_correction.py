@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 
 import gtsam
@@ -10,7 +9,6 @@ import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording, with_arm_offset
 
-from handeye_opt.errors import ValidationError
 from handeye_opt.factorgraph.arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
@@ -20,7 +18,6 @@ from handeye_opt.factorgraph.arm_correction import (
 from handeye_opt.factorgraph.factors import LeanCamera
 from handeye_opt.factorgraph.methods import GtsamWindowMethod
 from handeye_opt.geometry import make_transform, so3_exp
-from handeye_opt.methods.base import StreamSpec
 from handeye_opt.scoring import frame_errors
 from handeye_opt.sim import simulate
 
@@ -178,16 +175,6 @@ def test_the_window_takes_the_arms_relative_kinematic_error_and_its_tips_move_cl
     assert abs(difference_error[2]) < 2.5e-3
     assert corrected.diagnostics["psm_correction_failed_updates"] == 0
     assert "psm_correction_mm" not in plain.diagnostics
-
-
-def test_a_frame_with_other_keypoints_than_the_stream_spec_is_refused_with_the_fix(glove) -> None:
-    session = GtsamWindowMethod().open_session(StreamSpec.from_recording(glove), psm_correction_mm=2.0)
-    frame = next(glove.frames())
-    short = dataclasses.replace(
-        frame, points_ecm=frame.points_ecm[1:], pixels=frame.pixels[1:], confidence=frame.confidence[1:]
-    )
-    with pytest.raises(ValidationError, match="ordered as the stream spec's keypoint_names"):
-        session.update(short)
 
 
 def test_a_start_refused_over_a_full_buffer_says_to_correct_the_arms(caplog) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording
 
-from handeye_opt.errors import ParameterError
+from handeye_opt.errors import ParameterError, ValidationError
 from handeye_opt.factorgraph import bounds
 from handeye_opt.factorgraph.methods import GtsamWindowMethod
 from handeye_opt.methods.base import StreamSpec
@@ -105,6 +105,26 @@ def test_blackout_of_200_frames_and_outlier_burst_do_not_raise_and_recover(const
     assert diagnostics["change_checks"] > 0 and diagnostics["changes_detected"] == 0
     assert np.isfinite(errors[1:]).all()
     assert rms(errors[500:]) < 2.0 * rms(clean_errors[500:]) + 0.2
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda f: {"points_ecm": f.points_ecm[1:], "pixels": f.pixels[1:], "confidence": f.confidence[1:]},
+         r"points_ecm shape \(1, 3\), expected \(2, 3\).*psm1_tip, psm2_tip"),
+        (lambda f: {"pixels": None}, r"pixels not numeric, expected \(2, 2\)"),
+        (lambda f: {"confidence": np.array([0.9, 5.0])}, r"confidence 5.0 of psm2_tip is outside \[0, 1\]; normalise"),
+    ],
+)  # fmt: skip
+@pytest.mark.parametrize("psm_correction_mm", [0.0, 2.0])
+def test_a_frame_unlike_the_stream_spec_is_refused_with_the_fix(constant, change, message, psm_correction_mm) -> None:
+    recording, _ = constant
+    session = GtsamWindowMethod().open_session(
+        StreamSpec.from_recording(recording), psm_correction_mm=psm_correction_mm
+    )
+    frame = next(recording.frames())
+    with pytest.raises(ValidationError, match=message):
+        session.update(dataclasses.replace(frame, **change(frame)))
 
 
 def test_non_finite_frames_are_dropped_and_counted(constant) -> None:

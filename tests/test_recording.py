@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 from synthetic import synthetic_recording
 
-from handeye_opt import Target, Truth, load_recording, save_recording
+from handeye_opt import Target, Truth, load_recording, save_recording, solve
 from handeye_opt.errors import MissingStreamError, RecordingFormatError, ValidationError
 from handeye_opt.geometry import transform_points
 from handeye_opt.h5file import USERBLOCK_BYTES
+from handeye_opt.methods import get_method
 from handeye_opt.recording_io import ImageStack
 
 
@@ -144,6 +145,23 @@ def test_validation_errors(rec):
     tgt[6, :3, :3] *= 1.01
     cases.append((dataclasses.replace(rec, target=Target(tgt, np.ones(n, bool))), "target/T_cam_target at frame 6"))
     cases.append((dataclasses.replace(rec, scope_axis_ecm=[0.0, 0.0, 2.0]), "rig/scope_axis_ecm"))
+    in_mm = T.copy()
+    in_mm[:, :3, 3] *= 1000.0
+    cases.append(
+        (
+            dataclasses.replace(rec, T_ecm_psm={**rec.T_ecm_psm, "psm1": in_mm}),
+            r"T_ecm_psm/psm1: median translation .* m, beyond the 2 m .* look like millimetres: .*divide by 1000",
+        )
+    )
+    base_mm = T.copy()
+    base_mm[:, :3, 3] = [400.0, 0.0, 0.0]
+    cases.append((dataclasses.replace(rec, T_base_ecm=base_mm), "T_base_ecm: median translation 400 m"))
+    target_mm = np.repeat(np.eye(4)[None], n, axis=0)
+    target_mm[:, 2, 3] = 150.0
+    cases.append(
+        (dataclasses.replace(rec, target=Target(target_mm, np.ones(n, bool))), "T_cam_target: median translation 150")
+    )
+    cases.append((with_keypoint(rec, "psm1_tip", offset=np.array([0.0, 0.0, 10.2])), "psm1_tip/offset: .*millimetres"))
     for bad_rec, message in cases:
         with pytest.raises(ValidationError, match=message):
             bad_rec.validate()
@@ -272,3 +290,15 @@ def test_atomic_replace_of_existing_file(rec, tmp_path):
     path = save_recording(rec, tmp_path / "r.h5")
     save_recording(rec[:10], path)
     assert load_recording(path).n_frames == 10
+
+
+@pytest.mark.parametrize("method", ["pnp", "gtsam-batch", "gtsam-window"])
+def test_solve_validates_an_in_memory_recording_first(rec, method):
+    kinematics_mm = {psm: T.copy() for psm, T in rec.T_ecm_psm.items()}
+    for T in kinematics_mm.values():
+        T[:, :3, 3] *= 1000.0
+    in_mm = dataclasses.replace(rec, T_ecm_psm=kinematics_mm)
+    with pytest.raises(ValidationError, match="T_ecm_psm/psm1: median translation .* look like millimetres"):
+        solve(in_mm, method)
+    with pytest.raises(ValidationError, match="expected a Recording, got str; load a file with"):
+        get_method(method).solve("recording.h5")

@@ -209,7 +209,7 @@ class WindowSession:
     # ------------------------------------------------------------------ public API
     def update(self, frame: Frame) -> FrameEstimate:
         """Add one frame; return the prediction, the causal estimate, its covariance, a smoothed frame."""
-        points, pixels, confidence = _frame_arrays(frame)
+        points, pixels, confidence = _frame_arrays(frame, self.spec.keypoint_names)
         dt_raw = self._nominal_dt if self._prev_time is None else frame.time - self._prev_time
         dt, replaced = safe_dt(dt_raw, self._nominal_dt)
         self._stats["dt_replaced"] += int(replaced and self._prev_time is not None)
@@ -219,7 +219,6 @@ class WindowSession:
         velocities = self._velocities(points, dt)
         kinematic_points = points
         if self._arms is not None:
-            self._check_keypoints(frame.index, len(points))
             if self._applied_shifts is not None:
                 points = points + self._applied_shifts[self._keypoint_arm]
         use = usable_detections(points, pixels, confidence, self._g.min_confidence, self._counts)
@@ -443,14 +442,6 @@ class WindowSession:
             self._arms.start(T_restart, cov)  # a knocked camera: the arms' shifts are still what they were
 
     # ------------------------------------------------------------------ arm correction
-    def _check_keypoints(self, index: int, keypoints: int) -> None:
-        if keypoints != len(self._keypoint_arm):
-            raise ValidationError(
-                f"frame {index}: {keypoints} keypoints, but the session was opened for "
-                f"{len(self._keypoint_arm)} ({', '.join(self.spec.keypoint_names)}); the arm correction needs "
-                "every frame ordered as the stream spec's keypoint_names"
-            )
-
     def _refresh_shifts(self) -> None:
         """Apply the correction's latest shifts once they have moved from those applied by more than their
         uncertainty (squared Mahalanobis distance above its degrees of freedom). Between refreshes every
@@ -855,13 +846,36 @@ def _without_detections(frame: _PendingFrame) -> _PendingFrame:
     )
 
 
-def _frame_arrays(frame: Frame) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    points = np.asarray(frame.points_ecm, dtype=np.float64).reshape(-1, 3)
-    pixels = np.asarray(frame.pixels, dtype=np.float64).reshape(-1, 2)
-    confidence = np.asarray(frame.confidence, dtype=np.float64).reshape(-1)
-    if not (len(points) == len(pixels) == len(confidence)):
+def _frame_arrays(
+    frame: Frame, keypoint_names: tuple[str, ...]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The frame's points ``(K, 3)``, pixels ``(K, 2)`` and confidences ``(K,)``, checked against the session's
+    ``K`` keypoints; NaN stays (a miss or a glitch, dropped and counted), a confidence outside [0, 1] raises."""
+    k = len(keypoint_names)
+    arrays = []
+    for name, value, width in (
+        ("points_ecm", frame.points_ecm, 3),
+        ("pixels", frame.pixels, 2),
+        ("confidence", frame.confidence, 1),
+    ):
+        try:
+            array = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            array = None
+        expected = (k, width) if width > 1 else (k,)
+        if array is None or array.shape != expected:
+            shape = "not numeric" if array is None or value is None else f"shape {array.shape}"
+            raise ValidationError(
+                f"frame {frame.index}: {name} {shape}, expected {expected}: the session was opened for {k} "
+                f"keypoints ({', '.join(keypoint_names)}), and every frame carries them in that order (NaN for a miss)"
+            )
+        arrays.append(array)
+    points, pixels, confidence = arrays
+    outside = (confidence < 0.0) | (confidence > 1.0)
+    if outside.any():
+        i = int(np.flatnonzero(outside)[0])
         raise ValidationError(
-            f"frame {frame.index}: points_ecm {points.shape}, pixels {pixels.shape} and confidence "
-            f"{confidence.shape} must describe the same K keypoints"
+            f"frame {frame.index}: confidence {float(confidence[i])!r} of {keypoint_names[i]} is outside [0, 1]; "
+            "normalise the detector's scores (NaN marks an unknown confidence)"
         )
     return points, pixels, confidence

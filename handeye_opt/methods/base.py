@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..camera import Camera
-from ..errors import ParameterError
+from ..errors import ParameterError, ValidationError
 from ..estimate import Estimate
 from ..recording import Frame, Recording
 
@@ -140,8 +140,14 @@ class Method:
         recording.require(*self.requires, by=f"method {self.name}")
 
     def solve(self, recording: Recording, **overrides: Any) -> Estimate:
-        """Run the method on a recording and return its :class:`Estimate`."""
+        """Run the method on a recording (validated first) and return its :class:`Estimate`."""
+        if not isinstance(recording, Recording):
+            raise ValidationError(
+                f"method {self.name}: expected a Recording, got {type(recording).__name__}; "
+                "load a file with handeye_opt.load_recording"
+            )
         params = self.resolve_params(overrides)
+        recording.validate()
         self.check(recording, params)
         return self.fit(recording, params)
 
