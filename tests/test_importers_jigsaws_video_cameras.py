@@ -254,7 +254,12 @@ def test_cli_video_new_and_into(tmp_path, capsys):
     assert (
         cli(["import", "jigsaws", str(tmp_path / "k.txt"), "--camera", str(tmp_path / "cam.yaml"), "-o", kin_out]) == 0
     )
-    assert cli(["import", "video", str(tmp_path / "v.avi"), "--into", kin_out, "-o", kin_out]) == 0
+    assert cli(["import", "video", str(tmp_path / "v.avi"), "--into", kin_out]) == 0  # replaces --into
     both = load_recording(kin_out)
     assert both.has("images") and both.has("kinematics") and both.images.shape == (12, 48, 64)
     assert "import video" in capsys.readouterr().out
+    with pytest.raises(ParameterError, match=r"pass -o REC.h5 \(or --into REC.h5"):
+        cli(["import", "video", str(tmp_path / "v.avi"), "--camera", str(tmp_path / "cam.yaml")])
+    same = ["--arm-names", "psm1,psm1", "-o", str(tmp_path / "j.h5")]
+    with pytest.raises(ParameterError, match="expected two different names"):
+        cli(["import", "jigsaws", str(tmp_path / "k.txt"), "--camera", str(tmp_path / "cam.yaml"), *same])

@@ -24,11 +24,17 @@ def test_simulate_writes_a_recording_and_prints_a_summary(tmp_path, capsys):
 
 def test_simulate_with_a_scenario_file(tmp_path, capsys):
     scenario = tmp_path / "s.toml"
-    scenario.write_text('preset = "glove-suturing"\nframes = 40\n[detector]\nmiss_rate = 0.0\noutlier_rate = 0.0\n')
+    scenario.write_text('preset = "prostatectomy"\nframes = 40\n[detector]\nmiss_rate = 0.0\noutlier_rate = 0.0\n')
     out = tmp_path / "rec.h5"
     assert main(["simulate", "--scenario", str(scenario), "--seed", "1", "-q", "-o", str(out)]) == 0
     rec = load_recording(out)
     assert rec.n_frames == 40
+    assert rec.name == "prostatectomy" and rec.meta["sim"]["scenario"]["ecm"]["mode"] == "bursts"  # the file's preset
+    assert main(["simulate", "--preset", "glove-suturing", "--scenario", str(scenario), "-q", "-o", str(out)]) == 0
+    assert load_recording(out).name == "glove-suturing"  # an explicit preset wins over the file's
+    scenario.write_text("frames = 30\n")
+    assert main(["simulate", "--scenario", str(scenario), "-q", "-o", str(out)]) == 0
+    assert load_recording(out).name == "glove-suturing"  # no preset named anywhere: the default
     for kp in rec.keypoints.values():
         seen = np.isfinite(rec.truth.keypoints[kp.psm + "_tip"]).all(axis=1)
         assert kp.detected.sum() <= seen.sum()

@@ -120,7 +120,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = kinds.add_parser("video", help="a video file as grayscale frames, new recording or added to one")
     p.add_argument("video")
-    p.add_argument("-o", "--output", required=True)
+    p.add_argument("-o", "--output", help="the recording to write (default with --into: replace that one)")
     _camera_args(p, required=False)
     p.add_argument("--into", help="add the frames to this recording instead of making a new one")
     p.add_argument("--size", type=_size)
@@ -199,8 +199,8 @@ def run_rosbag(args: argparse.Namespace) -> int:
 
 def run_jigsaws(args: argparse.Namespace) -> int:
     names = [n.strip() for n in args.arm_names.split(",")]
-    if len(names) != 2 or not all(names):
-        raise ParameterError(f"--arm-names {args.arm_names!r}: expected two names, slave-left,slave-right")
+    if len(names) != 2 or not all(names) or names[0] == names[1]:
+        raise ParameterError(f"--arm-names {args.arm_names!r}: expected two different names, slave-left,slave-right")
     kin = read_jigsaws_kinematics(args.kinematics, rotation_layout=args.rotation_layout)
     video = read_video(args.video, size=args.size) if args.video else None
     rec, report = jigsaws_recording(
@@ -214,6 +214,9 @@ def run_jigsaws(args: argparse.Namespace) -> int:
 
 
 def run_video(args: argparse.Namespace) -> int:
+    args.output = args.output or args.into
+    if args.output is None:
+        raise ParameterError("import video: pass -o REC.h5 (or --into REC.h5 to add the frames to a recording)")
     video = read_video(args.video, size=args.size, start=args.start, stop=args.stop, step=args.step)
     if args.into:
         rec, report = add_video(load_recording(args.into), video, truncate=args.truncate)

@@ -6,7 +6,7 @@ import argparse
 import time
 
 from ..recording_io import save_recording
-from .scenario import preset_names
+from .scenario import DEFAULT_PRESET, preset_names
 from .simulate import simulate
 
 
@@ -46,7 +46,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             f"rendered frames) from a preset ({presets}), a scenario TOML file and key=value overrides."
         ),
     )
-    p.add_argument("--preset", default="glove-suturing", help=f"preset to start from: {presets}")
+    p.add_argument(
+        "--preset", help=f"preset to start from: {presets} (default: the scenario file's preset, else {DEFAULT_PRESET})"
+    )
     p.add_argument("--scenario", metavar="FILE.toml", help="scenario file whose values replace the preset's")
     p.add_argument("--frames", type=int, help="number of frames (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives identical arrays")

@@ -188,6 +188,10 @@ def _assign(data: dict[str, Any], key: str, value: Any) -> None:
 # ---------------------------------------------------------------------- presets and files
 
 
+DEFAULT_PRESET = "glove-suturing"
+"""The preset a simulation starts from when neither the caller nor the scenario file names one."""
+
+
 def preset_names() -> tuple[str, ...]:
     """Names of the packaged presets."""
     folder = resources.files("handeye_opt.sim").joinpath("presets")
@@ -223,6 +227,14 @@ def load_scenario_file(path: str | Path, base: Scenario | None = None) -> Scenar
     if base is None:
         base = load_preset(preset) if preset is not None else Scenario()
     return base.merged(data, source=str(path))
+
+
+def scenario_file_preset(path: str | Path) -> str | None:
+    """The preset a scenario TOML file names (``preset = "..."``), if any."""
+    preset = _read_toml(Path(path)).get("preset")
+    if preset is not None and not isinstance(preset, str):
+        raise ValidationError(f"{path}: preset = {preset!r}, expected a preset name ({', '.join(preset_names())})")
+    return preset
 
 
 def resolve_scenario(

@@ -37,7 +37,7 @@ from .kinematics import jaw_tip_points, psm_fk, psm_link_frames
 from .motion import MotionPlan
 from .render import InstrumentPoints, render_frames
 from .rig import PSM_NAMES, Rig
-from .scenario import Scenario, resolve_scenario
+from .scenario import DEFAULT_PRESET, Scenario, resolve_scenario, scenario_file_preset
 
 logger = logging.getLogger(__name__)
 
@@ -309,7 +309,7 @@ def to_recording(scene: SimulatedScene, images: NDArray[np.uint8] | None = None)
 
 
 def simulate(
-    scenario_or_preset: Scenario | str = "glove-suturing",
+    scenario_or_preset: Scenario | str | None = None,
     frames: int | None = None,
     seed: int = 0,
     images: bool = False,
@@ -322,9 +322,9 @@ def simulate(
 
     Parameters
     ----------
-    scenario_or_preset : Scenario or str
+    scenario_or_preset : Scenario or str, optional
         A scenario, or a preset name (``glove-suturing``, ``prostatectomy``, ``calibration-rcm``,
-        ``calibration-free``).
+        ``calibration-free``). Default: the preset ``scenario_file`` names, else ``glove-suturing``.
     frames : int, optional
         Number of frames: overrides the scenario's ``frames`` (a calibration session's
         ``calibration.n_views``).
@@ -345,6 +345,8 @@ def simulate(
         Validated; ``meta["sim"]`` holds the full scenario, the seed and the realised figures
         (``tip_error_rms_mm``, hand-eye drift, detection statistics, sampled kinematic errors).
     """
+    if scenario_or_preset is None:
+        scenario_or_preset = (scenario_file and scenario_file_preset(scenario_file)) or DEFAULT_PRESET
     scenario = resolve_scenario(scenario_or_preset, file=scenario_file, overrides=overrides)
     if frames is not None:  # a calibration session's frames are its views
         scenario = scenario.with_overrides(
