@@ -104,16 +104,22 @@ def solve_pnp(
         ransac_px = 0.006 * float(np.hypot(*camera.image_size))
     weights = np.sqrt(np.clip(conf, 1e-6, None)) / sigma_px
 
-    ok, rvec, tvec, ransac_inliers = cv2.solvePnPRansac(
-        P.reshape(-1, 1, 3),
-        uv.reshape(-1, 1, 2),
-        camera.K,
-        camera.dist,
-        iterationsCount=ransac_iterations,
-        reprojectionError=float(ransac_px),
-        confidence=0.9999,
-        flags=cv2.SOLVEPNP_SQPNP,
-    )
+    try:
+        ok, rvec, tvec, ransac_inliers = cv2.solvePnPRansac(
+            P.reshape(-1, 1, 3),
+            uv.reshape(-1, 1, 2),
+            camera.K,
+            camera.dist,
+            iterationsCount=ransac_iterations,
+            reprojectionError=float(ransac_px),
+            confidence=0.9999,
+            flags=cv2.SOLVEPNP_SQPNP,
+        )
+    except cv2.error as exc:  # e.g. SQPnP's assertion on points that project to (almost) one spot
+        raise SolverError(
+            f"tip PnP: OpenCV could not solve ({str(exc).strip().splitlines()[-1]}); check that the pixels are "
+            "in pixels of the camera's image and the points in metres"
+        ) from None
     if not ok or ransac_inliers is None or len(ransac_inliers) < _MIN_POINTS:
         raise SolverError(
             "tip PnP: RANSAC found no consistent pose; check that keypoint offsets, PSM names and the camera "

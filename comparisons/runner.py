@@ -38,7 +38,7 @@ from tqdm import tqdm
 
 import handeye_opt
 from handeye_opt import scoring
-from handeye_opt.atomic import atomic_write
+from handeye_opt.atomic import atomic_write, output_folder
 from handeye_opt.errors import HandEyeError, MissingStreamError, UnknownMethodError, ValidationError
 from handeye_opt.estimate import Estimate, load_estimate, save_estimate
 from handeye_opt.methods import Method, available_methods
@@ -596,7 +596,7 @@ def run_all(
     """
     out = Path(out_dir)
     tasks = plan(config, out, registry)  # a bad configuration fails here, before anything is written
-    out.mkdir(parents=True, exist_ok=True)
+    output_folder(out)
     save_config(config, out / CONFIG_NAME)
     records: dict[tuple[str, str], dict[str, Any]] = {}
     todo: list[RunTask] = []

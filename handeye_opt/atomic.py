@@ -8,6 +8,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from .errors import OutputError
+
 
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, *, suffix: str = "") -> Iterator[Path]:
@@ -15,18 +17,54 @@ def atomic_write(path: str | os.PathLike, *, suffix: str = "") -> Iterator[Path]
 
     If the body raises (or the process dies), ``path`` keeps its old content or stays absent and the
     temporary file is removed (a killed process may leave a ``.<name>.*.tmp`` file, never a half target).
+    The file gets the permissions of any new file (``0o666`` less the umask). A path that cannot be
+    written raises :class:`OutputError` naming it.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f"{suffix}.tmp", dir=target.parent)
-    os.close(fd)
+    if not str(path) or target.is_dir():
+        raise OutputError(f"output {str(path)!r}: is a folder, not a file; name the file to write")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f"{suffix}.tmp", dir=target.parent)
+        os.fchmod(fd, 0o666 & ~_umask())
+        os.close(fd)
+    except OSError as exc:
+        raise _cannot_write(target, exc) from None
     tmp = Path(tmp_name)
     try:
         yield tmp
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
-        os.replace(tmp, target)
+        try:
+            os.replace(tmp, target)
+        except OSError as exc:
+            raise _cannot_write(target, exc) from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
+
+
+def output_folder(path: str | os.PathLike) -> Path:
+    """``path`` as a folder that exists (made with its parents); :class:`OutputError` if it cannot be."""
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        if folder.exists() and not folder.is_dir():
+            raise OutputError(f"output folder {str(folder)!r}: is a file; choose a folder") from None
+        raise _cannot_write(folder, exc) from None
+    return folder
+
+
+def _cannot_write(target: Path, exc: OSError) -> OutputError:
+    blocking = next((p for p in target.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        return OutputError(f"output {str(target)!r}: {str(blocking)!r} is a file, not a folder; choose another path")
+    return OutputError(f"output {str(target)!r}: cannot be written ({exc.strerror or exc}); choose a writable path")
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask

@@ -36,3 +36,7 @@ class DegenerateMotionError(HandEyeError):
 
 class SolverError(HandEyeError):
     """A solver failed on data that passed validation (it says why and what to try)."""
+
+
+class OutputError(HandEyeError, OSError):
+    """An output path cannot be written (a folder, under a file, no permission, disk full)."""

@@ -318,6 +318,7 @@ class Recording:
             _check_metres(self.T_base_ecm[:, :3, 3], "kinematics/T_base_ecm", _PLAUSIBLE_REACH_M["T_base_ecm"])
         for name, kp in self.keypoints.items():
             _check_keypoint(name, kp, n, self.T_ecm_psm)
+            _check_pixel_scale(f"keypoints/{name}/pixels", kp.pixels, self.camera.image_size)
         if self.images is not None:
             shape = tuple(self.images.shape)
             if len(shape) != 3 or shape[0] != n or np.dtype(self.images.dtype) != np.uint8:
@@ -402,6 +403,26 @@ def _check_metres(translations_m: NDArray, name: str, reach_m: float) -> None:
         raise ValidationError(
             f"{name}: median translation {float(np.median(lengths)):.4g} m, beyond the {reach_m:g} m of any "
             "surgical rig; these look like millimetres: convert them to metres (divide by 1000)"
+        )
+
+
+def _check_pixel_scale(name: str, pixels: NDArray, image_size: tuple[int, int]) -> None:
+    """Raise when detections ``(N, 2)`` are not pixels of a ``(width, height)`` image: normalised
+    coordinates (all within 1.5 of the origin) or centred on no part of it (median a frame away)."""
+    seen = pixels[np.isfinite(pixels).all(axis=1)]
+    if len(seen) < 5:
+        return
+    width, height = image_size
+    if np.abs(seen).max() <= 1.5 and min(width, height) > 16:
+        raise ValidationError(
+            f"{name}: every detection within 1.5 px of the origin of a {width}x{height} image; these look like "
+            "normalised coordinates: multiply by the image size (x by width, y by height)"
+        )
+    u, v = np.median(seen, axis=0)
+    if not (-width <= u <= 2 * width and -height <= v <= 2 * height):
+        raise ValidationError(
+            f"{name}: median detection at ({u:.4g}, {v:.4g}) px, off a {width}x{height} image by more than its size; "
+            "check the camera's image size and the pixels' units"
         )
 
 

@@ -233,8 +233,11 @@ def _read(fh: h5py.File, p: Path, lazy_images: bool) -> Recording:
             {k: read_array(fh, f"truth/keypoints/{k}", p) for k in (group(fh, "truth/keypoints", p) or {})},
         )
     axis = read_array(fh, "rig/scope_axis_ecm", p) if "rig/scope_axis_ecm" in fh else np.array([0.0, 0.0, 1.0])
+    time = read_array(fh, "time", p)
+    if time.ndim != 1:
+        raise RecordingFormatError(f"{p}: dataset 'time' has shape {time.shape}, expected (N,): one stamp per frame")
     return Recording(
-        time=read_array(fh, "time", p),
+        time=time,
         camera=camera,
         T_ecm_psm=T_ecm_psm,
         keypoints=keypoints,

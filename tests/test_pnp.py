@@ -8,7 +8,13 @@ from synthetic import synthetic_recording
 
 from baselines.pnp import PnPMethod, solve_pnp
 from handeye_opt import Keypoint, solve
-from handeye_opt.errors import DegenerateMotionError, MissingStreamError, ParameterError, ValidationError
+from handeye_opt.errors import (
+    DegenerateMotionError,
+    MissingStreamError,
+    ParameterError,
+    SolverError,
+    ValidationError,
+)
 from handeye_opt.geometry import inverse, se3_log, skew, transform_points
 
 CHI2_6_P9999 = 27.86  # 99.99 % quantile of chi-square with 6 degrees of freedom
@@ -82,6 +88,11 @@ def test_degenerate_and_bad_input():
         solve_pnp(np.ones((50, 3)), np.ones((50, 2)), np.ones(50), rec.camera)
     with pytest.raises(ValidationError, match="must be finite"):
         solve_pnp(np.full((10, 3), np.nan), np.zeros((10, 2)), np.ones(10), rec.camera)
+    points = rec.points_ecm("psm1_tip")[:60]
+    normalised = rec.keypoints["psm1_tip"].pixels[:60] / np.array(rec.camera.image_size)
+    seen = np.isfinite(normalised).all(axis=1)
+    with pytest.raises(SolverError, match="OpenCV could not solve .*in pixels of the camera's image"):
+        solve_pnp(points[seen], normalised[seen], np.ones(int(seen.sum())), rec.camera)
     with pytest.raises(ParameterError, match="unknown parameter 'windw'"):
         solve(rec, "pnp", windw=3)
     with pytest.raises(ParameterError, match="choose one of"):

@@ -162,6 +162,12 @@ def test_validation_errors(rec):
         (dataclasses.replace(rec, target=Target(target_mm, np.ones(n, bool))), "T_cam_target: median translation 150")
     )
     cases.append((with_keypoint(rec, "psm1_tip", offset=np.array([0.0, 0.0, 10.2])), "psm1_tip/offset: .*millimetres"))
+    size = np.array(rec.camera.image_size, dtype=float)
+    px = rec.keypoints["psm1_tip"].pixels
+    cases.append((with_keypoint(rec, "psm1_tip", pixels=px / size), "psm1_tip/pixels: .* look like normalised"))
+    cases.append(
+        (with_keypoint(rec, "psm1_tip", pixels=px + 5 * size), r"psm1_tip/pixels: median detection at .*image")
+    )
     for bad_rec, message in cases:
         with pytest.raises(ValidationError, match=message):
             bad_rec.validate()
@@ -223,6 +229,13 @@ def test_load_errors(rec, tmp_path):
         del fh["time"]
     with pytest.raises(RecordingFormatError, match="dataset 'time' is missing"):
         load_recording(path)
+    path = save_recording(rec, tmp_path / "r4.h5")
+    with edit(path) as fh:
+        column = fh["time"][()][:, None]
+        del fh["time"]
+        fh["time"] = column
+    with pytest.raises(RecordingFormatError, match=r"dataset 'time' has shape \(40, 1\), expected \(N,\)"):
+        load_recording(path, validate=False)  # as `handeye-opt info` reads it
 
 
 def test_object_and_string_datasets_are_refused(rec, tmp_path):
