@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording, with_arm_offset
 
+from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph.arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
@@ -184,9 +185,11 @@ def test_a_start_refused_over_a_full_buffer_says_to_correct_the_arms(caplog) -> 
     # turns the correction on (saying so); with it asked for, it starts the window and nothing is said
     recording = simulate("glove-suturing", frames=400, seed=1, overrides=["kinematic_error.suj_translation_mm=15"])
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
-        plain = GtsamWindowMethod().solve(recording, psm_correction_auto=False)
+        with pytest.raises(
+            DegenerateMotionError, match=r"never started .* beyond 30 deg .*psm_correction_mm \(e.g. 2\)"
+        ):
+            GtsamWindowMethod().solve(recording, psm_correction_auto=False)
     warnings = [r.getMessage() for r in caplog.records if "nominal_tolerance_deg" in r.getMessage()]
-    assert plain.diagnostics["init_frame"] is None and plain.diagnostics["init_refused_nominal"] >= 3
     assert len(warnings) == 1 and "psm_correction_mm" in warnings[0]
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):

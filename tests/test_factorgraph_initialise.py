@@ -91,9 +91,9 @@ def test_a_flipped_solution_is_refused_and_the_window_waits() -> None:
     init = pnp_initialisation(points, pixels, sigmas, recording.camera, T_nominal=flipped,
                               max_deviation_rad=math.radians(30))  # fmt: skip
     assert init is None
-    estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, nominal_roll_deg=0.0)
-    # nominal roll 0 is 180 deg from this rig: the window never starts and says so
-    assert estimate.diagnostics["init_frame"] is None
+    # nominal roll 0 is 180 deg from this rig: the window never starts and says so, naming the fix
+    with pytest.raises(DegenerateMotionError, match=r"never started .*120 frames.* set nominal_roll_deg"):
+        GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, nominal_roll_deg=0.0)
 
 
 def test_batch_starts_from_a_pose_the_window_would_still_wait_on() -> None:

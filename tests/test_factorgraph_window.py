@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording
 
-from handeye_opt.errors import ParameterError, ValidationError
+from handeye_opt.errors import DegenerateMotionError, ParameterError, ValidationError
 from handeye_opt.factorgraph import bounds
 from handeye_opt.factorgraph.methods import GtsamWindowMethod
 from handeye_opt.methods.base import StreamSpec
@@ -125,6 +125,16 @@ def test_a_frame_unlike_the_stream_spec_is_refused_with_the_fix(constant, change
     frame = next(recording.frames())
     with pytest.raises(ValidationError, match=message):
         session.update(dataclasses.replace(frame, **change(frame)))
+
+
+def test_a_recording_without_usable_detections_is_an_error_not_the_nominal_rig(constant) -> None:
+    recording, _ = constant
+    unsure = {
+        name: dataclasses.replace(kp, confidence=np.where(kp.detected, 0.05, 0.0))
+        for name, kp in recording.keypoints.items()
+    }
+    with pytest.raises(DegenerateMotionError, match=r"never started .*: 0 of its \d+ detections usable \(\d+ below"):
+        GtsamWindowMethod().solve(dataclasses.replace(recording, keypoints=unsure))
 
 
 def test_non_finite_frames_are_dropped_and_counted(constant) -> None:

@@ -8,7 +8,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import DegenerateMotionError, ParameterError
 from ..estimate import Estimate
 from ..methods.base import Method, OnlineMethod, Param, StreamSpec, parse_bool
 from ..recording import Recording
@@ -183,6 +183,14 @@ class GtsamWindowMethod(OnlineMethod):
         )
         return WindowSession(spec, config)
 
+    def fit(self, recording: Recording, params: dict[str, Any]) -> Estimate:
+        """Replay the recording through a session; a session that never started is an error, not a result."""
+        estimate = super().fit(recording, params)
+        diagnostics = estimate.diagnostics
+        if diagnostics["init_frame"] is None or diagnostics["detections_used"] == 0:
+            raise DegenerateMotionError(_never_started(recording, diagnostics, params))
+        return estimate
+
 
 class GtsamBatchMethod(Method):
     """Levenberg-Marquardt over the whole recording with the same factors as ``gtsam-window``."""
@@ -217,3 +225,26 @@ class GtsamBatchMethod(Method):
             params=params,
             diagnostics=result.diagnostics,
         )
+
+
+def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params: Mapping[str, Any]) -> str:
+    """Why ``gtsam-window`` has no estimate of ``recording`` but its start guess, and what to try."""
+    used, low = diagnostics["detections_used"], diagnostics["dropped_low_confidence"]
+    reasons = [
+        f"{used} of its {diagnostics['detections']} detections usable ({low} below min_confidence "
+        f"{params['min_confidence']:g})",
+        f"{diagnostics['init_attempts']} PnP starts tried, {diagnostics['init_refused_nominal']} of them beyond "
+        f"{params['nominal_tolerance_deg']:g} deg of the nominal rig",
+    ]
+    arms = (
+        ", or, for arms whose kinematics disagree by centimetres (poses through the setup joints), "
+        "psm_correction_mm (e.g. 2)"
+        if diagnostics["init_refused_nominal"]
+        else ""
+    )
+    return (
+        f"gtsam-window never started on recording {recording.name!r} ({recording.n_frames} frames): "
+        f"{'; '.join(reasons)}; its output would be the nominal rig. Record more frames with the instruments "
+        "moving through the view, lower min_confidence, set nominal_roll_deg / nominal_tolerance_deg for a "
+        f"camera mounted differently{arms}"
+    )
