@@ -19,8 +19,10 @@ from baselines.axxb.diagnostics import INVERSION_RATIO, inversion_check, motion_
 from baselines.axxb.motions import gate_motions, relative_motions
 from baselines.axxb.solvers import SOLVERS, solve_park
 from baselines.axxb.synthetic import synthetic_scene
+from handeye_opt import solve
 from handeye_opt.errors import ValidationError
-from handeye_opt.geometry import inverse
+from handeye_opt.geometry import inverse, rotation_error
+from handeye_opt.sim import simulate
 
 SETUPS = ("eye-in-hand", "eye-to-hand")
 VARIANTS = ("clean", "noisy", "very noisy", "hand inverted", "target inverted")
@@ -46,9 +48,11 @@ def _full_comparison_says_inverted(T_base_hand, T_cam_target, method: str, setup
     A, B = motions.A[keep], motions.B[keep]
     B_inverted = relative_motions(inverse(T_base_hand), T_cam_target, setup, pairs).B[keep]
 
+    # one length for both fits: the larger median hand translation (a short one inflates a fit's score)
+    length = max(max(float(np.median(np.linalg.norm(b[:, :3, 3], axis=-1))) for b in (B, B_inverted)), 1e-3)
+
     def score(B_k: np.ndarray, X: np.ndarray) -> float:
         rot, trans = motion_residuals(A, B_k, X)
-        length = max(float(np.median(np.linalg.norm(B_k[:, :3, 3], axis=-1))), 1e-3)
         return float(np.median(rot)) + float(np.median(trans)) / length
 
     given = score(B, SOLVERS[method](A, B))
@@ -106,3 +110,12 @@ def test_decided_by_rotation_skips_the_translation(monkeypatch) -> None:
     inverted = relative_motions(inverse(scene.T_base_hand), scene.T_cam_target)
     monkeypatch.setattr(diagnostics_module, "solve_translation", None)
     inversion_check(motions.A, motions.B, solve_park(motions.A, motions.B), inverted.B, "eye-in-hand")
+
+
+def test_a_narrow_rcm_session_is_not_called_inverted() -> None:
+    # consecutive views of an RCM session: the given hand motions translate ~4x less than the inverted
+    # ones, and with each fit's translation residual scaled by its own length the given input scored
+    # worse (1.18 deg / 3.12 mm against 0.753 deg / 4.72 mm inverted) and was refused as inverted
+    session = simulate("calibration-rcm", seed=0)
+    estimate = solve(session, "tsai", pairs="consecutive")
+    assert np.degrees(rotation_error(estimate.T_cam_ecm[0], session.truth.T_cam_ecm[0])) < 3.0

@@ -14,6 +14,7 @@ from baselines.axxb.real_data import load_opencv_regression
 from baselines.axxb.solvers import SOLVERS
 from baselines.axxb.synthetic import synthetic_scene
 from handeye_opt.geometry import rotation_error, translation_error
+from handeye_opt.sim import simulate
 
 SETUPS = ("eye-in-hand", "eye-to-hand")
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "datasets" / "real"
@@ -115,3 +116,24 @@ def test_result_to_dict_is_json() -> None:
     assert np.allclose(data["X"], result.X)
     assert data["diagnostics"]["n_used"] == result.diagnostics.n_used
     assert data["diagnostics"]["n_motions"] == 15
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tsai_near_a_half_turn_hand_eye_matches_park(seed: int) -> None:
+    # the dVRK camera is rolled ~180 deg from the ECM, where Tsai's 2 tan(theta / 2) parameter is singular:
+    # OpenCV's Tsai is 1-2.4 deg off on these RCM sessions where Park is 0.1 deg (and ours was 116 deg off
+    # on consecutive pairs before its half-turn conjugates)
+    session = simulate("calibration-rcm", seed=seed)
+    valid = session.target.valid
+    T_base_ecm, T_cam_target = session.T_base_ecm[valid], session.target.T_cam_target[valid]
+    truth = session.truth.T_cam_ecm[0]
+
+    def error_deg(X: np.ndarray) -> float:
+        return float(np.degrees(rotation_error(X, truth)))
+
+    park = {}
+    for pairs in ("all", "consecutive"):
+        park[pairs] = error_deg(calibrate_hand_eye(T_base_ecm, T_cam_target, "park", pairs=pairs).X)
+        tsai = error_deg(calibrate_hand_eye(T_base_ecm, T_cam_target, "tsai", pairs=pairs).X)
+        assert tsai < 1.5 * park[pairs] + 0.05, (pairs, tsai, park[pairs])
+    assert error_deg(opencv_calibrate_hand_eye(T_base_ecm, T_cam_target, "tsai")) > 5 * park["all"]  # all pairs

@@ -255,20 +255,21 @@ def check_excitation(
 
 
 def _fit_score(
-    B: NDArray[np.float64], residuals: tuple[NDArray[np.float64], NDArray[np.float64]]
+    residuals: tuple[NDArray[np.float64], NDArray[np.float64]], length_m: float
 ) -> tuple[float, float, float]:
     """Median rotation (rad) and translation (m) residual over motions, and their unitless sum.
 
-    ``residuals`` are :func:`motion_residuals` of some X on the motions with hand motions ``B``; the
-    translation is scaled by the median hand translation (at least 1 mm).
+    ``residuals`` are :func:`motion_residuals` of some X; the translation is scaled by ``length_m``.
     """
     rot, trans = residuals
-    t_B = B[:, :3, 3]
-    length_m, rot_med, trans_med = median_rows(
-        np.concatenate([np.sqrt((t_B * t_B).sum(axis=-1))[None], rot[None], trans[None]])
-    ).tolist()
-    length = max(length_m, 1e-3)
-    return rot_med, trans_med, rot_med + trans_med / length
+    rot_med, trans_med = median_rows(np.concatenate([rot[None], trans[None]])).tolist()
+    return rot_med, trans_med, rot_med + trans_med / length_m
+
+
+def _motion_length(*B: NDArray[np.float64]) -> float:
+    """The larger median hand translation of the motion sets ``B`` (K, 4, 4), at least 1 mm (m)."""
+    t = np.stack([b[:, :3, 3] for b in B])
+    return max(float(median_rows(np.sqrt((t * t).sum(axis=-1))).max()), 1e-3)
 
 
 def inversion_check(
@@ -308,7 +309,8 @@ def inversion_check(
     translation (correct inputs miss their inverted fit by degrees). Adding a non-negative term to a
     float cannot make it smaller, so this is the full comparison's decision, not an approximation.
     """
-    given = _fit_score(B, motion_residuals(A, B, X) if residuals is None else residuals)
+    length = _motion_length(B, B_hand_inverted)
+    given = _fit_score(motion_residuals(A, B, X) if residuals is None else residuals, length)
     bar = INVERSION_RATIO * given[2]
     logs = rotation_logs(A, B_hand_inverted) if logs_hand_inverted is None else logs_hand_inverted
     R_inverted = park_rotation(logs)
@@ -317,7 +319,7 @@ def inversion_check(
         return
     X_inverted = make_transform(R_inverted, solve_translation(A, B_hand_inverted, R_inverted))
     trans_inverted = translation_residuals(A, B_hand_inverted, X_inverted)
-    inverted = _fit_score(B_hand_inverted, (rot_inverted, trans_inverted))
+    inverted = _fit_score((rot_inverted, trans_inverted), length)
     if inverted[2] < bar:
         raise ValidationError(
             "inconsistent inputs, T_base_hand looks inverted: AX=XB fits with median residual "

@@ -105,13 +105,45 @@ def solve_tsai(
 
     and ``R_X`` from ``P_X``. The canonical sign keeps ``P_A`` and ``P_B`` on the same side for every
     motion under 180 degrees; a sign mismatch there is what broke OpenCV's Tsai (its issue 24871).
+    ``P' = 2 tan(theta_X / 2) n_X`` is unbounded as ``R_X`` nears 180 degrees (the dVRK camera is
+    rolled 180 degrees from the ECM), where the system is ill-conditioned. There the same system is also
+    solved for ``R_X C^T`` with ``C`` each half turn about x, y, z and ``B``'s axes rotated by ``C``
+    (``A X = X B`` iff ``A (X C^T) = (X C^T) (C B C^T)``); a conjugated solution replaces Tsai's own
+    when its rotation misfit ``sum |R_A R_X - R_X R_B|^2`` is below 0.8 of Tsai's.
     """
     P_A, P_B = 2.0 * half_angle_sine_vector(rotation_logs(A, B) if logs is None else logs)
-    P_prime = np.linalg.lstsq(skew(P_A + P_B).reshape(-1, 3), (P_B - P_A).reshape(-1), rcond=None)[0]
+    R_X, conditioning = _tsai_rotation(P_A, P_B)
+    if conditioning < _TSAI_ILL_CONDITIONED:
+        conjugates = [_tsai_rotation(P_A, P_B @ C.T)[0] @ C for C in _HALF_TURNS]
+        misfits = [_rotation_misfit(A, B, R) for R in (R_X, *conjugates)]
+        best = int(np.argmin(misfits[1:]))
+        if misfits[1 + best] < _TSAI_FALLBACK_RATIO * misfits[0]:
+            R_X = conjugates[best]
+    return make_transform(R_X, solve_translation(A, B, R_X))
+
+
+# Tsai's system with its smallest singular value below this fraction of its largest is near a
+# half-turn R_X (or one rotation axis): measured 0.003-0.024 on RCM sessions of the dVRK camera,
+# 0.57-0.83 on random rigs. The half turns about x, y, z then conjugate R_X away from 180 degrees, and
+# one replaces Tsai's own solution when it fits the rotations clearly better (noise moves them by %).
+_TSAI_ILL_CONDITIONED = 0.1
+_HALF_TURNS = (np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0]))
+_TSAI_FALLBACK_RATIO = 0.8
+
+
+def _tsai_rotation(P_A: NDArray[np.float64], P_B: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """Tsai's ``R_X`` (3, 3) from the modified Rodrigues vectors ``(K, 3)`` of A and B, and its system's
+    smallest over largest singular value."""
+    U, sigma, Vt = np.linalg.svd(skew(P_A + P_B).reshape(-1, 3), full_matrices=False)
+    P_prime = Vt.T @ ((U.T @ (P_B - P_A).reshape(-1)) / sigma)
     # P_X / 2 is the quaternion's vector part and its real part 1 / sqrt(1 + |P'|^2): the quaternion
     # is [1, P'] normalised, which matrix_from_quat does.
-    R_X = matrix_from_quat([1.0, *P_prime.tolist()])
-    return make_transform(R_X, solve_translation(A, B, R_X))
+    return matrix_from_quat([1.0, *P_prime.tolist()]), float(sigma[-1] / sigma[0])
+
+
+def _rotation_misfit(A: NDArray[np.float64], B: NDArray[np.float64], R_X: NDArray[np.float64]) -> float:
+    """``sum_k |R_A R_X - R_X R_B|_F^2`` over the motions ``(K, 4, 4)``."""
+    return float(((A[:, :3, :3] @ R_X - R_X @ B[:, :3, :3]) ** 2).sum())
 
 
 def park_rotation(logs: NDArray[np.float64]) -> NDArray[np.float64]:
