@@ -7,6 +7,7 @@ import pytest
 
 from baselines.axxb import calibrate_hand_eye
 from baselines.axxb.synthetic import synthetic_scene
+from handeye_opt.errors import ValidationError
 from handeye_opt.geometry import rotation_error, se3_exp, translation_error
 
 NOISE = {"noise_rot_deg": 0.05, "noise_trans_m": 3e-4, "hand_noise_rot_deg": 0.02, "hand_noise_trans_m": 1e-4}
@@ -28,7 +29,6 @@ def _with_outliers(setup: str, seed: int):
 def test_ransac_rejects_outlier_poses(method: str, setup: str) -> None:
     scene, T_cam_target = _with_outliers(setup, seed=1)
     clean = calibrate_hand_eye(scene.T_base_hand, scene.T_cam_target, method, setup).X
-    plain = calibrate_hand_eye(scene.T_base_hand, T_cam_target, method, setup).X
     robust = calibrate_hand_eye(scene.T_base_hand, T_cam_target, method, setup, ransac=True)
 
     # Tolerance from the noise: the clean solve's error is the noise floor; RANSAC drops the 54
@@ -37,8 +37,13 @@ def test_ransac_rejects_outlier_poses(method: str, setup: str) -> None:
     clean_rot, clean_trans = rotation_error(clean, scene.X), translation_error(clean, scene.X)
     assert rotation_error(robust.X, scene.X) <= 3 * clean_rot + np.deg2rad(0.02)
     assert translation_error(robust.X, scene.X) <= 3 * clean_trans + 2e-4
-    # ... where the plain solve does not get there.
-    assert rotation_error(plain, scene.X) > 5 * rotation_error(robust.X, scene.X)
+    # ... where the plain solve does not get there, or (its median residual tens of degrees) refuses
+    try:
+        plain = calibrate_hand_eye(scene.T_base_hand, T_cam_target, method, setup).X
+    except ValidationError as error:
+        assert "no hand-eye explains these poses" in str(error) and "ransac=True" in str(error)
+    else:
+        assert rotation_error(plain, scene.X) > 5 * rotation_error(robust.X, scene.X)
 
     used = np.array(robust.diagnostics.pairs_used)
     assert not np.isin(used, OUTLIERS).any()

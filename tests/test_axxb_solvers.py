@@ -13,6 +13,7 @@ from baselines.axxb.opencv_adapter import opencv_calibrate_hand_eye
 from baselines.axxb.real_data import load_opencv_regression
 from baselines.axxb.solvers import SOLVERS
 from baselines.axxb.synthetic import synthetic_scene
+from handeye_opt.errors import ValidationError
 from handeye_opt.geometry import rotation_error, translation_error
 from handeye_opt.sim import simulate
 
@@ -137,3 +138,13 @@ def test_tsai_near_a_half_turn_hand_eye_matches_park(seed: int) -> None:
         tsai = error_deg(calibrate_hand_eye(T_base_ecm, T_cam_target, "tsai", pairs=pairs).X)
         assert tsai < 1.5 * park[pairs] + 0.05, (pairs, tsai, park[pairs])
     assert error_deg(opencv_calibrate_hand_eye(T_base_ecm, T_cam_target, "tsai")) > 5 * park["all"]  # all pairs
+
+
+def test_poses_that_do_not_pair_are_refused_not_solved() -> None:
+    # board poses shuffled against the hand poses: every solver returned some X (tsai 179 deg off) with
+    # only an INFO line; the median residual says no X is an answer
+    scene = synthetic_scene(12, seed=4, noise_rot_deg=0.1, noise_trans_m=5e-4)
+    shuffled = scene.T_cam_target[np.random.default_rng(0).permutation(12)]
+    for method in METHODS:
+        with pytest.raises(ValidationError, match=r"no hand-eye explains these poses: .* residual of AX=XB is"):
+            calibrate_hand_eye(scene.T_base_hand, shuffled, method)

@@ -38,6 +38,8 @@ logger = logging.getLogger(__name__)
 
 METHODS: tuple[str, ...] = tuple(SOLVERS)
 _MILLIMETRE_HINT_M = 20.0
+INCONSISTENT_RESIDUAL_DEG = 10.0
+"""A median rotation residual beyond this (deg) means the poses do not pair: no X is an answer."""
 
 
 @dataclass(frozen=True)
@@ -171,7 +173,8 @@ def calibrate_hand_eye(
     Raises
     ------
     ValidationError
-        Bad shapes, NaN, non-orthonormal rotations, mismatched lengths, or inputs that look inverted.
+        Bad shapes, NaN, non-orthonormal rotations, mismatched lengths, inputs that look inverted, or
+        poses no X explains (median rotation residual above ``INCONSISTENT_RESIDUAL_DEG``).
     DegenerateMotionError
         Pure translation, fewer than two informative motions, or a single rotation axis.
     ParameterError
@@ -238,6 +241,14 @@ def calibrate_hand_eye(
     diagnostics = summarise_motions(
         int(T_base_hand.shape[0]), len(motions), gates, used, used_index, n_outliers, s, residuals
     )
+    median_deg = float(np.degrees(np.median(residuals[0])))
+    if median_deg > INCONSISTENT_RESIDUAL_DEG:
+        raise ValidationError(
+            f"no hand-eye explains these poses: the median rotation residual of AX=XB is {median_deg:.3g} deg over "
+            f"{len(residuals[0])} motions (board-pose noise gives tenths of a degree). Check that T_base_hand[i] and "
+            "T_cam_target[i] are from the same instant (pairing, time offset) and that the board stayed put"
+            + ("" if ransac else ", or select the consistent views with ransac=True")
+        )
     for message in warnings:
         logger.warning(message)
     logger.info(
