@@ -26,6 +26,8 @@ STREAMS = ("kinematics", "T_base_ecm", "keypoints", "images", "target", "truth")
 """Optional stream names a method may require (``time`` and ``camera`` are always present)."""
 
 SCOPE_AXES = {"straight": (0.0, 0.0, 1.0)}
+# Median frame intervals beyond these (s) are no video's (keypoints) or calibration session's: not seconds.
+_LONGEST_FRAME_INTERVAL_S = {"video": 10.0, "views": 3600.0}
 # Median translations beyond these (m) are no surgical rig's: such a stream is in millimetres.
 _PLAUSIBLE_REACH_M = {"T_ecm_psm": 2.0, "T_base_ecm": 10.0, "T_cam_target": 5.0, "offset": 1.0}
 """Known optical-axis directions in the ECM frame; 30-degree scopes store their own axis."""
@@ -308,6 +310,15 @@ class Recording:
                 f"(previous {float(self.time[i - 1])!r} s); "
                 "time must be strictly increasing: sort frames and drop duplicates"
             )
+        if n >= 2:
+            interval = float(np.median(steps))
+            limit = _LONGEST_FRAME_INTERVAL_S["video" if self.keypoints else "views"]
+            if interval > limit:
+                raise ValidationError(
+                    f"time: median frame interval {interval:.4g} s, beyond the {limit:g} s of any "
+                    f"{'video' if self.keypoints else 'calibration session'}; the stamps look like milliseconds or "
+                    "nanoseconds: convert them to seconds"
+                )
         if not isinstance(self.camera, Camera):
             raise ValidationError("camera: expected a handeye_opt.Camera")
         for psm, T in self.T_ecm_psm.items():

@@ -73,6 +73,9 @@ def check_tracks(tracks, names):
 def test_csv_single_and_multi_animal(tmp_path):
     check_tracks(read_dlc(single_csv(tmp_path / "s.csv")), ("tip", "shaft"))
     check_tracks(read_dlc(multi_csv(tmp_path / "m.csv")), ("left/tip", "right/tip"))
+    bom = tmp_path / "bom.csv"  # as Excel saves a CSV: a UTF-8 byte-order mark first
+    bom.write_bytes(b"\xef\xbb\xbf" + (tmp_path / "s.csv").read_bytes())
+    check_tracks(read_dlc(bom), ("tip", "shaft"))
 
 
 @pytest.mark.parametrize("multi", [False, True])
@@ -158,6 +161,9 @@ def test_bad_mappings(tmp_path):
         add_dlc_tracks(rec, tracks, {"nose": "psm1_tip"})
     with pytest.raises(ParameterError, match="PSM 'tool' has no kinematics.*--psm"):
         add_dlc_tracks(rec, tracks, {"tip": "tool_tip"})
+    for likelihood in (2.0, -0.5):
+        with pytest.raises(ParameterError, match=r"min_likelihood=.*in \[0, 1\]"):
+            add_dlc_tracks(rec, tracks, {"tip": "psm1_tip"}, min_likelihood=likelihood)
 
 
 def test_malformed_files_name_the_line(tmp_path):

@@ -113,6 +113,12 @@ def test_ethz_csv_round_trip_and_errors(tmp_path):
         load_ethz_csv(tmp_path / "quat.csv")
     with pytest.raises(RecordingFormatError, match="no such"):
         load_ethz_csv(tmp_path / "absent.csv")
+    save_ethz_csv(PoseStream(motion(t), 1.5e18 + t * 1e9, "base", "hand"), tmp_path / "ns.csv")
+    with pytest.raises(ValidationError, match=r"ns.csv: median step between stamps 5e\+07 s; .* nanoseconds"):
+        load_ethz_csv(tmp_path / "ns.csv")
+    (tmp_path / "digits.csv").write_text("".join("1.5e9" + line[line.index(",") :] + "\n" for line in lines))
+    with pytest.raises(ValidationError, match="19 of 20 lines repeat an earlier stamp; .* full precision"):
+        load_ethz_csv(tmp_path / "digits.csv")
 
 
 @needs(REAL / "moveit_calibration" / "pose_samples.json")

@@ -121,6 +121,9 @@ def test_validation_errors(rec):
     time_bad = rec.time.copy()
     time_bad[12] = time_bad[11]
     cases.append((dataclasses.replace(rec, time=time_bad), "time at frame 12: .* does not increase"))
+    cases.append(
+        (dataclasses.replace(rec, time=rec.time * 1e3), r"time: median frame interval 33.33 s, .* milliseconds")
+    )
     conf = rec.keypoints["psm1_tip"].confidence.copy()
     conf[4] = 1.5
     cases.append(

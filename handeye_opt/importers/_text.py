@@ -19,7 +19,7 @@ def read_text(path: str | os.PathLike, kind: str) -> str:
     if p.is_dir():
         raise RecordingFormatError(f"{p}: is a folder, expected a {kind} file")
     try:
-        return p.read_text(encoding="utf-8")
+        return p.read_text(encoding="utf-8-sig")  # a byte-order mark (as Excel saves CSV) is dropped
     except UnicodeDecodeError:
         raise RecordingFormatError(f"{p}: not a text file (expected a {kind} file)") from None
     except OSError as exc:

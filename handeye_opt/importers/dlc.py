@@ -321,6 +321,8 @@ def add_dlc_tracks(
         )
     report.drop("file frames outside the recording", tracks.n_frames - (hi - lo))
     report.drop("recording frames without detections", n - (hi - lo))
+    if not 0.0 <= min_likelihood <= 1.0:
+        raise ParameterError(f"min_likelihood={min_likelihood!r}: a DeepLabCut likelihood, in [0, 1]")
     keypoints = dict(recording.keypoints)
     unknown = [b for b in mapping if b not in tracks.pixels]
     if unknown:

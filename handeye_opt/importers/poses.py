@@ -34,6 +34,9 @@ TEXT_ROTATION_TOL = 1e-4
 """``|R^T R - I|`` allowed in a text file's rotation matrices (6 printed decimals give ~3e-6); such
 matrices are projected onto SO(3) after the check."""
 
+LONGEST_POSE_STEP_S = 60.0
+"""A stamped pose stream's median step beyond this (s) is no tracker's: its stamps are not in seconds."""
+
 
 @dataclass(frozen=True, eq=False)
 class PoseStream:
@@ -108,6 +111,17 @@ def load_ethz_csv(path: str | os.PathLike, *, parent: str = "parent", child: str
         report.note("stamps were out of order and have been sorted")
     report.drop("duplicate stamps", duplicates)
     report.frames_kept = int(keep.size)
+    if keep.size < 0.5 * rows.shape[0]:
+        raise ValidationError(
+            f"{path}: {rows.shape[0] - keep.size} of {rows.shape[0]} lines repeat an earlier stamp; the time column "
+            "has too few digits: write the stamps in seconds at full precision"
+        )
+    step_s = float(np.median(np.diff(rows[keep, 0]))) if keep.size > 1 else 0.0
+    if step_s > LONGEST_POSE_STEP_S:
+        raise ValidationError(
+            f"{path}: median step between stamps {step_s:.4g} s; a pose stream this slow is no tracker's: "
+            "the stamps look like milliseconds or nanoseconds: convert them to seconds"
+        )
     return PoseStream(T[keep], rows[keep, 0], parent, child, report)
 
 
