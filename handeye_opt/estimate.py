@@ -121,12 +121,16 @@ class Estimate:
                 if value.shape != (n, 4, 4):
                     raise ValidationError(f"estimate {self.method}: {name} shape {value.shape}, expected ({n}, 4, 4)")
                 rows = np.isfinite(value).all(axis=(1, 2))
+                partial = ~rows & ~np.isnan(value).all(axis=(1, 2))
+                if partial.any():
+                    raise ValidationError(
+                        f"estimate {self.method}: {name} at frame {int(np.flatnonzero(partial)[0])} is partly NaN; "
+                        "a frame without a value is NaN throughout"
+                    )
                 if rows.any():
                     check_transforms(value[rows], f"estimate {self.method}: {name}")
-        if self.covariance is not None and self.covariance.shape != (n, 6, 6):
-            raise ValidationError(
-                f"estimate {self.method}: covariance shape {self.covariance.shape}, expected ({n}, 6, 6)"
-            )
+        if self.covariance is not None:
+            _check_covariance(self.covariance, f"estimate {self.method}: covariance", n)
         for name in ("params", "diagnostics"):
             try:
                 json.dumps(getattr(self, name))
@@ -207,3 +211,20 @@ def load_estimate(path: str | os.PathLike) -> Estimate:
             )
         except ValidationError as exc:
             raise ValidationError(f"{p}: {exc}") from None
+
+
+def _check_covariance(covariance: NDArray[np.float64], name: str, n: int) -> None:
+    """Raise unless ``covariance`` is ``(n, 6, 6)`` finite, symmetric, with non-negative eigenvalues."""
+    if covariance.shape != (n, 6, 6):
+        raise ValidationError(f"{name} shape {covariance.shape}, expected ({n}, 6, 6)")
+    if not np.isfinite(covariance).all():
+        raise ValidationError(f"{name} is not finite; leave it out (None) where it is unknown")
+    scale = np.abs(covariance).max(axis=(1, 2))
+    asymmetric = np.abs(covariance - covariance.transpose(0, 2, 1)).max(axis=(1, 2)) > 1e-9 * scale
+    negative = np.linalg.eigvalsh(0.5 * (covariance + covariance.transpose(0, 2, 1)))[:, 0] < -1e-9 * scale
+    bad = asymmetric | negative
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValidationError(
+            f"{name} at frame {i} is not a covariance ({'not symmetric' if asymmetric[i] else 'a negative eigenvalue'})"
+        )

@@ -40,6 +40,16 @@ def test_estimate_validation(tmp_path):
         Estimate("m", T, np.zeros(4))
     with pytest.raises(ValidationError, match=r"covariance shape \(5, 3, 3\)"):
         Estimate("m", T, np.zeros(5), covariance=np.zeros((5, 3, 3)))
+    negative = np.broadcast_to(np.eye(6), (5, 6, 6)).copy()
+    negative[3, 2, 2] = -1e-4
+    with pytest.raises(ValidationError, match="covariance at frame 3 is not a covariance .a negative eigenvalue"):
+        Estimate("m", T, np.zeros(5), covariance=negative)
+    with pytest.raises(ValidationError, match="covariance is not finite; leave it out"):
+        Estimate("m", T, np.zeros(5), covariance=np.full((5, 6, 6), np.nan))
+    predicted = np.array(T)
+    predicted[1, 0, 3] = np.nan
+    with pytest.raises(ValidationError, match="T_cam_ecm_predicted at frame 1 is partly NaN"):
+        Estimate("m", T, np.zeros(5), online=True, T_cam_ecm_predicted=predicted)
     bad = np.array(T)
     bad[2, 0, 0] = 2.0
     with pytest.raises(ValidationError, match="T_cam_ecm at frame 2"):

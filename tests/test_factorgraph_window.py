@@ -252,6 +252,9 @@ def test_bad_parameters_raise_parameter_errors_naming_them() -> None:
         method.resolve_params({"window": "1"})
     with pytest.raises(ParameterError, match="unknown parameter 'lag'"):
         method.resolve_params({"lag": 3})
+    with pytest.raises(ParameterError, match=r"window=2.7: must be a whole number"):
+        method.resolve_params({"window": 2.7})
+    assert method.resolve_params({"window": 40.0})["window"] == 40
 
 
 def test_methods_are_registered_under_their_names() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -264,10 +265,12 @@ def reference_std_px(
 ) -> float:
     """RMS projected std (px) of a 3x3 grid of image points at ``depth_m`` under the pose ``covariance``.
 
-    The pose's uncertainty in the metric of :func:`handeye_opt.scoring.reference_errors_px`.
+    The pose's uncertainty in the metric of :func:`handeye_opt.scoring.reference_errors_px`; inf when the
+    covariance is not positive semi-definite there (the information was singular to rounding).
     """
     G = reference_jacobians(T_cam_ecm, camera, depth_m)
-    return float(np.sqrt(np.mean(np.einsum("mki,ij,mkj->mk", G, covariance, G).sum(axis=1))))
+    variance = float(np.mean(np.einsum("mki,ij,mkj->mk", G, covariance, G).sum(axis=1)))
+    return math.sqrt(variance) if variance >= 0.0 else math.inf
 
 
 def reference_jacobians(T_cam_ecm: NDArray[np.float64], camera: Camera, depth_m: float) -> NDArray[np.float64]:

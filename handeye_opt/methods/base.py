@@ -47,6 +47,8 @@ class Param:
     def parse(self, name: str, value: Any) -> Any:
         if value is None:
             return None
+        if self.type is int and isinstance(value, float | np.floating) and not float(value).is_integer():
+            raise ParameterError(f"parameter {name}={value!r}: must be a whole number")
         try:
             parsed = self.type(value)
         except (TypeError, ValueError) as exc:
