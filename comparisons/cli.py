@@ -19,6 +19,14 @@ from .tables import render_markdown
 DEFAULT_FRAMES = 600
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number >= 1")
+    return value
+
+
 def config_from_args(args: argparse.Namespace) -> CompareConfig:
     """The comparison the command line describes (``--config FILE`` with command-line overrides, or cases)."""
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip()) if args.methods else None
@@ -109,7 +117,9 @@ def register_compare(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("recordings", nargs="*", metavar="REC", help="scene recordings (.h5), one case each")
     p.add_argument("--preset", action="append", default=[], metavar="NAME", help="simulated case (repeatable)")
     p.add_argument("--seed", type=int, action="append", default=[], metavar="S", help="simulator seed (repeatable)")
-    p.add_argument("--frames", type=int, metavar="N", help=f"frames per simulated case (default {DEFAULT_FRAMES})")
+    p.add_argument(
+        "--frames", type=positive_int, metavar="N", help=f"frames per simulated case (default {DEFAULT_FRAMES})"
+    )
     p.add_argument("--images", action="store_true", help="render the simulated cases' frames (learned methods)")
     p.add_argument("--calibration", metavar="REC", help="calibration session of the same rig (for AX=XB methods)")
     p.add_argument("--train", nargs="+", default=[], metavar="REC", help="training recordings (learned methods)")
@@ -147,7 +157,7 @@ def run_bench(args: argparse.Namespace) -> int:
         spec, methods=methods, calibration=calibration, repeat=args.repeat, params=parse_param_overrides(args.param)
     )
     print(format_bench(result))
-    return 0
+    return 1 if any(row.status == "failed" for row in result.rows) else 0  # as compare: a failed run is 1
 
 
 def register_bench(subparsers: argparse._SubParsersAction) -> None:
@@ -162,7 +172,7 @@ def register_bench(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("recording", nargs="?", metavar="REC", help="recording (.h5)")
     p.add_argument("--preset", metavar="NAME", help="simulate this preset instead")
-    p.add_argument("--frames", type=int, default=DEFAULT_FRAMES, metavar="N", help="frames to simulate")
+    p.add_argument("--frames", type=positive_int, default=DEFAULT_FRAMES, metavar="N", help="frames to simulate")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="simulator seed")
     p.add_argument("--images", action="store_true", help="render the simulated frames (learned methods)")
     p.add_argument("--calibration", metavar="REC", help="calibration session for the AX=XB methods")

@@ -58,6 +58,13 @@ def test_bad_input_is_one_line_on_stderr_with_status_2(files, tmp_path, capsys, 
     assert not (tmp_path / "sim").exists(), "a bad configuration writes nothing"
 
 
+def test_zero_frames_is_refused_not_replaced_by_the_default(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exited:
+        main(["compare", "--preset", "glove-suturing", "--frames", "0", "--out", str(tmp_path / "sim")])
+    assert exited.value.code == 2 and "'0': expected a whole number >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "sim").exists()
+
+
 def test_bench_times_each_method_in_its_own_process(files, capsys):
     result = bench(RecordingSpec(path=files["a"]), methods=["pnp", "gtsam-window", "lstm"], repeat=1)
     rows = {r.method: r for r in result.rows}
@@ -70,6 +77,8 @@ def test_bench_times_each_method_in_its_own_process(files, capsys):
     assert rows["lstm"].status == "n/a" and "trained model" in rows["lstm"].reason
     text = format_bench(result)
     assert "pnp" in text and " ms " in text and "150 frames" in text and "n/a" in text
+    assert main(["bench", files["a"], "--methods", "pnp", "--param", "pnp.bogus=1"]) == 1  # a failed run
+    assert "failed  ParameterError: method pnp: unknown parameter 'bogus'" in capsys.readouterr().out
 
 
 def test_compare_on_simulated_presets(tmp_path, capsys):

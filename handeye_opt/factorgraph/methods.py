@@ -239,7 +239,7 @@ def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params:
     arms = (
         ", or, for arms whose kinematics disagree by centimetres (poses through the setup joints), "
         "psm_correction_mm (e.g. 2)"
-        if diagnostics["init_refused_nominal"]
+        if diagnostics["init_refused_nominal"] and recording.n_frames >= WindowConfig.init_max_frames
         else ""
     )
     return (
