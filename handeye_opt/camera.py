@@ -22,6 +22,35 @@ from .errors import RecordingFormatError, ValidationError
 _DIST_LENGTHS = (0, 4, 5, 8, 12)
 
 
+def _check_no_fold(K: NDArray[np.float64], dist: NDArray[np.float64], image_size: tuple[int, int]) -> None:
+    """Raise if the radial distortion folds back inside the image: the distorted radius of a ray must grow
+    with its angle until it reaches the farthest image corner, or two rays meet at one pixel and
+    undistortion cannot invert the model (a calibration fitted beyond its data)."""
+    k = np.zeros(8)
+    k[: min(dist.size, 8)] = dist[:8]
+    r2 = np.linspace(0.0, _FOLD_SEARCH_RADIUS, 4001) ** 2
+    radial = (1 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]))) / (1 + r2 * (k[5] + r2 * (k[6] + r2 * k[7])))
+    distorted = np.sqrt(r2) * radial
+    falls = np.flatnonzero((np.diff(distorted) <= 0) | ~np.isfinite(distorted[1:]))
+    if not falls.size:
+        return
+    width, height = image_size
+    corners_x = (np.array([0.0, width - 1.0]) - K[0, 2]) / K[0, 0]
+    corners_y = (np.array([0.0, height - 1.0]) - K[1, 2]) / K[1, 1]
+    corner = float(np.hypot(np.abs(corners_x).max(), np.abs(corners_y).max()))
+    reach = float(distorted[falls[0]])
+    if reach < corner:
+        raise ValidationError(
+            f"camera/dist: {dist.tolist()} folds back at {reach * K[0, 0]:.0f} px from the principal point, inside "
+            f"the {width}x{height} image (its corners are {corner * K[0, 0]:.0f} px away): no undistortion can "
+            "invert it there; re-calibrate (fewer coefficients, or views covering the image corners)"
+        )
+
+
+# normalised image radius (tan of the ray's angle) searched for a fold: beyond 76 deg off-axis
+_FOLD_SEARCH_RADIUS = 4.0
+
+
 @dataclass(frozen=True, eq=False)
 class Camera:
     """Intrinsics ``K`` (3, 3), distortion ``dist`` (D,), ``image_size`` (width, height) px."""
@@ -41,14 +70,17 @@ class Camera:
             raise ValidationError(
                 "camera/K: expected [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got " + np.array2string(K)
             )
-        if dist.size not in _DIST_LENGTHS or not np.isfinite(dist).all():
+        if dist.size not in _DIST_LENGTHS:
             raise ValidationError(
-                f"camera/dist: {dist.size} coefficients; OpenCV models with {_DIST_LENGTHS[1:]} finite "
+                f"camera/dist: {dist.size} coefficients; OpenCV models with {_DIST_LENGTHS[1:]} "
                 "coefficients are supported (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4]]])"
             )
+        if not np.isfinite(dist).all():
+            raise ValidationError(f"camera/dist: {dist.tolist()} is not finite")
         size = tuple(int(v) for v in np.asarray(self.image_size).reshape(-1))
         if len(size) != 2 or min(size) <= 0:
             raise ValidationError(f"camera/image_size: {self.image_size!r}, expected (width, height) > 0 px")
+        _check_no_fold(K, dist, size)
         K.setflags(write=False)
         dist.setflags(write=False)
         object.__setattr__(self, "K", K)

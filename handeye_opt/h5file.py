@@ -97,7 +97,9 @@ def check_integrity(path: Path, kind: str) -> None:
     digest = head[len(SEAL_MAGIC) : len(SEAL_MAGIC) + 64]
     if _digest(path) != digest:
         raise RecordingFormatError(
-            f"{path}: checksum mismatch: the {kind} file was modified or damaged after handeye-opt wrote it"
+            f"{path}: checksum mismatch: the {kind} file was modified or damaged after handeye-opt wrote it; "
+            f"to change a {kind}, load it, edit the object and save it again (a file edited in place cannot be "
+            "told from a damaged one)"
         )
 
 

@@ -190,6 +190,14 @@ def load_recording(path: str | os.PathLike, *, validate: bool = True, lazy_image
     return rec
 
 
+def _read_flags(fh: h5py.File, name: str, p: Path) -> NDArray[np.bool_]:
+    """A boolean dataset, also as integers 0/1 (as other tools write flags)."""
+    flags = read_array(fh, name, p, kinds="biu")
+    if flags.dtype.kind != "b" and not np.isin(flags, (0, 1)).all():
+        raise RecordingFormatError(f"{p}: dataset {name!r} holds values other than 0 and 1; expected flags")
+    return flags.astype(bool)
+
+
 def _read(fh: h5py.File, p: Path, lazy_images: bool) -> Recording:
     try:
         meta = json.loads(attr_str(fh, "meta", p, "{}"))
@@ -224,7 +232,7 @@ def _read(fh: h5py.File, p: Path, lazy_images: bool) -> Recording:
         )
     target = None
     if group(fh, "target", p) is not None:
-        target = Target(read_array(fh, "target/T_cam_target", p), read_array(fh, "target/valid", p, kinds="bu"))
+        target = Target(read_array(fh, "target/T_cam_target", p), _read_flags(fh, "target/valid", p))
     truth = None
     if group(fh, "truth", p) is not None:
         truth = Truth(

@@ -79,6 +79,9 @@ def test_resized_keeps_pixel_centres():
         (K + np.array([[0, 1.0, 0], [0, 0, 0], [0, 0, 0]]), DIST5, (640, 480), "no skew"),
         (K, np.zeros(6), (640, 480), "camera/dist: 6 coefficients"),
         (K, DIST5, (0, 480), "camera/image_size"),
+        (K, [-0.4, np.nan, 0.0, 0.0, 0.0], (1920, 1080), r"camera/dist: \[-0.4, nan, .* is not finite"),
+        # k1 = -2 folds back 447 px from the centre, well inside the image: undistortion came back 1100 px off
+        (K, [-2.0, 0.0, 0.0, 0.0, 0.0], (1920, 1080), r"folds back at 447 px .* inside the 1920x1080 image"),
     ],
 )
 def test_bad_camera_rejected(K_bad, dist_bad, size_bad, message):

@@ -241,6 +241,21 @@ def test_load_errors(rec, tmp_path):
         load_recording(path, validate=False)  # as `handeye-opt info` reads it
 
 
+def test_target_flags_written_as_integers_read_as_flags(rec, tmp_path):
+    n = rec.n_frames
+    valid = np.arange(n) % 3 != 0
+    with_target = dataclasses.replace(rec, target=Target(np.repeat(np.eye(4)[None], n, axis=0), valid))
+    path = save_recording(with_target, tmp_path / "t.h5")
+    with edit(path) as fh:
+        del fh["target/valid"]
+        fh["target/valid"] = valid.astype(np.int64)  # as another tool writes a mask
+    np.testing.assert_array_equal(load_recording(path).target.valid, valid)
+    with edit(path) as fh:
+        fh["target/valid"][0] = 2
+    with pytest.raises(RecordingFormatError, match="'target/valid' holds values other than 0 and 1"):
+        load_recording(path)
+
+
 def test_object_and_string_datasets_are_refused(rec, tmp_path):
     path = save_recording(rec, tmp_path / "r.h5")
     with edit(path) as fh:
