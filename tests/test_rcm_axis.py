@@ -131,13 +131,22 @@ def test_bad_input_is_named():
         solve_rcm_axis(scene.T_base_ecm, scene.T_cam_target, pairs="every")
 
 
+def test_a_scope_axis_the_data_contradict_is_named():
+    # the axis along ECM x instead of z: IPOPT converged on an X 94 deg off, warned only of a narrow range
+    scene = synthetic_rcm_scene(20, seed=1, range_deg=10.0, noise_rot_deg=0.1, noise_trans_mm=0.2)
+    with pytest.raises(ValidationError, match=r"no hand-eye with the optical axis within 3 deg of the scope axis"):
+        solve_rcm_axis(scene.T_base_ecm, scene.T_cam_target, [1.0, 0.0, 0.0])
+
+
 def test_inverted_ecm_poses_are_caught():
     # base-to-ECM given where ECM-to-base is expected: every pair stays screw congruent but no single X
     # fits; the AX=XB consistency check (median residual ratio) names it instead of answering
     scene = synthetic_rcm_scene(20, seed=1, range_deg=10.0, noise_rot_deg=0.1, noise_trans_mm=0.2)
     with pytest.raises(ValidationError, match="looks inverted"):
         solve_rcm_axis(inverse(scene.T_base_ecm), scene.T_cam_target, scene.scope_axis_ecm)
-    solve_rcm_axis(inverse(scene.T_base_ecm), scene.T_cam_target, scene.scope_axis_ecm, check_inversion=False)
+    # without the inversion check, the residual check still refuses to answer (it cannot say why)
+    with pytest.raises(ValidationError, match="no hand-eye with the optical axis .* fits these poses"):
+        solve_rcm_axis(inverse(scene.T_base_ecm), scene.T_cam_target, scene.scope_axis_ecm, check_inversion=False)
 
 
 def test_degenerate_motion_is_named():

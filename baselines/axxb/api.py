@@ -22,6 +22,7 @@ from handeye_opt.errors import ParameterError, ValidationError
 from handeye_opt.geometry import check_transforms
 
 from .diagnostics import (
+    INCONSISTENT_RESIDUAL_DEG,
     MotionDiagnostics,
     axis_singular_values,
     check_excitation,
@@ -38,8 +39,6 @@ logger = logging.getLogger(__name__)
 
 METHODS: tuple[str, ...] = tuple(SOLVERS)
 _MILLIMETRE_HINT_M = 20.0
-INCONSISTENT_RESIDUAL_DEG = 10.0
-"""A median rotation residual beyond this (deg) means the poses do not pair: no X is an answer."""
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,8 @@ from .solvers import park_rotation, rotation_logs, solve_translation
 AXIS_SPREAD_ERROR = float(np.sin(np.deg2rad(1.0)))
 AXIS_SPREAD_WARNING = float(np.sin(np.deg2rad(5.0)))
 INVERSION_RATIO = 0.2
+INCONSISTENT_RESIDUAL_DEG = 10.0
+"""A median rotation residual of AX=XB beyond this (deg): the poses fit no X (board-pose noise gives tenths)."""
 
 
 @dataclass(frozen=True)

@@ -49,10 +49,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from baselines.axxb.diagnostics import check_excitation, motion_residuals
+from baselines.axxb.diagnostics import INCONSISTENT_RESIDUAL_DEG, check_excitation, motion_residuals
 from baselines.axxb.motions import PAIR_SCHEMES, Motions, PairScheme, gate_motions, relative_motions
 from baselines.axxb.solvers import solve_park, solve_translation
-from handeye_opt.errors import ParameterError, SolverError
+from handeye_opt.errors import ParameterError, SolverError, ValidationError
 from handeye_opt.geometry import inverse, make_transform, skew, so3_exp, transform_points
 
 from .inputs import check_axis, check_not_inverted, check_poses, rotation_aligning
@@ -327,7 +327,8 @@ def solve_rcm_axis(
     Raises
     ------
     ValidationError
-        Bad poses or scope axis, or inputs that look inverted.
+        Bad poses or scope axis, inputs that look inverted, or poses no X with the axis constraint fits
+        (median rotation residual above ``INCONSISTENT_RESIDUAL_DEG``: a wrong scope axis).
     ParameterError
         Unknown ``axis_mode`` or ``pairs``, or a tolerance outside (0, 90) degrees.
     DegenerateMotionError
@@ -406,6 +407,14 @@ def solve_rcm_axis(
     std_translation_mm = float(1e3 * np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:])[-1]))
     rot, trans = motion_residuals(motions.A, motions.B, X)
     angle = axis_angle_deg(X, axis)
+    median_deg = float(np.degrees(np.median(rot)))
+    if median_deg > INCONSISTENT_RESIDUAL_DEG:
+        raise ValidationError(
+            f"rcm-axis: no hand-eye with the optical axis within {axis_tol_deg:g} deg of the scope axis "
+            f"{np.round(axis, 3).tolist()} fits these poses (median rotation residual {median_deg:.3g} deg; "
+            "board-pose noise gives tenths): check the recording's scope axis (rig/scope_axis_ecm; a 30-degree "
+            "scope's tilt) or use rcm-adjoint, which does not assume it"
+        )
     diagnostics: dict[str, Any] = {
         "n_poses": int(T_base_ecm.shape[0]),
         "n_motions": len(motions),
