@@ -26,11 +26,12 @@ STREAMS = ("kinematics", "T_base_ecm", "keypoints", "images", "target", "truth")
 """Optional stream names a method may require (``time`` and ``camera`` are always present)."""
 
 SCOPE_AXES = {"straight": (0.0, 0.0, 1.0)}
+"""Known optical-axis directions in the ECM frame; 30-degree scopes store their own axis."""
+
 # Median frame intervals beyond these (s) are no video's (keypoints) or calibration session's: not seconds.
 _LONGEST_FRAME_INTERVAL_S = {"video": 10.0, "views": 3600.0}
-# Median translations beyond these (m) are no surgical rig's: such a stream is in millimetres.
+# Median translations beyond these (m) are no robot's or board's at hand: such a stream is in millimetres.
 _PLAUSIBLE_REACH_M = {"T_ecm_psm": 2.0, "T_base_ecm": 10.0, "T_cam_target": 5.0, "offset": 1.0}
-"""Known optical-axis directions in the ECM frame; 30-degree scopes store their own axis."""
 
 
 class ImageSource(Protocol):
@@ -412,8 +413,8 @@ def _check_metres(translations_m: NDArray, name: str, reach_m: float) -> None:
     lengths = lengths[np.isfinite(lengths)]
     if lengths.size and float(np.median(lengths)) > reach_m:
         raise ValidationError(
-            f"{name}: median translation {float(np.median(lengths)):.4g} m, beyond the {reach_m:g} m of any "
-            "surgical rig; these look like millimetres: convert them to metres (divide by 1000)"
+            f"{name}: median translation {float(np.median(lengths)):.4g} m, beyond the {reach_m:g} m any "
+            "robot or board here spans; these look like millimetres: convert them to metres (divide by 1000)"
         )
 
 
