@@ -21,7 +21,7 @@ from scipy.optimize import least_squares
 from handeye_opt.camera import Camera
 from handeye_opt.errors import DegenerateMotionError, SolverError, ValidationError
 from handeye_opt.estimate import Estimate
-from handeye_opt.geometry import make_transform, skew, so3_exp, so3_log
+from handeye_opt.geometry import make_transform, require_spread, skew, so3_exp, so3_log
 from handeye_opt.methods import Method, Param
 from handeye_opt.recording import Recording
 
@@ -94,12 +94,7 @@ def solve_pnp(
             f"tip PnP needs at least {_MIN_POINTS} detections, got {P.shape[0]}; "
             "use more frames or lower min_confidence"
         )
-    spread = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)
-    if spread[1] < 1e-3 * max(spread[0], 1e-12) or spread[0] < 1e-6:
-        raise DegenerateMotionError(
-            "tip PnP: the keypoints barely move (they span less than a plane in the ECM frame); "
-            "the hand-eye is not observable: record instrument motion across the view"
-        )
+    require_spread(P, "tip PnP")
     if ransac_px is None:
         ransac_px = 0.006 * float(np.hypot(*camera.image_size))
     weights = np.sqrt(np.clip(conf, 1e-6, None)) / sigma_px

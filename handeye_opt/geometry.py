@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
-from .errors import ValidationError
+from .errors import DegenerateMotionError, ValidationError
 
 ORTHONORMAL_TOL = 1e-6
 T_CAM_ISI = np.diag([-1.0, -1.0, 1.0, 1.0])
@@ -271,3 +271,14 @@ def check_transforms(
             f"tolerance {tol:g}); re-orthonormalise with geometry.project_to_so3 or fix the source",
         )
     return arr
+
+
+def require_spread(points_ecm: NDArray[np.float64], who: str) -> None:
+    """Raise :class:`DegenerateMotionError` when the points ``(M, 3)`` (M >= 3) span less than a plane:
+    instruments that barely move leave the hand-eye unobservable."""
+    spread = np.linalg.svd(points_ecm - points_ecm.mean(axis=0), compute_uv=False)
+    if spread[1] < 1e-3 * max(spread[0], 1e-12) or spread[0] < 1e-6:
+        raise DegenerateMotionError(
+            f"{who}: the keypoints barely move (they span less than a plane in the ECM frame); "
+            "the hand-eye is not observable: record instrument motion across the view"
+        )

@@ -15,6 +15,7 @@ from handeye_opt.factorgraph.initialise import pose_information, reference_std_p
 from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
 from handeye_opt.factorgraph.selection import choose
 from handeye_opt.geometry import transform_points
+from handeye_opt.methods import get_method
 from handeye_opt.recording import Keypoint
 from handeye_opt.scoring import frame_errors, reference_errors_px
 from handeye_opt.sim import simulate
@@ -188,3 +189,19 @@ def test_on_arms_centimetres_apart_the_batch_starts_from_the_joint_fit() -> None
     automatic = GtsamBatchMethod().solve(recording)
     assert automatic.diagnostics["psm_correction_auto_on"] and "psm_correction_mm" in automatic.diagnostics
     assert tip_rms_mm(automatic, recording) < 1.1 * tip_rms_mm(truth, recording)
+
+
+def test_frozen_instruments_are_degenerate_not_the_prior() -> None:
+    # both tips held still for 300 frames (detections noisy about one pixel each): the batch returned about
+    # its prior, with only its covariance (4-9 deg) saying so; tip PnP refused; both now say why
+    recording, _ = synthetic_recording(300, seed=4, outlier_rate=0.0, miss_rate=0.0)
+    held = {psm: np.repeat(T[:1], 300, axis=0) for psm, T in recording.T_ecm_psm.items()}
+    rng = np.random.default_rng(0)
+    keypoints = {
+        name: dataclasses.replace(kp, pixels=kp.pixels[:1] + rng.normal(0.0, SIGMA_PX, (300, 2)))
+        for name, kp in recording.keypoints.items()
+    }
+    frozen = dataclasses.replace(recording, T_ecm_psm=held, keypoints=keypoints, truth=None)
+    for method in ("gtsam-batch", "pnp"):
+        with pytest.raises(DegenerateMotionError, match="keypoints barely move .* record instrument motion"):
+            get_method(method).solve(frozen)

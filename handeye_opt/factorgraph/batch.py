@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import DegenerateMotionError
+from ..geometry import require_spread
 from ..recording import Recording
 from .arm_correction import (
     DISAGREEMENT_WARNED_MM,
@@ -376,6 +377,8 @@ def _initial_pose(
     arm = np.concatenate([np.full(recording.n_frames, psms.index(recording.keypoints[k].psm)) for k in names])
     use = usable_detections(points, pixels, confidence, g.min_confidence, FrameCounts())
     points, pixels, sigmas, arm = points[use], pixels[use], detection_sigmas(g, confidence[use]), arm[use]
+    if len(points) >= 3:
+        require_spread(points, f"gtsam-batch on recording {recording.name!r}")
     T_nominal = nominal_transform(recording.scope_axis_ecm, config.nominal_roll_rad)
     init = pnp_initialisation(
         points, pixels, sigmas, recording.camera, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
