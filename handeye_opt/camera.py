@@ -217,13 +217,22 @@ def load_opencv_yaml(path: str | os.PathLike) -> Camera:
     """Read ``camera_matrix``, ``distortion_coefficients``, ``image_width``/``image_height`` (FileStorage)."""
     _read_text(path)
     try:
-        return _read_opencv_yaml(path)
+        K, dist, size = _read_opencv_yaml(path)
     except (cv2.error, SystemError, ValueError, TypeError, OverflowError) as exc:
         detail = getattr(exc, "err", None) or (str(exc).splitlines() or [type(exc).__name__])[0]
         raise RecordingFormatError(f"{path}: not a readable OpenCV FileStorage camera file ({detail})") from None
+    return camera_from_file(path, K, dist, size)
 
 
-def _read_opencv_yaml(path: str | os.PathLike) -> Camera:
+def camera_from_file(path: str | os.PathLike, K: ArrayLike, dist: ArrayLike | None, size: tuple[int, int]) -> Camera:
+    """The camera a calibration file describes; a :class:`ValidationError` names the file."""
+    try:
+        return Camera(np.asarray(K, dtype=np.float64).reshape(3, 3), np.zeros(0) if dist is None else dist, size)
+    except ValidationError as exc:
+        raise ValidationError(f"{path}: {' '.join(str(exc).split())}") from None
+
+
+def _read_opencv_yaml(path: str | os.PathLike) -> tuple[NDArray, NDArray | None, tuple[int, int]]:
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     if not fs.isOpened():
         raise RecordingFormatError(f"{path}: OpenCV cannot open it as FileStorage")
@@ -258,7 +267,9 @@ def _read_opencv_yaml(path: str | os.PathLike) -> Camera:
     missing = [n for n, v in [("camera_matrix", K), ("image_width/image_height", width)] if v is None]
     if missing:
         raise RecordingFormatError(f"{path}: OpenCV camera file lacks {', '.join(missing)}")
-    return Camera(K, np.zeros(0) if dist is None else dist, (width, height))
+    if K.size != 9:
+        raise RecordingFormatError(f"{path}: camera_matrix has {K.size} numbers, expected 9 (3 x 3)")
+    return K, dist, (width, height)
 
 
 def save_opencv_yaml(camera: Camera, path: str | os.PathLike) -> None:
@@ -306,7 +317,7 @@ def load_ros_yaml(path: str | os.PathLike) -> Camera:
         raise RecordingFormatError(
             f"{path}: distortion_model {model!r} is not an OpenCV pinhole model (plumb_bob, rational_polynomial)"
         )
-    return Camera(K.reshape(3, 3), np.zeros(0) if dist is None else dist, (width, height))
+    return camera_from_file(path, K, dist, (width, height))
 
 
 def save_ros_yaml(camera: Camera, path: str | os.PathLike, camera_name: str = "camera") -> None:

@@ -123,3 +123,13 @@ def test_bad_camera_files(tmp_path):
     )
     with pytest.raises(RecordingFormatError, match="equidistant"):
         load_ros_yaml(tmp_path / "d.yaml")
+    (tmp_path / "e.yaml").write_text(  # K transposed: the principal point in the bottom row
+        "image_width: 640\nimage_height: 480\ncamera_matrix: {data: [500, 0, 0, 0, 500, 0, 320, 240, 1]}\n"
+    )
+    with pytest.raises(ValidationError, match=r"e\.yaml: camera/K: expected \[\[fx, 0, cx\]"):
+        load_ros_yaml(tmp_path / "e.yaml")
+    save_opencv_yaml(Camera(K, DIST5, (1920, 1080)), tmp_path / "f.yaml")
+    text = (tmp_path / "f.yaml").read_text()
+    (tmp_path / "f.yaml").write_text(text.replace("1920", "0", 1))
+    with pytest.raises(ValidationError, match=r"f\.yaml: camera/image_size"):
+        load_camera(tmp_path / "f.yaml")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import Camera, load_camera
+from ..camera import Camera, camera_from_file, load_camera
 from ..errors import ParameterError, RecordingFormatError
 from ._text import read_text
 
@@ -61,7 +61,7 @@ def load_stereo_ini(path: str | os.PathLike, side: str = "left", *, one_based: b
     )
     present = [k for k in range(5) if f"kc_{k}" in values]
     dist = np.array([number(f"kc_{k}", 0.0) for k in range(5)]) if present else np.zeros(0)
-    return Camera(K, dist, (int(width), int(height)))
+    return camera_from_file(path, K, dist, (int(width), int(height)))
 
 
 def load_calibration(path: str | os.PathLike, side: str = "left", *, one_based: bool = False) -> Camera:
