@@ -35,6 +35,8 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
     variants = parse_variants(args.variant)
     run = {"workers": args.workers or 1, "dask": args.dask}
     if args.config:
+        if not Path(args.config).is_file():
+            raise ValidationError(f"--config {args.config}: no such file")
         if args.recordings or args.preset or args.paper:
             raise ValidationError("give cases either in --config FILE or on the command line, not both")
         config = load_config(args.config)

@@ -45,6 +45,7 @@ def test_compare_prints_the_tables_and_reuses_runs(files, tmp_path, capsys):
         (["compare", "{a}", "--methods", "nope", "--out", "{tmp}"], "unknown method 'nope'"),
         (["compare", "{a}", "--param", "pnp.sigma_px=-1", "--methods", "pnp", "--out", "{tmp}"], "sigma_px"),
         (["compare", "--retabulate", "--out", "{tmp}/none"], "no compare.toml"),
+        (["compare", "{a}", "--config", "{tmp}/missing.toml", "--out", "{tmp}/sim"], "missing.toml: no such file"),
         (["compare", "--preset", "nope", "--out", "{tmp}/sim"], "unknown preset 'nope'; presets: "),
         (["bench"], "give a recording or --preset"),
         (["bench", "{a}", "--methods", "nope"], "unknown method 'nope'"),
