@@ -232,8 +232,7 @@ class ArmCorrectionFilter:
             covariance = np.linalg.inv(information)
         except np.linalg.LinAlgError:
             return None
-        shifts = (self._basis @ contrasts).reshape(-1, 3)
-        return JointFit(T, contrasts, shifts, 0.5 * (covariance + covariance.T))
+        return JointFit(T, contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T))
 
     def start_from_fit(self, fit: JointFit) -> None:
         """Start from a :meth:`joint_fit`: its pose, shifts and posterior covariance are the filter's state."""
@@ -296,7 +295,11 @@ class ArmCorrectionFilter:
 
     def _set_contrasts(self, contrasts: NDArray[np.float64]) -> None:
         self._contrasts = contrasts
-        self.shifts = (self._basis @ contrasts).reshape(-1, 3)
+        self.shifts = self._shifts_of(contrasts)
+
+    def _shifts_of(self, contrasts: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The arms' shifts ``(A, 3)`` m of the contrasts ``(3 (A - 1),)``."""
+        return (self._basis @ contrasts).reshape(-1, 3)
 
     def _residuals(
         self,
@@ -307,9 +310,8 @@ class ArmCorrectionFilter:
         with_jacobian: bool,
     ) -> Residuals:
         """The detections' residuals at the pose with each point shifted by its arm's shift."""
-        shifts = (self._basis @ contrasts).reshape(-1, 3)
         d = detections
-        points = d.points_ecm + shifts[d.arm]
+        points = d.points_ecm + self._shifts_of(contrasts)[d.arm]
         return residuals(T_cam_ecm, points, d.pixels, d.sigmas, self._camera, with_jacobian=with_jacobian)
 
     def _rows(

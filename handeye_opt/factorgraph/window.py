@@ -191,10 +191,7 @@ class WindowSession:
         self._applied_shifts: NDArray[np.float64] | None = None
         self._shift_refreshes = 0
         if config.arm_correction is not None and len(self._arm_psms) >= 2:
-            g = self._g
-            self._arms = ArmCorrectionFilter(
-                len(self._arm_psms), config.arm_correction, self._lean, g.robust, g.robust_k
-            )
+            self._arms = self._arm_filter(config.arm_correction)
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_joint_fit": False, "arm_disagreement_mm": None, "psm_correction_auto_on": False,
@@ -318,7 +315,9 @@ class WindowSession:
                 if self._arms is not None:
                     return self._try_joint_start(self._arms, frames)
                 if self.config.auto_arm_correction is not None and len(self._arm_psms) >= 2:
-                    return self._try_joint_start(self._auto_arms(), frames, DISAGREEMENT_WARNED_MM)
+                    return self._try_joint_start(
+                        self._arm_filter(self.config.auto_arm_correction), frames, DISAGREEMENT_WARNED_MM
+                    )
                 return False
             if not init.accepted:
                 # a usable guess, output until the graph starts: on a narrow view the arms' kinematic errors
@@ -335,8 +334,8 @@ class WindowSession:
             prior_cov = 4.0 * init.covariance
             arms = self._arms
             if arms is None and len(self._arm_psms) >= 2 and self._check_disagreement(frames, init.T_cam_ecm):
-                arms = self._auto_arms()
-            fit = self._joint_fit(arms, frames, init.T_cam_ecm) if arms is not None else None
+                arms = self._arm_filter(self.config.auto_arm_correction)
+            fit = self._joint_fit(arms, _arm_detections(frames), init.T_cam_ecm) if arms is not None else None
             if fit is not None:
                 self._start_arms(arms, fit)
                 self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
@@ -378,12 +377,12 @@ class WindowSession:
         alone, at the fitted pose and shifts, within 10 px) and its nominal check. An automatic correction
         (``arms`` not yet the session's) starts only when it puts two arms more than ``min_difference_mm``
         apart."""
-        fit = self._joint_fit(arms, frames, self._T_nominal)
+        detections = _arm_detections(frames)
+        fit = self._joint_fit(arms, detections, self._T_nominal)
         if fit is None or not largest_difference_mm(fit.shifts) > min_difference_mm:
             return False
-        points = np.concatenate([f.points_ecm + fit.shifts[f.arm] for f in frames])
-        pixels = np.concatenate([f.pixels for f in frames])
-        sigmas = np.concatenate([f.sigmas for f in frames])
+        points = detections.points_ecm + fit.shifts[detections.arm]
+        pixels, sigmas = detections.pixels, detections.sigmas
         distance = residuals(fit.T_cam_ecm, points, pixels, sigmas, self._lean, with_jacobian=False).distance
         inliers = distance < _START_INLIER_SIGMAS  # NaN (behind the camera) is no inlier
         determined = detections_covariance(fit.T_cam_ecm, points[inliers], self.spec.camera, sigmas[inliers])
@@ -456,11 +455,10 @@ class WindowSession:
             self._since_static_reset = 0
 
     def _joint_fit(
-        self, arms: ArmCorrectionFilter, frames: list[_PendingFrame], T_start: NDArray[np.float64]
+        self, arms: ArmCorrectionFilter, detections: ArmDetections, T_start: NDArray[np.float64]
     ) -> JointFit | None:
         """The buffered frames' joint fit of pose and arm shifts (points still uncorrected) from ``T_start``,
         under the weak first-pose prior and the PnP's nominal-rig check."""
-        detections = ArmDetections.concatenate([ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas) for f in frames])
         return arms.joint_fit(
             T_start, self._prior_cov, detections,
             T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
@@ -470,11 +468,9 @@ class WindowSession:
         """Without the arm correction, the joint fit it would start from (under the guesses' arm sigma),
         once at the start on every k-th buffered frame: how far apart the arms' kinematics are. Whether
         the correction turns on (the arms too far apart, and ``auto_arm_correction``); else a warning."""
-        g = self._g
-        config = ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0)  # a single fit: no random walk
-        arms = ArmCorrectionFilter(len(self._arm_psms), config, self._lean, g.robust, g.robust_k)
+        arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
         stride = max(1, math.ceil(sum(len(f.sigmas) for f in frames) / _DISAGREEMENT_DETECTIONS))
-        fit = self._joint_fit(arms, frames[::stride], T_cam_ecm)
+        fit = self._joint_fit(arms, _arm_detections(frames[::stride]), T_cam_ecm)
         if fit is None:
             return False
         self._report_disagreement(fit)
@@ -485,12 +481,9 @@ class WindowSession:
             logger.warning(warning)
         return False
 
-    def _auto_arms(self) -> ArmCorrectionFilter:
-        """A fresh filter for the automatic correction (not yet the session's)."""
-        g = self._g
-        return ArmCorrectionFilter(
-            len(self._arm_psms), self.config.auto_arm_correction, self._lean, g.robust, g.robust_k
-        )
+    def _arm_filter(self, config: ArmCorrectionConfig) -> ArmCorrectionFilter:
+        """A fresh arm-correction filter over the session's arms, camera and robust kernel."""
+        return ArmCorrectionFilter(len(self._arm_psms), config, self._lean, self._g.robust, self._g.robust_k)
 
     def _start_arms(self, arms: ArmCorrectionFilter, fit: JointFit) -> None:
         """Start the arm correction ``arms`` from the start's joint fit; an automatic one (not yet the
@@ -831,6 +824,11 @@ class WindowSession:
         self._counts.frames_without_detections += 1
         self._blackout += 1
         self._stats["longest_blackout"] = max(self._stats["longest_blackout"], self._blackout)
+
+
+def _arm_detections(frames: list[_PendingFrame]) -> ArmDetections:
+    """The frames' detections as one set, each with its arm."""
+    return ArmDetections.concatenate([ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas) for f in frames])
 
 
 def _without_detections(frame: _PendingFrame) -> _PendingFrame:
