@@ -26,6 +26,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
@@ -35,11 +36,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from factorgraph_synthetic import synthetic_recording  # noqa: E402
 
 from comparisons.bounds import case_bound  # noqa: E402
+from handeye_opt.errors import DegenerateMotionError  # noqa: E402
 from handeye_opt.estimate import Estimate  # noqa: E402
 from handeye_opt.factorgraph import bounds  # noqa: E402
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS  # noqa: E402
 from handeye_opt.geometry import inverse, se3_log  # noqa: E402
 from handeye_opt.methods import StreamSpec, get_method  # noqa: E402
+from handeye_opt.recording import Recording  # noqa: E402
 from handeye_opt.scoring import frame_errors, reference_errors_px, score  # noqa: E402
 
 CHI2_6_95 = 12.5916
@@ -238,9 +241,17 @@ SUJ_CORRECTION = {"psm_correction_mm": 15.0}
 """The arm correction's prior at the setup-joint errors' scale."""
 
 
+def solved_or_refused(method: str, recording: Recording, params: dict[str, Any]) -> Estimate | None:
+    """``method``'s estimate, or None where it refuses the recording (a window that never started, a batch
+    without a start)."""
+    try:
+        return get_method(method).solve(recording, **params)
+    except DegenerateMotionError:
+        return None
+
+
 def suj_table(seeds: int, frames: int) -> None:
     """The presets with setup-joint errors: arms that disagree by centimetres."""
-    from handeye_opt.errors import DegenerateMotionError
     from handeye_opt.sim import simulate
 
     print(
@@ -260,19 +271,14 @@ def suj_table(seeds: int, frames: int) -> None:
     for preset in PRESETS:
         for seed in range(seeds):
             recording = simulate(preset, frames=frames, seed=seed, overrides=SUJ_OVERRIDES)
-            windows = [get_method("gtsam-window").solve(recording, **params) for params in settings]
-            batches = []
-            for params in settings:
-                try:
-                    batches.append(get_method("gtsam-batch").solve(recording, **params))
-                except DegenerateMotionError:
-                    batches.append(None)
+            windows = [solved_or_refused("gtsam-window", recording, params) for params in settings]
+            batches = [solved_or_refused("gtsam-batch", recording, params) for params in settings]
             estimates = (get_method("pnp").solve(recording), *windows, *batches, true_hand_eye(recording))
             cells = [
                 "refused" if e is None else "{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, e)[:3])
                 for e in estimates
             ]
-            starts = f"{windows[0].diagnostics['init_frame']} / {windows[1].diagnostics['init_frame']}"
+            starts = " / ".join("never" if w is None else str(w.diagnostics["init_frame"]) for w in windows[:2])
             print(f"| {preset} | {seed} | {' | '.join(cells)} | {starts} |", flush=True)
 
 
