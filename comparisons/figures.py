@@ -4,7 +4,8 @@
   paper's Figure 3), on the recording's images if it has them, else on a blank canvas of the image size;
 - ``errors_<case>``: per-frame reprojection error of each method (and, with truth, the reference-point
   error beside the causal Cramer-Rao bound);
-- ``translation_<case>``: the hand-eye translation over time with camera-motion periods shaded (Figure 4a);
+- ``translation_<case>``: the hand-eye translation over time with camera-motion periods shaded (Figure 4a)
+  and each method's 95 % band where it has a covariance;
 - ``training_<case>``: validation error over training epochs for learned methods (Figure 4b);
 - ``boxplot_<dataset>``: per-frame reprojection errors per method over the dataset's cases.
 """
@@ -31,6 +32,8 @@ FORMATS = ("png", "pdf")
 MOTION_ROTATION_RAD = 1e-4
 MOTION_TRANSLATION_M = 1e-5
 """A frame is in a camera-motion period if ``T_base_ecm`` moved more than this since the previous frame."""
+BAND_SIGMAS = 1.96
+"""Half-width of the translation figure's uncertainty band in marginal sigmas (95 % per axis)."""
 
 
 def save_figure(fig: Figure, stem: str | os.PathLike) -> list[Path]:
@@ -185,7 +188,10 @@ def error_curves_figure(
 
 
 def translation_figure(recording: Recording, estimates: Mapping[str, Estimate], stem: str | os.PathLike) -> list[Path]:
-    """The hand-eye translation (x, y, z, mm) over time per method, truth dashed, camera motion shaded (Fig. 4a)."""
+    """The hand-eye translation (x, y, z, mm) over time per method, truth dashed, camera motion shaded (Fig. 4a).
+
+    Methods with a covariance get a band of +-1.96 marginal sigmas per axis (95 %).
+    """
     fig, axes = _figure(9.0, 6.0, 3, 1)
     colours = _colours(len(estimates))
     t = recording.time - recording.time[0]
@@ -197,16 +203,35 @@ def translation_figure(recording: Recording, estimates: Mapping[str, Estimate], 
         for j, (start, stop) in enumerate(spans):
             label = "camera moving" if k == 0 and j == 0 else None
             ax.axvspan(t[start], t[min(stop, len(t) - 1)], color="0.85", lw=0, label=label)
+        lines = []
         for (method, est), colour in zip(estimates.items(), colours, strict=True):
-            ax.plot(t, est.T_cam_ecm[:, k, 3] * 1e3, color=colour, lw=1.2, label=method if k == 0 else None)
+            mm = est.T_cam_ecm[:, k, 3] * 1e3
+            ax.plot(t, mm, color=colour, lw=1.2, label=method if k == 0 else None)
+            std_m = est.translation_std_m()
+            if std_m is not None:
+                half_mm = BAND_SIGMAS * std_m[:, k] * 1e3
+                ax.fill_between(t, mm - half_mm, mm + half_mm, color=colour, alpha=0.2, lw=0)
+            lines.append(mm)
         if truth is not None:
             ax.plot(t, truth[:, k, 3] * 1e3, "k--", lw=1.0, label="truth" if k == 0 else None)
+            lines.append(truth[:, k, 3] * 1e3)
+        _limit_to(ax, lines)
         ax.set_ylabel(f"t_{axis} (mm)")
     axes[2][0].set_xlabel("time (s)")
     shading = "camera motion (from T_base_ecm) shaded" if moving is not None else "no T_base_ecm: camera motion unknown"
     axes[0][0].set_title(f"{recording.name}: hand-eye translation T_cam_ecm over time; {shading}", fontsize=9)
     axes[0][0].legend(fontsize=7, ncol=4)
     return save_figure(fig, stem)
+
+
+def _limit_to(ax: Any, lines: Sequence[NDArray[np.float64]], pad_fraction: float = 0.15, min_pad: float = 1.0) -> None:
+    """Fit the y-axis to ``lines`` (a band as wide as a start-up prior would flatten them)."""
+    values = np.concatenate([np.ravel(v) for v in lines]) if lines else np.empty(0)
+    values = values[np.isfinite(values)]
+    if values.size:
+        lo, hi = float(values.min()), float(values.max())
+        pad = max(pad_fraction * (hi - lo), min_pad)
+        ax.set_ylim(lo - pad, hi + pad)
 
 
 def training_figure(histories: Mapping[str, Mapping[str, Any]], title: str, stem: str | os.PathLike) -> list[Path]:

@@ -138,6 +138,18 @@ class Estimate:
                 raise ValidationError(f"estimate {self.method}: {name} are not JSON-serialisable ({exc})") from None
         return self
 
+    def translation_std_m(self) -> NDArray[np.float64] | None:
+        """Standard deviation ``(N, 3)`` m of each axis of ``T_cam_ecm``'s translation, or None without covariance.
+
+        The tangent's ``v`` is in the body frame (``T = T_hat Exp([omega, v])``), so to first order the
+        translation's covariance is ``R Sigma_vv R^T``.
+        """
+        if self.covariance is None:
+            return None
+        R = self.T_cam_ecm[:, :3, :3]
+        cov = R @ self.covariance[:, 3:, 3:] @ np.swapaxes(R, 1, 2)
+        return np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
+
     def summary(self) -> dict[str, Any]:
         """Latency statistics and diagnostics, JSON-serialisable."""
         lat = self.latency_s

@@ -36,3 +36,21 @@ def test_training_figure_writes_png_and_pdf(tmp_path):
     paths = training_figure({"lstm": {"val_px": [30.0, 20.0, 15.0], "val_px_nominal": 40.0}}, "t", tmp_path / "tr")
     assert [p.name for p in paths] == ["tr.png", "tr.pdf"]
     assert paths[0].read_bytes()[:4] == b"\x89PNG" and paths[1].read_bytes()[:4] == b"%PDF"
+
+
+def test_translation_figure_bands_and_axes_that_fit_the_curves(tmp_path):
+    from comparisons.figures import _figure, _limit_to, translation_figure
+    from handeye_opt import Estimate
+
+    rec = synthetic_recording(30, 2)
+    cov = np.broadcast_to(np.diag([1e-6] * 3 + [0.1**2] * 3), (30, 6, 6))  # a 100 mm prior
+    est = Estimate("window", rec.truth.T_cam_ecm, np.zeros(30), covariance=cov)
+    paths = translation_figure(rec, {"window": est}, tmp_path / "tr")
+    assert [p.name for p in paths] == ["tr.png", "tr.pdf"]
+    _, axes = _figure(4.0, 3.0)
+    ax = axes[0][0]
+    ax.fill_between([0, 1], [-100.0, -100.0], [100.0, 100.0])
+    _limit_to(ax, [np.array([2.0, 12.0]), np.array([np.nan, 4.0])])
+    assert ax.get_ylim() == (2.0 - 1.5, 12.0 + 1.5)
+    _limit_to(ax, [np.array([5.0, 5.0])])  # a constant line gets the minimum pad
+    assert ax.get_ylim() == (4.0, 6.0)

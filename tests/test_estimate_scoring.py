@@ -34,6 +34,21 @@ def test_estimate_round_trip(tmp_path):
     assert back.T_cam_ecm_smoothed is None
 
 
+def test_translation_std_matches_poses_sampled_on_gtsams_tangent():
+    import gtsam
+
+    rng = np.random.default_rng(3)
+    T_hat = make_transform(so3_exp([0.3, -2.9, 0.2]), [0.004, -0.011, 0.02])
+    A = rng.normal(size=(6, 6)) * np.array([1e-3, 1e-3, 1e-3, 1e-4, 3e-4, 3e-5])[:, None]
+    cov = A @ A.T  # correlated rotation and translation, ~0.1 deg and ~0.1 mm
+    est = Estimate("m", T_hat[None], np.zeros(1), covariance=cov[None])
+    xi = rng.multivariate_normal(np.zeros(6), cov, size=20000)
+    t = np.array([gtsam.Pose3(T_hat).retract(x).translation() for x in xi])
+    # the sample std of 20000 draws is within 1 % of the true std (3 sigma); first order adds ~1e-3
+    np.testing.assert_allclose(est.translation_std_m()[0], t.std(axis=0), rtol=0.03)
+    assert Estimate("m", T_hat[None], np.zeros(1)).translation_std_m() is None
+
+
 def test_estimate_validation(tmp_path):
     T = np.broadcast_to(np.eye(4), (5, 4, 4))
     with pytest.raises(ValidationError, match="latency_s"):
