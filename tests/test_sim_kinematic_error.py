@@ -137,3 +137,19 @@ def test_bad_error_configuration_is_rejected():
         KinematicErrorConfig(arm_offset_deg=[2, 1])
     with pytest.raises(ValidationError, match=r"kinematic_error\.deflection_mm: -1 must be >= 0"):
         KinematicErrorConfig(deflection_mm=-1)
+
+
+def test_reported_joint_backlash_is_the_half_width_the_wrist_reaches():
+    """The wrist yaw is driven by three actuators, so its lag bound is ``|C| b``, not the diagonal's;
+    wrist motions at incommensurate frequencies line the plays up and reach it."""
+    errors = KinematicErrors.sample(KinematicErrorConfig(), np.random.default_rng(0))
+    t = np.linspace(0.0, 600.0, 60001)
+    q = np.zeros((t.size, 6))
+    for joint, frequency in zip(range(3, 6), (1.0, 1.37, 0.71), strict=True):
+        q[:, joint] = 0.5 * np.sin(frequency * t)
+    q_true, _ = errors.true_psm("psm1", q, 0.4 + 0.3 * np.sin(0.53 * t), t)
+    lag = np.degrees(np.abs(q_true[:, 3:] - q[:, 3:])).max(axis=0)
+    reported = np.array(errors.summary()["psm1"]["backlash_joint_deg"])
+    assert (lag <= reported + 1e-9).all()
+    np.testing.assert_allclose(lag, reported, rtol=0.01)
+    assert reported[2] > 1.2 * np.degrees(abs(CABLE_COUPLING[2, 2]) * errors.psm["psm1"].actuator_play[2])

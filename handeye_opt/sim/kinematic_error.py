@@ -232,7 +232,8 @@ class KinematicErrors:
             T = e.T_rcm_true_rcm_reported
             out[name] = {
                 "joint_offsets": _report_units(self.joint_offsets(name), prismatic=2),
-                "backlash_joint_deg": np.degrees(np.abs(np.diag(self.coupling)) * e.actuator_play)[:3].tolist(),
+                # a joint driven by several actuators gets the play of each: |C| b bounds its half-width
+                "backlash_joint_deg": np.degrees(np.abs(self.coupling) @ e.actuator_play)[:3].tolist(),
                 "suj_error_mm": float(np.linalg.norm(T[:3, 3]) * 1e3),
                 "suj_error_deg": float(np.degrees(np.linalg.norm(so3_log(T[:3, :3])))),
             }

@@ -65,7 +65,8 @@ class InstrumentMotionConfig:
     exits_per_min, exit_duration_s : float
         Rate and length of excursions where an instrument is pulled back out of the view and returns.
     exit_tip_distance_m : float
-        Jaw-pivot distance past the RCM at the height of an excursion, m (>= 45 mm, the safe distance).
+        Shaft-end (wrist-pitch axis) distance past the RCM at the height of an excursion, m (>= 45 mm, the
+        safe distance); the jaw pivot is 9.1 mm further.
     crossings_per_min, crossing_duration_s : float
         Rate and length of crossings, where the instruments swap sides, psm1 passing in front.
     """
