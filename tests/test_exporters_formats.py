@@ -71,6 +71,22 @@ def test_dvrk_fragment_as_the_registration_script_prints_it(tmp_path):
     np.testing.assert_array_equal(read_dvrk_json(tmp_path / "frag.json")[0], T_TRUE)
 
 
+def test_dvrk_json_rounded_to_printed_decimals_is_re_orthonormalised(tmp_path):
+    """A registration typed or printed with 5 decimals is off SO(3) by ~1e-5: read, projected, not refused."""
+    rounded = np.round(T_TRUE, 5)
+    (tmp_path / "r5.json").write_text(
+        json.dumps({"base-frame": {"reference-frame": "ECM", "transform": rounded.tolist()}})
+    )
+    T, _ = read_dvrk_json(tmp_path / "r5.json")
+    np.testing.assert_allclose(T.T[:3, :3] @ T[:3, :3], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(T, T_TRUE, atol=2e-5)
+    assert np.abs(rounded[:3, :3].T @ rounded[:3, :3] - np.eye(3)).max() > 1e-6  # the old tolerance refused it
+    rounded[:3, :3] *= 1.01
+    (tmp_path / "bad.json").write_text(json.dumps({"base-frame": {"transform": rounded.tolist()}}))
+    with pytest.raises(RecordingFormatError, match=r"base-frame/transform: rotation is not orthonormal"):
+        read_dvrk_json(tmp_path / "bad.json")
+
+
 def test_ros_static_yaml(tmp_path):
     est = estimate()
     export_estimate(est, tmp_path / "tf.yaml", "ros-yaml", parent_frame="ECM", child_frame="cam_opt")

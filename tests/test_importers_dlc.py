@@ -14,7 +14,7 @@ from handeye_opt.recording_io import load_recording, save_recording
 
 N = 6
 RNG = np.random.default_rng(8)
-PIXELS = RNG.uniform(0, 640, size=(N, 2, 2))  # frame, bodypart (tip, shaft), xy
+PIXELS = RNG.uniform(0, 480, size=(N, 2, 2))  # frame, bodypart (tip, shaft), xy: inside the 640x480 image
 LIKELIHOOD = RNG.uniform(0, 1, size=(N, 2))
 PIXELS[3, 0] = np.nan  # DeepLabCut writes NaN where a part was not found
 SCORER = "DLC_resnet50_psmMar1shuffle1_1000"
@@ -230,6 +230,67 @@ def test_labelled_data_csv_and_trailing_blank_lines(tmp_path):
     np.testing.assert_array_equal(tracks.likelihood["tip"], [1.0, 0.0])
 
 
+@pytest.mark.parametrize("kind", ["csv", "fixed", "table", "fixed-paths"])
+def test_rows_land_on_the_video_frames_their_index_names(tmp_path, kind):
+    """Labelled frames (``labeled-data/vid/img0012.png``) and a video analysed every other frame are not
+    rows 0, 1, 2 of the video: each row goes to the frame its index names."""
+    pd = pytest.importorskip("pandas")
+    pytest.importorskip("tables")
+    columns = pd.MultiIndex.from_product([["me"], ["tip"], ["x", "y"]], names=["scorer", "bodyparts", "coords"])
+    values = np.array([[10.0, 20.0], [30.0, 40.0], [50.0, 60.0]])
+    frames = [12, 47, 80]
+    images = [f"img{f:04d}.png" for f in frames]
+    if kind == "table":  # a video analysed at a step of 2 (DeepLabCut's video output is a table)
+        frames = [0, 2, 4]
+        index = pd.Index(frames)
+    elif kind == "fixed-paths":  # older labelled data: one index column of paths
+        index = pd.Index([f"labeled-data/vid/{image}" for image in images])
+    else:
+        index = pd.MultiIndex.from_tuples([("labeled-data", "vid", image) for image in images])
+    frame = pd.DataFrame(values, index=index, columns=columns)
+    path = tmp_path / ("CollectedData_me.csv" if kind == "csv" else "CollectedData_me.h5")
+    if kind == "csv":
+        frame.to_csv(path)
+    else:
+        frame.to_hdf(path, key="df_with_missing", format="table" if kind == "table" else "fixed", mode="w")
+    tracks = read_dlc(path)
+    np.testing.assert_array_equal(tracks.frames, frames)
+    with pytest.raises(ValidationError, match=f"by its index {frames[0]}, {frames[1]}, {frames[2]}.*--truncate"):
+        add_dlc_tracks(base_recording(90), tracks, {"tip": "psm1_tip"})
+    out, report = add_dlc_tracks(base_recording(90), tracks, {"tip": "psm1_tip"}, truncate=True)
+    pixels = out.keypoints["psm1_tip"].pixels
+    np.testing.assert_array_equal(np.flatnonzero(np.isfinite(pixels).all(axis=1)), frames)
+    np.testing.assert_array_equal(pixels[frames], values)
+    assert report.frames_kept == 3 and report.dropped["recording frames without detections"] == 87
+    out, _ = add_dlc_tracks(base_recording(90), tracks, {"tip": "psm1_tip"}, truncate=True, frame_offset=-frames[1])
+    shifted = np.flatnonzero(np.isfinite(out.keypoints["psm1_tip"].pixels).all(axis=1))
+    np.testing.assert_array_equal(shifted, [0, frames[2] - frames[1]])  # the first row falls before the recording
+
+
+def test_an_index_that_names_no_frame_or_one_twice_is_refused(tmp_path):
+    header = "scorer,,,me,me\nbodyparts,,,tip,tip\ncoords,,,x,y\n"
+    path = tmp_path / "CollectedData_me.csv"
+    path.write_text(header + "labeled-data,vid,left.png,1,2\n")
+    with pytest.raises(RecordingFormatError, match="row 0 is indexed 'left.png', which names no video frame"):
+        read_dlc(path)
+    path.write_text(header + "labeled-data,vid,img0003.png,1,2\nlabeled-data,vid2,img003.png,1,2\n")
+    with pytest.raises(RecordingFormatError, match="two rows are video frame 3"):
+        read_dlc(path)
+
+
+def test_detections_off_the_recordings_image_are_refused(tmp_path):
+    """Pixels from a 1280x960 analysis into a 640x480 recording (e.g. a bag imported at a smaller size)."""
+    header = "scorer,s,s,s\nbodyparts,tip,tip,tip\ncoords,x,y,likelihood\n"
+    path = tmp_path / "v.csv"
+    path.write_text(header + "".join(f"{i},{2 * (150 + 60 * i)},{2 * (120 + 30 * i)},0.9\n" for i in range(N)))
+    with pytest.raises(ValidationError, match=r"3 of 6 detections lie off recording 'base''s 640x480 image"):
+        add_dlc_tracks(base_recording(), read_dlc(path), {"tip": "psm1_tip"})
+    # a part found a pixel past the edge (within 2 px) is a detection, not a size mismatch
+    path.write_text(header + "".join(f"{i},{639.5 + i / 3},{-0.5 - i / 3},0.9\n" for i in range(N)))
+    out, _ = add_dlc_tracks(base_recording(), read_dlc(path), {"tip": "psm1_tip"})
+    assert np.isfinite(out.keypoints["psm1_tip"].pixels).all()
+
+
 def test_truncated_h5(tmp_path):
     pd = pytest.importorskip("pandas")
     pytest.importorskip("tables")
@@ -253,6 +314,14 @@ def test_surgpose_keypoint_yaml(tmp_path):
     np.testing.assert_array_equal(tracks.likelihood["2"], [0.0, 1.0, 0.0])
     rec, _ = add_dlc_tracks(base_recording(3), tracks, {"1": "psm1_kp1"})
     np.testing.assert_array_equal(rec.keypoints["psm1_kp1"].confidence, [1.0, 1.0, 0.0])
+    # through the CLI as the docs say: `import dlc keypoints_left.yaml`
+    from handeye_opt.cli.main import main
+
+    save_recording(base_recording(3), tmp_path / "rec.h5")
+    assert main(["import", "dlc", str(path), "--into", str(tmp_path / "rec.h5"), "--map", "1=psm1_kp1"]) == 0
+    np.testing.assert_array_equal(
+        load_recording(tmp_path / "rec.h5").keypoints["psm1_kp1"].pixels, rec.keypoints["psm1_kp1"].pixels
+    )
     (tmp_path / "gap.yaml").write_text("0: {1: [1, 2]}\n2: {1: [1, 2]}\n")
     with pytest.raises(RecordingFormatError, match="gap.yaml: frames are not 0..1 .first missing: 1"):
         read_surgpose_keypoints(tmp_path / "gap.yaml")

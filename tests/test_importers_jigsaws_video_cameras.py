@@ -123,6 +123,27 @@ def test_video_errors_and_add_to_recording(tmp_path):
     assert out.n_frames == 10
 
 
+def test_a_video_decoded_from_a_start_or_at_a_step_pairs_its_frames_with_the_recordings(tmp_path):
+    """Video frame i is recording frame i: frames 2, 5, 8 of the video go with recording frames 2, 5, 8."""
+    path = write_video(tmp_path / "v.avi")
+    every = read_video(path)
+    kin = read_jigsaws_kinematics(write_jigsaws(tmp_path / "k.txt", "row", lines=12))
+    camera = Camera(np.array([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]]), np.zeros(5), (64, 48))
+    rec, _ = jigsaws_recording(kin, camera)
+    part = read_video(path, start=2, step=3)
+    out, report = add_video(rec, part)
+    np.testing.assert_array_equal(out.time, rec.time[2::3])
+    np.testing.assert_array_equal(out.T_ecm_psm["psm1"], rec.T_ecm_psm["psm1"][2::3])
+    np.testing.assert_array_equal(out.images, every.frames[2::3])
+    assert report.dropped == {"recording frames between the video's (start, step)": 8}
+    with pytest.raises(ValidationError, match=r"3 frames but recording .* has 12 \(video frames 2::3: 4 of"):
+        add_video(rec, read_video(path, start=2, stop=10, step=3))
+    out, _ = add_video(rec, read_video(path, start=2, stop=10, step=3), truncate=True)
+    np.testing.assert_array_equal(out.time, rec.time[2:9:3])
+    with pytest.raises(ValidationError, match="kinematics line i is video frame i; decode the whole video"):
+        jigsaws_recording(kin, camera, video=part)
+
+
 def test_calibrations(tmp_path):
     ini = tmp_path / "StereoCalibration.ini"
     ini.write_text(

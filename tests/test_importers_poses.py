@@ -114,11 +114,46 @@ def test_ethz_csv_round_trip_and_errors(tmp_path):
     with pytest.raises(RecordingFormatError, match="no such"):
         load_ethz_csv(tmp_path / "absent.csv")
     save_ethz_csv(PoseStream(motion(t), 1.5e18 + t * 1e9, "base", "hand"), tmp_path / "ns.csv")
-    with pytest.raises(ValidationError, match=r"ns.csv: median step between stamps 5e\+07 s; .* nanoseconds"):
+    with pytest.raises(ValidationError, match=r"ns.csv: stamps up to 1.5e\+18 s, median step 5e\+07 s: .* nanoseconds"):
         load_ethz_csv(tmp_path / "ns.csv")
+    # epoch stamps in ms at 20 Hz: a 50 "s" step passes the step check, not the epoch one
+    save_ethz_csv(PoseStream(motion(t), 1.7e12 + t * 1e3, "base", "hand"), tmp_path / "ms.csv")
+    with pytest.raises(ValidationError, match=r"ms.csv: stamps up to 1.7e\+12 s, median step 50 s: .* milliseconds"):
+        load_ethz_csv(tmp_path / "ms.csv")
     (tmp_path / "digits.csv").write_text("".join("1.5e9" + line[line.index(",") :] + "\n" for line in lines))
     with pytest.raises(ValidationError, match="19 of 20 lines repeat an earlier stamp; .* full precision"):
         load_ethz_csv(tmp_path / "digits.csv")
+
+
+def test_a_header_maps_the_columns_by_name(tmp_path):
+    """A file with w first reads right when its header says so; an unknown header is named."""
+    t = np.arange(0.0, 2.0, 0.05)
+    stream = PoseStream(motion(t), t, "base", "hand")
+    save_ethz_csv(stream, tmp_path / "s.csv")
+    rows = np.loadtxt(tmp_path / "s.csv", delimiter=",")
+    wxyz = rows[:, [0, 1, 2, 3, 7, 4, 5, 6]]
+    np.savetxt(tmp_path / "w.csv", wxyz, delimiter=",", header="time,x,y,z,qw,qx,qy,qz", comments="")
+    back = load_ethz_csv(tmp_path / "w.csv")
+    assert rotation_error(back.T, stream.T).max() < 1e-12
+    assert "columns by the header on line 1" in back.report.line()
+    np.savetxt(tmp_path / "c.csv", rows, delimiter=",", header="# a comment\nt,x,y,z,qx,qy,qz,qw", comments="")
+    assert rotation_error(load_ethz_csv(tmp_path / "c.csv").T, stream.T).max() < 1e-12
+    np.savetxt(tmp_path / "bad.csv", rows, delimiter=",", header="t,x,y,z,rx,ry,rz,rw", comments="")
+    with pytest.raises(RecordingFormatError, match=r"bad.csv, line 1: header 't,x,y,z,rx,ry,rz,rw': expected"):
+        load_ethz_csv(tmp_path / "bad.csv")
+
+
+def test_streams_that_do_not_align_are_refused():
+    """Unrelated motions correlate weakly at every offset; stamps on different clocks do not overlap."""
+    t = np.arange(0.0, 30.0, 0.02)
+    hand = PoseStream(motion(t), t, "base", "hand")
+    other = PoseStream(motion(1.9 * t + 4.0), t, "cam", "target")
+    assert estimate_time_offset(hand, other).correlation < 0.5
+    with pytest.raises(ValidationError, match=r"rotation speeds do not match .* \(--time-offset\)"):
+        pose_recording(hand, CAMERA, target=other)
+    late = PoseStream(motion(t), t + 1000.0, "cam", "target")
+    with pytest.raises(ValidationError, match=r"spans 0..29.98 s but .* no sample pairs up"):
+        pose_recording(hand, CAMERA, target=late, time_offset_s=0.0)
 
 
 @needs(REAL / "moveit_calibration" / "pose_samples.json")
@@ -134,6 +169,20 @@ def test_moveit_samples():
 
 
 @needs(REAL / "tabb_ds1" / "robot_cali.txt")
+@needs(REAL / "moveit_calibration" / "pose_samples.json")
+def test_cli_refuses_a_target_file_the_format_does_not_read(tmp_path, capsys):
+    from handeye_opt.camera import save_opencv_yaml
+    from handeye_opt.cli.main import main
+
+    save_opencv_yaml(CAMERA, tmp_path / "cam.yaml")
+    sample = str(REAL / "moveit_calibration" / "pose_samples.json")
+    args = ["import", "poses", "--format", "moveit", "--hand", sample, "--camera", str(tmp_path / "cam.yaml")]
+    assert main([*args, "--target", sample, "-o", str(tmp_path / "m.h5")]) == 2
+    assert "--target is for ethz; a moveit file holds both streams" in capsys.readouterr().err
+    assert not (tmp_path / "m.h5").exists()
+    assert main([*args, "-o", str(tmp_path / "m.h5")]) == 0
+
+
 def test_tabb_robot_cali_in_metres():
     stream = load_tabb_robot_cali(REAL / "tabb_ds1" / "robot_cali.txt")
     assert len(stream) == 88 and (stream.parent, stream.child) == ("hand", "base")

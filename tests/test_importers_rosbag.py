@@ -13,7 +13,7 @@ from rosbags.rosbag2 import Writer as Writer2  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 from handeye_opt.camera import Camera  # noqa: E402
-from handeye_opt.errors import MissingStreamError, RecordingFormatError, ValidationError  # noqa: E402
+from handeye_opt.errors import MissingStreamError, ParameterError, RecordingFormatError, ValidationError  # noqa: E402
 from handeye_opt.geometry import inverse, make_transform, rotation_error, so3_exp, translation_error  # noqa: E402
 from handeye_opt.importers.poses import xyz_quat_from_transforms  # noqa: E402
 from handeye_opt.importers.rosbag import import_dvrk_bag  # noqa: E402
@@ -85,16 +85,16 @@ class BagWriter:
         )
         self.write(topic, "sensor_msgs/msg/JointState", t, msg)
 
-    def camera_info(self, topic: str, t: float, camera: Camera) -> None:
+    def camera_info(self, topic: str, t: float, camera: Camera, *, calibrated: bool = True) -> None:
+        """CameraInfo of ``camera``; uncalibrated: D, K, R, P zero (as ROS leaves them), only the size."""
         ty = self.ts.types
         roi = ty["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
         K, D = camera.K.reshape(-1), camera.dist
         P = np.hstack([camera.K, np.zeros((3, 1))]).reshape(-1)
-        fields = (
-            dict(D=D, K=K, R=np.eye(3).reshape(-1), P=P)
-            if self.ros == 1
-            else dict(d=D, k=K, r=np.eye(3).reshape(-1), p=P)
-        )
+        R = np.eye(3).reshape(-1)
+        if not calibrated:
+            K, D, R, P = 0 * K, np.zeros(0), 0 * R, 0 * P
+        fields = dict(D=D, K=K, R=R, P=P) if self.ros == 1 else dict(d=D, k=K, r=R, p=P)
         msg = ty["sensor_msgs/msg/CameraInfo"](
             header=self._header(t),
             height=camera.height,
@@ -316,8 +316,6 @@ def test_cli_ros2_local_with_registration_file_and_compressed_images(tmp_path, c
 
 
 def test_local_only_without_registration_and_two_image_topics(tmp_path):
-    from handeye_opt.errors import ParameterError
-
     bag = BagWriter(tmp_path / "l.bag", 1)
     for t in KIN_TIMES[:20]:
         bag.pose("/PSM1/local/measured_cp", t, psm_pose(t)[0])
@@ -329,3 +327,76 @@ def test_local_only_without_registration_and_two_image_topics(tmp_path):
         import_dvrk_bag(tmp_path / "l.bag", psms=["PSM1"], camera=CAMERA)
     with pytest.raises(MissingStreamError, match=r"only local kinematics .*/SUJ/PSM1/measured_cp.*--psm-base"):
         import_dvrk_bag(tmp_path / "l.bag", psms=["PSM1"], camera=CAMERA, image_topic="/left/image_raw")
+
+
+def test_stereo_bag_with_camera_file_needs_no_camera_info_topic(tmp_path):
+    """A camera file and an image topic: the two camera_info topics are neither needed nor ambiguous."""
+    bag = BagWriter(tmp_path / "stereo.bag", 1)
+    for t in KIN_TIMES:
+        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    for k, t in enumerate(FRAME_TIMES):
+        for side in ("left", "right"):
+            bag.camera_info(f"/jhu_daVinci/{side}/camera_info", t, CAMERA)
+            bag.image(f"/jhu_daVinci/{side}/image_raw", t, frame_image(k))
+    bag.close()
+    rec, _ = import_dvrk_bag(
+        tmp_path / "stereo.bag", psms=["PSM1"], camera=CAMERA, image_topic="/jhu_daVinci/left/image_raw"
+    )
+    assert rec.images.shape == (45, 24, 32) and rec.camera == CAMERA
+    with pytest.raises(ParameterError, match=r"several camera_info topics.*--camera-info-topic"):
+        import_dvrk_bag(tmp_path / "stereo.bag", psms=["PSM1"], image_topic="/jhu_daVinci/left/image_raw")
+
+
+def test_resize_keeps_the_aspect_ratio(tmp_path):
+    bag = BagWriter(tmp_path / "square.bag", 1)
+    for t in KIN_TIMES:
+        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    for t in FRAME_TIMES:
+        bag.image("/left/image_raw", t, np.zeros((32, 32, 3), np.uint8))
+    bag.close()
+    big = Camera(CAMERA.K * [[2], [2], [1]], np.zeros(5), (64, 48))
+    for size in (None, (16, 12)):  # --size cannot make 32x32 images fit a 64x48 calibration
+        with pytest.raises(ValidationError, match="32x32 but the camera is calibrated at 64x48, another aspect") as err:
+            import_dvrk_bag(tmp_path / "square.bag", psms=["PSM1"], camera=big, image_size=size)
+        assert "--size" not in str(err.value)
+    path = write_measured_bag(tmp_path / "r.bag", 1)
+    with pytest.raises(ValidationError, match=r"16x16 changes the aspect ratio of the 32x24 images.*e\.g\. 16x12"):
+        import_dvrk_bag(path, psms=["PSM1"], image_size=(16, 16))
+    with pytest.raises(ValidationError, match="16x16 changes the aspect ratio of the 32x24 camera"):
+        import_dvrk_bag(path, psms=["PSM1"], images=False, image_size=(16, 16))
+    rec, _ = import_dvrk_bag(path, psms=["PSM1"], camera=big, image_size=(16, 12))  # 64x48 and 32x24: one shape
+    assert rec.images.shape == (45, 12, 16) and rec.camera == big.resized((16, 12))
+    rec, _ = import_dvrk_bag(path, psms=["PSM1"], image_size=(21, 16))  # 32x24 scaled by 2/3, rounded
+    assert rec.images.shape == (45, 16, 21)
+
+
+@pytest.mark.parametrize("ros", [1, 2])
+def test_uncalibrated_camera_info_names_bag_topic_and_fix(tmp_path, ros):
+    bag = BagWriter(bag_path(tmp_path, ros), ros)
+    for t in KIN_TIMES:
+        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    for t in FRAME_TIMES:
+        bag.camera_info("/camera/camera_info", t, CAMERA, calibrated=False)
+    bag.close()
+    with pytest.raises(MissingStreamError, match=r"run.*/camera/camera_info is an uncalibrated camera_info.*--camera"):
+        import_dvrk_bag(bag_path(tmp_path, ros), psms=["PSM1"])
+    rec, _ = import_dvrk_bag(bag_path(tmp_path, ros), psms=["PSM1"], camera=CAMERA)
+    assert rec.camera == CAMERA and rec.time.size == 45
+
+
+def test_no_images_takes_frame_times_from_the_image_stamps(tmp_path):
+    bag = BagWriter(tmp_path / "images.bag", 1)
+    for t in KIN_TIMES:
+        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    for k, t in enumerate(FRAME_TIMES):
+        bag.image("/left/image_raw", t, frame_image(k))
+    bag.close()
+    rec, _ = import_dvrk_bag(tmp_path / "images.bag", psms=["PSM1"], camera=CAMERA, images=False)
+    assert rec.images is None and rec.meta["frame_topic"] == "/left/image_raw"
+    np.testing.assert_allclose(rec.time, FRAME_TIMES, rtol=0, atol=1e-9)
+
+
+def test_single_arm_bag_with_the_default_arms_suggests_arm(tmp_path):
+    path = write_measured_bag(tmp_path / "one.bag", 1)
+    with pytest.raises(MissingStreamError, match=r"--topic PSM2/measured=TOPIC, or .*--arm PSM1 \(psms=\['PSM1'\]\)"):
+        import_dvrk_bag(path)

@@ -11,17 +11,25 @@ import yaml
 from numpy.typing import NDArray
 
 from ..errors import RecordingFormatError, ValidationError
-from ..geometry import check_transforms
+from ..geometry import check_transforms, project_to_so3
 from ..importers._text import read_text
-from ..importers.poses import transforms_from_xyz_quat
+from ..importers.poses import TEXT_ROTATION_TOL, transforms_from_xyz_quat
 from .formats import CSV_COLUMNS, CSV_COVARIANCE_COLUMNS
+
+FULL_PRECISION_TOL = 1e-12
+"""``|R^T R - I|`` of a rotation written at full precision (``repr``); beyond it a file's rotation is projected."""
 
 
 def _rigid(T: NDArray, path: str | os.PathLike, what: str) -> NDArray[np.float64]:
+    """A text file's transform ``(4, 4)``; a rotation rounded to a few printed decimals is re-orthonormalised
+    (one written at full precision reads back unchanged)."""
     try:
-        return check_transforms(T[None], f"{path}: {what}")[0]
+        T = check_transforms(T, f"{path}: {what}", tol=TEXT_ROTATION_TOL, single=True).copy()
     except ValidationError as exc:
         raise RecordingFormatError(str(exc)) from None
+    if np.abs(T[:3, :3].T @ T[:3, :3] - np.eye(3)).max() > FULL_PRECISION_TOL:
+        T[:3, :3] = project_to_so3(T[:3, :3])
+    return T
 
 
 def read_dvrk_json(path: str | os.PathLike) -> tuple[NDArray[np.float64], str]:

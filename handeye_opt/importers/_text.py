@@ -57,7 +57,7 @@ def numeric_rows(
         try:
             rows.append([float(t) for t in tokens])
         except ValueError:
-            bad = next(t for t in tokens if not _is_float(t))
+            bad = next(t for t in tokens if not is_number(t))
             raise RecordingFormatError(f"{path}, line {number}: {bad.strip()!r} is not a number ({kind})") from None
         lines.append(number)
     if not rows:
@@ -65,7 +65,8 @@ def numeric_rows(
     return np.asarray(rows, dtype=np.float64), np.asarray(lines, dtype=np.intp)
 
 
-def _is_float(token: str) -> bool:
+def is_number(token: str) -> bool:
+    """Whether ``float`` reads ``token``."""
     try:
         float(token)
     except ValueError:

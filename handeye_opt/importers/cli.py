@@ -161,7 +161,7 @@ def run_dlc(args: argparse.Namespace) -> int:
     offsets = {k: parse_offset(v, k) for k, v in parse_pairs(args.offset, "--offset").items()}
     out, report = add_dlc_tracks(
         recording,
-        read_dlc(args.file),
+        read_tracks(args.file),
         parse_pairs(args.map, "--map"),
         psm=parse_pairs(args.psm, "--psm"),
         offsets=offsets,
@@ -237,6 +237,9 @@ def run_poses(args: argparse.Namespace) -> int:
         hand = load_ethz_csv(args.hand, parent="base", child="hand")
         if args.target:
             target = load_ethz_csv(args.target, parent="cam", child="target")
+    elif args.target:
+        holds = "holds both streams (pass it as --hand)" if args.fmt == "moveit" else "holds the hand poses only"
+        raise ParameterError(f"import poses --format {args.fmt}: --target is for ethz; a {args.fmt} file {holds}")
     elif args.fmt == "moveit":
         hand, target = load_moveit_samples(args.hand)
     else:

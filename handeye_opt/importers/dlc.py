@@ -16,6 +16,7 @@ import dataclasses
 import io
 import os
 import pickle
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +33,9 @@ from ._text import read_text
 from .summary import ImportReport, finish
 
 DLC_H5_KEY = "df_with_missing"
+OFF_IMAGE_MARGIN_PX = 2.0
+OFF_IMAGE_FRACTION = 0.01
+"""Detections more than the margin outside the image; more than this fraction of them is refused."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,6 +43,8 @@ class DlcTracks:
     """Tracks by body part: ``pixels (N, 2)`` px (NaN where not detected), ``likelihood (N,)`` in [0, 1].
 
     Multi-animal body parts are named ``individual/bodypart`` (``single/bodypart`` for unique parts).
+    ``n_frames`` counts the rows; ``frames (n_frames,)`` is the video frame of each row, from the file's
+    index (None: row i is frame i).
     """
 
     pixels: Mapping[str, NDArray[np.float64]]
@@ -46,6 +52,7 @@ class DlcTracks:
     scorer: str
     n_frames: int
     source: str
+    frames: NDArray[np.intp] | None = None
 
     @property
     def bodyparts(self) -> tuple[str, ...]:
@@ -65,7 +72,37 @@ def read_dlc(path: str | os.PathLike) -> DlcTracks:
     raise RecordingFormatError(f"{p}: unknown DeepLabCut file type {p.suffix!r}; expected .csv or .h5")
 
 
-def _assemble(labels: Sequence[tuple[str, ...]], values: NDArray, path: Path, where: str) -> DlcTracks:
+def _frame_numbers(index: Sequence[object], path: Path, where: str) -> NDArray[np.intp] | None:
+    """The video frame of each row from its index entry, or None when the rows are frames 0..N-1.
+
+    An entry is a frame number (analysed videos: ``0, 1, ..``) or an image file name ending in one
+    (labelled frames: ``labeled-data/<video>/img0012.png`` is frame 12).
+    """
+    frames = np.empty(len(index), dtype=np.intp)
+    for row, entry in enumerate(index):
+        text = entry.decode("utf-8") if isinstance(entry, bytes) else str(entry)
+        found = re.search(r"(\d+)\D*$", Path(text.strip()).stem)
+        if found is None:
+            raise RecordingFormatError(
+                f"{path}: {where}: row {row} is indexed {text!r}, which names no video frame; DeepLabCut "
+                "indexes analysed videos by frame number and labelled frames by image (img0012.png is frame 12)"
+            )
+        frames[row] = int(found.group(1))
+    unique, counts = np.unique(frames, return_counts=True)
+    if (counts > 1).any():
+        raise RecordingFormatError(f"{path}: {where}: two rows are video frame {int(unique[counts > 1][0])}")
+    if np.array_equal(frames, np.arange(len(frames))):
+        return None
+    return frames
+
+
+def _assemble(
+    labels: Sequence[tuple[str, ...]],
+    values: NDArray,
+    path: Path,
+    where: str,
+    frames: NDArray[np.intp] | None = None,
+) -> DlcTracks:
     """Group columns ``(scorer, [individual,] bodypart, coord)`` of ``values (N, C)`` into tracks."""
     depth = {len(label) for label in labels}
     if depth not in ({3}, {4}):
@@ -102,7 +139,7 @@ def _assemble(labels: Sequence[tuple[str, ...]], values: NDArray, path: Path, wh
             )
         pixels[name], likelihood[name] = px, lk
     scorer = ",".join(sorted(scorers))
-    return DlcTracks(pixels, likelihood, scorer, int(values.shape[0]), str(path))
+    return DlcTracks(pixels, likelihood, scorer, int(values.shape[0]), str(path), frames)
 
 
 def _read_csv(path: Path) -> DlcTracks:
@@ -134,6 +171,7 @@ def _read_csv(path: Path) -> DlcTracks:
     while data_rows and not any(cell.strip() for cell in data_rows[-1]):
         data_rows.pop()  # blank lines at the end of the file
     values = np.full((len(data_rows), width - n_index), np.nan)
+    index = []
     for i, row in enumerate(data_rows):
         line = len(header) + i + 1
         if not row:
@@ -142,6 +180,7 @@ def _read_csv(path: Path) -> DlcTracks:
             raise RecordingFormatError(
                 f"{path}, line {line}: {len(row)} columns, expected {width}; the file is truncated or malformed"
             )
+        index.append(next((cell for cell in reversed(row[:n_index]) if cell.strip()), ""))
         for c, token in enumerate(row[n_index:]):
             token = token.strip()
             if token:
@@ -151,7 +190,7 @@ def _read_csv(path: Path) -> DlcTracks:
                     raise RecordingFormatError(
                         f"{path}, line {line}, column {c + n_index + 1}: {token!r} is not a number"
                     ) from None
-    return _assemble(labels, values, path, "header")
+    return _assemble(labels, values, path, "header", _frame_numbers(index, path, "index column"))
 
 
 class _LabelUnpickler(pickle.Unpickler):
@@ -217,7 +256,9 @@ def _read_table(group: h5py.Group, path: Path) -> DlcTracks:
         columns.append(values)
     if not columns:
         raise RecordingFormatError(f"{path}: {DLC_H5_KEY}/table holds no value columns")
-    return _assemble(labels, np.hstack(columns), path, f"{DLC_H5_KEY}/table")
+    where = f"{DLC_H5_KEY}/table"
+    frames = _frame_numbers(data["index"].tolist(), path, f"{where} index") if "index" in table.dtype.names else None
+    return _assemble(labels, np.hstack(columns), path, where, frames)
 
 
 def _read_fixed(group: h5py.Group, path: Path) -> DlcTracks:
@@ -236,7 +277,20 @@ def _read_fixed(group: h5py.Group, path: Path) -> DlcTracks:
         columns.append(values)
     if not columns:
         raise RecordingFormatError(f"{path}: {DLC_H5_KEY} holds no value blocks")
-    return _assemble(labels, np.hstack(columns), path, DLC_H5_KEY)
+    return _assemble(labels, np.hstack(columns), path, DLC_H5_KEY, _fixed_frames(group, path))
+
+
+def _fixed_frames(group: h5py.Group, path: Path) -> NDArray[np.intp] | None:
+    """The rows' video frames from a ``fixed`` frame's row index ``axis1`` (plain, or a MultiIndex's last level)."""
+    if "axis1" in group:
+        return _frame_numbers(group["axis1"][()].tolist(), path, f"{DLC_H5_KEY} row index")
+    nlevels = int(group.attrs.get("axis1_nlevels", 0))
+    if nlevels == 0:
+        return None
+    last = nlevels - 1
+    names = _decode(group[f"axis1_level{last}"][()])
+    codes = group[f"axis1_label{last}"][()].astype(np.intp)
+    return _frame_numbers([names[c] for c in codes], path, f"{DLC_H5_KEY} row index")
 
 
 # --------------------------------------------------------------------------- into a recording
@@ -292,10 +346,12 @@ def add_dlc_tracks(
     offsets : mapping of str to array-like (3,), optional
         Keypoint -> point in the PSM frame, m (default the PSM frame's origin).
     frame_offset : int
-        File frame i is recording frame ``i + frame_offset``.
+        Video frame i (a row's index: its frame number, or the number in a labelled image's name) is
+        recording frame ``i + frame_offset``.
     truncate : bool
-        Allow the file and the recording to cover different frames: file frames outside the recording
-        are dropped, recording frames the file lacks get no detection. Otherwise a mismatch is an error.
+        Allow the file and the recording to cover different frames (e.g. a few labelled frames): file
+        frames outside the recording are dropped, recording frames the file lacks get no detection.
+        Otherwise a mismatch is an error.
     replace : bool
         Overwrite existing keypoints of the same name (otherwise an error).
     min_likelihood : float
@@ -306,21 +362,25 @@ def add_dlc_tracks(
     psm = dict(psm or {})
     offsets = dict(offsets or {})
     n = recording.n_frames
-    start = frame_offset
-    stop = frame_offset + tracks.n_frames
-    if (start != 0 or stop != n) and not truncate:
+    rows = np.arange(tracks.n_frames) if tracks.frames is None else tracks.frames
+    target = rows + frame_offset
+    if not np.array_equal(target, np.arange(n)) and not truncate:
+        which = "" if tracks.frames is None else f", by its index {_spans(rows)}"
         raise ValidationError(
-            f"{source}: {tracks.n_frames} frames (as recording frames {start}..{stop - 1}) but recording "
+            f"{source}: {tracks.n_frames} frames{which} (as recording frames {_spans(target)}) but recording "
             f"{recording.name!r} has {n} frames (0..{n - 1}); pass truncate (--truncate) to import the overlap, "
             "or fix the frame offset"
         )
-    lo, hi = max(start, 0), min(stop, n)
-    if hi <= lo:
+    inside = (target >= 0) & (target < n)
+    if not inside.any():
         raise ValidationError(
             f"{source}: no frame of the file falls inside the recording (frame offset {frame_offset})"
         )
-    report.drop("file frames outside the recording", tracks.n_frames - (hi - lo))
-    report.drop("recording frames without detections", n - (hi - lo))
+    kept = int(inside.sum())
+    if tracks.frames is not None:
+        report.note(f"rows placed by the file's index: video frames {_spans(rows)}")
+    report.drop("file frames outside the recording", tracks.n_frames - kept)
+    report.drop("recording frames without detections", n - kept)
     if not 0.0 <= min_likelihood <= 1.0:
         raise ParameterError(f"min_likelihood={min_likelihood!r}: a DeepLabCut likelihood, in [0, 1]")
     keypoints = dict(recording.keypoints)
@@ -351,8 +411,9 @@ def add_dlc_tracks(
             report.note(f"{name}: offset 0 (the {which} frame origin)")
         pixels = np.full((n, 2), np.nan)
         confidence = np.zeros(n)
-        pixels[lo:hi] = tracks.pixels[bodypart][lo - start : hi - start]
-        confidence[lo:hi] = tracks.likelihood[bodypart][lo - start : hi - start]
+        pixels[target[inside]] = tracks.pixels[bodypart][inside]
+        confidence[target[inside]] = tracks.likelihood[bodypart][inside]
+        _check_in_image(pixels, recording, f"{source}: {bodypart!r}")
         low = np.isfinite(pixels).all(axis=1) & (confidence < min_likelihood)
         report.drop(f"{bodypart} detections below likelihood {min_likelihood}", int(low.sum()))
         pixels[low] = np.nan
@@ -360,6 +421,29 @@ def add_dlc_tracks(
         keypoints[name] = Keypoint(pixels, confidence, which, offset)
         detected = int(np.isfinite(pixels).all(axis=1).sum())
         report.note(f"{bodypart} -> {name} ({which}, {detected} detections)")
-    report.frames_kept = hi - lo
+    report.frames_kept = kept
     out = dataclasses.replace(recording, keypoints=keypoints)
     return finish(out, [report]), report
+
+
+def _check_in_image(pixels: NDArray[np.float64], recording: Recording, what: str) -> None:
+    """Refuse detections ``(N, 2)`` px of which more than :data:`OFF_IMAGE_FRACTION` lie off the image."""
+    width, height = recording.camera.image_size
+    found = np.isfinite(pixels).all(axis=1)
+    u, v = pixels[found, 0], pixels[found, 1]
+    margin = OFF_IMAGE_MARGIN_PX
+    off = (u < -0.5 - margin) | (u > width - 0.5 + margin) | (v < -0.5 - margin) | (v > height - 0.5 + margin)
+    if found.any() and off.mean() > OFF_IMAGE_FRACTION:
+        raise ValidationError(
+            f"{what}: {int(off.sum())} of {int(found.sum())} detections lie off recording {recording.name!r}'s "
+            f"{width}x{height} image (they reach {np.nanmax(u):.0f}, {np.nanmax(v):.0f} px): DeepLabCut ran on "
+            "frames of another size; analyse the recording's video, or scale the pixels to its camera"
+        )
+
+
+def _spans(frames: NDArray[np.intp]) -> str:
+    """``0..44`` for consecutive frames, else the first and last few (``12, 47, 80``)."""
+    if len(frames) > 1 and np.array_equal(frames, np.arange(frames[0], frames[0] + len(frames))):
+        return f"{frames[0]}..{frames[-1]}"
+    shown = ", ".join(str(f) for f in frames[:3])
+    return shown if len(frames) <= 4 else f"{shown}, .., {frames[-1]}"

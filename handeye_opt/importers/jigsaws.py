@@ -171,6 +171,11 @@ def jigsaws_recording(
     report.note(f"rotation layout {kinematics.layout}-major ({fitted})")
     n = kinematics.time.size
     if video is not None:
+        if not video.every_frame:
+            raise ValidationError(
+                f"{video.source}: decoded from frame {int(video.indices[0])} or with frames skipped, but kinematics "
+                "line i is video frame i; decode the whole video (start 0, step 1)"
+            )
         m = video.frames.shape[0]
         if m != n and not truncate:
             raise ValidationError(

@@ -22,7 +22,7 @@ from ..camera import Camera
 from ..errors import RecordingFormatError, ValidationError
 from ..geometry import check_transforms, interpolate_poses, make_transform, project_to_so3
 from ..recording import Recording, Target
-from ._text import numeric_rows, read_text
+from ._text import is_number, numeric_rows, read_text
 from .summary import ImportReport, finish, unique_increasing
 
 logger = logging.getLogger(__name__)
@@ -36,6 +36,10 @@ matrices are projected onto SO(3) after the check."""
 
 LONGEST_POSE_STEP_S = 60.0
 """A stamped pose stream's median step beyond this (s) is no tracker's: its stamps are not in seconds."""
+LATEST_STAMP_S = 1e11
+"""A stamp beyond this (s; the year 5138 since 1970) is an epoch stamp in ms, us or ns."""
+WEAKEST_SYNC_CORRELATION = 0.5
+"""An estimated time offset whose angular-speed correlation is below this aligns nothing (real data: 0.98)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,15 +93,46 @@ def xyz_quat_from_transforms(T: ArrayLike) -> tuple[NDArray[np.float64], NDArray
 # --------------------------------------------------------------------------- readers
 
 
+ETHZ_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
+_TIME_NAMES = ("t", "time", "stamp", "timestamp")
+
+
+def _ethz_header(path: str | os.PathLike) -> tuple[int, list[int]]:
+    """An optional header line naming the columns: (its line number or 0, each of ``ETHZ_COLUMNS``' column)."""
+    for number, raw in enumerate(read_text(path, "ethz-asl pose CSV").splitlines(), start=1):
+        line = raw.strip().lstrip("#").strip()
+        if not line:
+            continue
+        names = [token.strip().lower() for token in line.split(",")]
+        if all(is_number(name) for name in names):
+            return 0, list(range(len(ETHZ_COLUMNS)))
+        names = ["t" if name in _TIME_NAMES else name for name in names]
+        if sorted(names) != sorted(ETHZ_COLUMNS):
+            if raw.strip().startswith("#"):
+                continue  # a comment
+            raise RecordingFormatError(
+                f"{path}, line {number}: header {line!r}: expected the columns t (or time, stamp), x, y, z, qx, qy, "
+                "qz, qw in any order"
+            )
+        return number, [names.index(column) for column in ETHZ_COLUMNS]
+    return 0, list(range(len(ETHZ_COLUMNS)))
+
+
 def load_ethz_csv(path: str | os.PathLike, *, parent: str = "parent", child: str = "child") -> PoseStream:
     """Read an ethz-asl hand_eye_calibration CSV: one ``t, x, y, z, qx, qy, qz, qw`` per line.
 
-    Time in seconds, translation in metres, unit quaternion (w last). Stamps are sorted and duplicate
-    stamps dropped (the first kept); the report counts them. Malformed lines raise
-    :class:`RecordingFormatError` naming the line.
+    Time in seconds, translation in metres, unit quaternion (w last). A header line naming the
+    columns (``t,x,y,z,qw,qx,qy,qz``) maps them by name, e.g. for a file with w first. Stamps are
+    sorted and duplicate stamps dropped (the first kept); the report counts them. Malformed lines
+    raise :class:`RecordingFormatError` naming the line; stamps in ms, us or ns a
+    :class:`ValidationError`.
     """
-    rows, lines = numeric_rows(path, "ethz-asl pose CSV (t, x, y, z, qx, qy, qz, qw)", 8, sep=",")
+    header_line, order = _ethz_header(path)
+    rows, lines = numeric_rows(path, "ethz-asl pose CSV (t, x, y, z, qx, qy, qz, qw)", 8, sep=",", skip=header_line)
+    rows = rows[:, order]
     report = ImportReport("poses", str(path), frames_read=rows.shape[0])
+    if header_line:
+        report.note(f"columns by the header on line {header_line}")
     bad = bad_quaternions(rows[:, 4:8])
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -117,10 +152,11 @@ def load_ethz_csv(path: str | os.PathLike, *, parent: str = "parent", child: str
             "has too few digits: write the stamps in seconds at full precision"
         )
     step_s = float(np.median(np.diff(rows[keep, 0]))) if keep.size > 1 else 0.0
-    if step_s > LONGEST_POSE_STEP_S:
+    latest_s = float(np.abs(rows[keep, 0]).max())
+    if step_s > LONGEST_POSE_STEP_S or latest_s > LATEST_STAMP_S:
         raise ValidationError(
-            f"{path}: median step between stamps {step_s:.4g} s; a pose stream this slow is no tracker's: "
-            "the stamps look like milliseconds or nanoseconds: convert them to seconds"
+            f"{path}: stamps up to {latest_s:.6g} s, median step {step_s:.4g} s: the stamps look like milliseconds, "
+            "microseconds or nanoseconds (seconds since 1970 are below 1e10): convert them to seconds"
         )
     return PoseStream(T[keep], rows[keep, 0], parent, child, report)
 
@@ -349,6 +385,12 @@ def synchronise(
     after = np.clip(np.searchsorted(t_ref, query), 1, t_ref.size - 1)
     in_gap = (t_ref[after] - t_ref[after - 1]) > max_gap_s
     keep = inside & ~in_gap
+    if not keep.any():
+        raise ValidationError(
+            f"{reference.report.source} spans {t_ref[0]:.6g}..{t_ref[-1]:.6g} s but {other.report.source} shifted by "
+            f"{offset_s:+.4g} s spans {query[0]:.6g}..{query[-1]:.6g} s: no sample pairs up; check the stamps' units "
+            "and clocks, and the time offset"
+        )
     report = ImportReport("poses", f"{reference.report.source} + {other.report.source}", frames_read=len(other))
     report.drop("samples outside the reference stream", int((~inside).sum()))
     report.drop("samples in a gap of the reference stream", int((inside & in_gap).sum()))
@@ -403,6 +445,13 @@ def pose_recording(
     else:
         if time_offset_s is None:
             found = estimate_time_offset(hand, target, max_offset_s=max_offset_s)
+            if found.correlation < WEAKEST_SYNC_CORRELATION:
+                raise ValidationError(
+                    f"{hand.report.source} and {target.report.source}: their rotation speeds do not match at any "
+                    f"offset within +-{max_offset_s} s (best correlation {found.correlation:.2f} at "
+                    f"{found.offset_s:+.3f} s); check both streams' stamps are seconds on related clocks and record "
+                    "the same motion, or give the offset (--time-offset)"
+                )
             time_offset_s = found.offset_s
             note = f"time offset {found.offset_s:+.4f} s estimated (angular-speed correlation {found.correlation:.3f})"
         else:

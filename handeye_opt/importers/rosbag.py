@@ -13,10 +13,12 @@ Which kinematics make ``T_ecm_psm`` (``kinematics=``):
 - ``auto`` (default): the first of these the bag supports.
 
 Poses are ``geometry_msgs/PoseStamped`` (dVRK >= 2.2) or ``TransformStamped`` (2.0-2.1), stamped by
-their header (the bag's receive time when the header stamp is zero). Video frame times come from the
-image topic, else from ``camera_info``. Kinematics are resampled to those times by pose interpolation
-(SLERP; joints linearly), after shifting them by ``time_offset_s`` (``t_video = t_kinematics + offset``);
-frames outside the kinematics, or in a gap of a stream longer than ``max_gap_s``, are dropped.
+their header (the bag's receive time when the header stamp is zero). Video frame times are the image
+topic's stamps; without images to keep (none in the bag, or ``images=False``) they are the ``camera_info``
+stamps when the bag has that topic. ``camera_info`` is read only for those times or the calibration.
+Kinematics are resampled to the frame times by pose interpolation (SLERP; joints linearly), after
+shifting them by ``time_offset_s`` (``t_video = t_kinematics + offset``); frames outside the kinematics,
+or in a gap of a stream longer than ``max_gap_s``, are dropped.
 Images (``sensor_msgs/Image`` mono8/rgb8/bgr8/rgba8/bgra8, or ``CompressedImage``) become grayscale.
 """
 
@@ -45,6 +47,7 @@ logger = logging.getLogger(__name__)
 KINEMATICS_MODES = ("auto", "measured", "local", "joints")
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TransformStamped")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo",)
 
 
 def default_topics(arm: str) -> dict[str, tuple[str, ...]]:
@@ -138,7 +141,10 @@ def _gray(msg: Any, topic: str) -> NDArray[np.uint8]:
 
 
 def _read_streams(reader: Any, wanted: Mapping[str, str], path: Path) -> dict[str, _Stream]:
-    """Read the topics in ``wanted`` (topic -> kind: pose, joints, camera_info, image) into streams."""
+    """Read the topics in ``wanted`` (topic -> kind) into streams.
+
+    Kinds: pose, joints, camera_info, image (grayscale frames), image_stamps (an image topic's times only).
+    """
     connections = [c for c in reader.connections if c.topic in wanted]
     streams = {c.topic: _Stream(c.topic, c.msgtype) for c in connections}
     for c in connections:
@@ -146,8 +152,9 @@ def _read_streams(reader: Any, wanted: Mapping[str, str], path: Path) -> dict[st
         allowed = {
             "pose": POSE_TYPES,
             "joints": ("sensor_msgs/msg/JointState",),
-            "camera_info": ("sensor_msgs/msg/CameraInfo",),
+            "camera_info": CAMERA_INFO_TYPES,
             "image": IMAGE_TYPES,
+            "image_stamps": IMAGE_TYPES,
         }[kind]
         if c.msgtype not in allowed:
             raise RecordingFormatError(f"{path}: topic {c.topic} has type {c.msgtype}, expected {' or '.join(allowed)}")
@@ -165,7 +172,7 @@ def _read_streams(reader: Any, wanted: Mapping[str, str], path: Path) -> dict[st
                     stream.names = list(msg.name)
             elif kind == "camera_info":
                 stream.values.append(msg)
-            else:
+            elif kind == "image":
                 stream.values.append(_gray(msg, connection.topic))
     except RecordingFormatError:
         raise
@@ -206,13 +213,27 @@ def _joint_stream(stream: _Stream, report: ImportReport) -> tuple[NDArray, NDArr
     return np.asarray(stream.time)[keep], q[keep]
 
 
-def _camera_from_info(msg: Any, topic: str) -> Camera:
+def _camera_from_info(msg: Any, topic: str, path: Path) -> Camera:
     model = str(msg.distortion_model or "plumb_bob")
     if model not in ("plumb_bob", "rational_polynomial", ""):
-        raise RecordingFormatError(f"topic {topic}: distortion_model {model!r} is not an OpenCV pinhole model")
+        raise RecordingFormatError(f"{path}: topic {topic}: distortion_model {model!r} is not an OpenCV pinhole model")
     K = np.asarray(_field(msg, "k", "K"), dtype=np.float64).reshape(3, 3)
+    if K[0, 0] == 0:  # sensor_msgs/CameraInfo: K[0] == 0 marks an uncalibrated camera
+        raise MissingStreamError(
+            f"{path}: topic {topic} is an uncalibrated camera_info (K is zero); "
+            "pass a calibration (--camera CAMERA.yaml)"
+        )
     dist = np.asarray(_field(msg, "d", "D"), dtype=np.float64)
-    return Camera(K, dist, (int(msg.width), int(msg.height)))
+    try:
+        return Camera(K, dist, (int(msg.width), int(msg.height)))
+    except ValidationError as exc:
+        raise ValidationError(f"{path}: topic {topic}: {exc}") from None
+
+
+def _keeps_aspect(size: tuple[int, int], target: tuple[int, int]) -> bool:
+    """Whether ``target`` (width, height) px is ``size`` scaled by one factor, rounded to whole pixels."""
+    (w, h), (tw, th) = size, target
+    return max((tw - 0.5) / w, (th - 0.5) / h) <= min((tw + 0.5) / w, (th + 0.5) / h)
 
 
 def _coverage(time: NDArray, frames: NDArray, max_gap_s: float | None) -> NDArray[np.bool_]:
@@ -254,7 +275,8 @@ def import_dvrk_bag(
         Arms to read (``PSM1``...); an arm without any kinematics topic is an error. Recording names are
         lower case (``psm1``).
     camera : Camera, optional
-        Calibration; default from the ``camera_info`` topic's first message.
+        Calibration; default from the ``camera_info`` topic's first message (an uncalibrated one, K zero,
+        is an error).
     kinematics : str
         ``auto``, ``measured``, ``local`` or ``joints`` (see the module docstring).
     topics : mapping, optional
@@ -265,7 +287,7 @@ def import_dvrk_bag(
     images : bool
         Keep the video frames (grayscale) in the recording.
     image_size : (width, height), optional
-        Resize frames (and the camera) to this size.
+        Resize frames (and the camera) to this size, px; it keeps their aspect ratio (to whole pixels).
     psm_base : mapping of str to (4, 4), optional
         ``T_ecm_rcm`` per arm, for ``local``/``joints`` kinematics without SUJ topics.
     time_offset_s : float
@@ -305,7 +327,11 @@ def import_dvrk_bag(
             return found[0] if found else None
 
         image_t = only(IMAGE_TYPES, image_topic, "image", "--image-topic") if images or image_topic else None
-        info_t = only(("sensor_msgs/msg/CameraInfo",), camera_info_topic, "camera_info", "--camera-info-topic")
+        info_t = None
+        if camera is None or image_t is None:  # camera_info gives the calibration or the frame times
+            info_t = only(CAMERA_INFO_TYPES, camera_info_topic, "camera_info", "--camera-info-topic")
+        if image_t is None and info_t is None:  # images not kept: their stamps still give the frame times
+            image_t = only(IMAGE_TYPES, None, "image", "--image-topic")
         if image_t is None and info_t is None:
             raise MissingStreamError(
                 f"{p}: no image or camera_info topic gives the video frame times; topics: {listing}"
@@ -313,8 +339,9 @@ def import_dvrk_bag(
         if camera is None and info_t is None:
             raise MissingStreamError(f"{p}: no camera_info topic; pass a calibration (--camera CAMERA.yaml)")
 
+        arms = [a.upper() for a in psms]
         plan: dict[str, dict[str, str]] = {}
-        for arm in (a.upper() for a in psms):
+        for arm in arms:
             found = {s: resolve(arm, s) for s in ("measured", "local", "joints", "suj")}
             ecm = resolve("ECM", "measured")
             has_base = arm in psm_base or (found["suj"] is not None and ecm is not None)
@@ -336,10 +363,13 @@ def import_dvrk_bag(
                         f"/ECM/measured_cp, or a registration (--psm-base {arm}=FILE.json)"
                     )
                 hint = default_topics(arm)["measured" if kinematics == "auto" else kinematics][0]
+                in_bag = [a for a in arms if a != arm and any(resolve(a, s) for s in ("measured", "local", "joints"))]
+                arm_options = " ".join("--arm " + a for a in in_bag)
+                fewer_arms = f", or read only the arms in the bag: {arm_options} (psms={in_bag!r})" if in_bag else ""
                 raise MissingStreamError(
                     f"{p}: no {'' if kinematics == 'auto' else kinematics + ' '}kinematics topic for {arm} (looked for "
                     f"{hint}, its local/ and measured_js variants, and dVRK 1.x names); topics: {listing}; "
-                    f"override with --topic {arm}/measured=TOPIC"
+                    f"override with --topic {arm}/measured=TOPIC{fewer_arms}"
                 )
             plan[arm] = {"mode": chosen, "topic": found[chosen]}  # type: ignore[dict-item]
             if chosen in ("local", "joints") and arm not in psm_base:
@@ -362,7 +392,7 @@ def import_dvrk_bag(
         if info_t:
             wanted[info_t] = "camera_info"
         if image_t:
-            wanted[image_t] = "image"
+            wanted[image_t] = "image" if images else "image_stamps"
         streams = _read_streams(reader, wanted, p)
     finally:
         reader.close()
@@ -371,7 +401,7 @@ def import_dvrk_bag(
     if empty:
         raise MissingStreamError(f"{p}: topic {empty[0]} has no messages")
     if camera is None:
-        camera = _camera_from_info(streams[info_t].values[0], info_t)  # type: ignore[index]
+        camera = _camera_from_info(streams[info_t].values[0], info_t, p)  # type: ignore[index]
     frame_topic = image_t or info_t
     frame_stream = streams[frame_topic]  # type: ignore[index]
     keep, duplicates = unique_increasing(frame_stream.time, f"topic {frame_topic}")
@@ -444,14 +474,27 @@ def import_dvrk_bag(
         frames = np.stack(stack)
     size = (frames.shape[2], frames.shape[1]) if frames is not None else camera.image_size
     if frames is not None and size != camera.image_size:
+        mismatch = (
+            f"{p}: images on {image_t} are {size[0]}x{size[1]} but the camera is calibrated at "
+            f"{camera.width}x{camera.height}"
+        )
+        if not _keeps_aspect(camera.image_size, size):
+            raise ValidationError(f"{mismatch}, another aspect ratio; pass their calibration (--camera CAMERA.yaml)")
         if image_size is None:
             raise ValidationError(
-                f"{p}: images on {image_t} are {size[0]}x{size[1]} but the camera is calibrated at "
-                f"{camera.width}x{camera.height}; pass image_size (--size) or the matching calibration"
+                f"{mismatch}; pass image_size (--size {size[0]}x{size[1]}) to scale the camera to them, "
+                "or their calibration"
             )
     if image_size is not None:
         target = (int(image_size[0]), int(image_size[1]))
-        if frames is not None and (frames.shape[2], frames.shape[1]) != target:
+        if not _keeps_aspect(size, target):
+            subject = f"images on {image_t}" if frames is not None else "camera"
+            same_aspect = f"{target[0]}x{round(target[0] * size[1] / size[0])}"
+            raise ValidationError(
+                f"{p}: image_size (--size) {target[0]}x{target[1]} changes the aspect ratio of the {size[0]}x{size[1]} "
+                f"{subject}; pass a size of the same aspect ratio, e.g. {same_aspect}"
+            )
+        if frames is not None and size != target:
             frames = np.stack([cv2.resize(f, target, interpolation=cv2.INTER_AREA) for f in frames])
         if camera.image_size != target:
             camera = camera.resized(target)

@@ -19,13 +19,22 @@ from .summary import ImportReport, finish
 
 @dataclass(frozen=True, eq=False)
 class Video:
-    """Frames ``(N, H, W)`` uint8 grayscale, their times ``(N,)`` s (frame index / fps) and the source size."""
+    """Frames ``(N, H, W)`` uint8 grayscale, their times ``(N,)`` s (frame index / fps) and the source size.
+
+    ``indices (N,)``: each frame's index in the video (``start, start + step, ..``).
+    """
 
     frames: NDArray[np.uint8]
     time: NDArray[np.float64]
     fps: float
     source_size: tuple[int, int]
     source: str
+    indices: NDArray[np.intp]
+
+    @property
+    def every_frame(self) -> bool:
+        """Whether the frames are the video's from its first, none skipped."""
+        return bool(np.array_equal(self.indices, np.arange(len(self.indices))))
 
 
 def read_video(
@@ -76,7 +85,8 @@ def read_video(
         capture.release()
     if not frames:
         raise RecordingFormatError(f"{p}: no frames decoded from frame {start} (the video is empty or truncated)")
-    return Video(np.stack(frames).astype(np.uint8), np.asarray(indices) / rate, rate, (width, height), str(p))
+    index_array = np.asarray(indices, dtype=np.intp)
+    return Video(np.stack(frames).astype(np.uint8), index_array / rate, rate, (width, height), str(p), index_array)
 
 
 def fit_camera(camera: Camera, video: Video, source: str) -> Camera:
@@ -107,18 +117,32 @@ def recording_from_video(video: Video, camera: Camera, *, name: str = "") -> tup
 
 
 def add_video(recording: Recording, video: Video, *, truncate: bool = False) -> tuple[Recording, ImportReport]:
-    """Put the video's frames into ``recording`` (frame i is recording frame i; a mismatch needs ``truncate``)."""
+    """Put the video's frames into ``recording``: video frame i is recording frame i.
+
+    A video decoded from a ``start`` or at a ``step`` keeps the recording's frames it has
+    (``recording[start::step]``); frames one has and the other lacks need ``truncate``.
+    """
     report = ImportReport("video", video.source, frames_read=len(video.time))
     n, m = recording.n_frames, video.frames.shape[0]
-    if n != m and not truncate:
+    start = int(video.indices[0])
+    step = int(video.indices[1] - video.indices[0]) if m > 1 else 1
+    selected = len(range(start, n, step))
+    if selected != m and not truncate:
+        chosen = "" if video.every_frame else f" (video frames {start}::{step}: {selected} of the recording's)"
         raise ValidationError(
-            f"{video.source}: {m} frames but recording {recording.name!r} has {n}; pass truncate (--truncate) "
-            "to keep the frames both have"
+            f"{video.source}: {m} frames but recording {recording.name!r} has {n}{chosen}; pass truncate "
+            "(--truncate) to keep the frames both have"
         )
-    keep = min(n, m)
+    keep = min(selected, m)
+    if keep == 0:
+        raise ValidationError(
+            f"{video.source}: starts at frame {start}, past recording {recording.name!r}'s {n} frames"
+        )
     report.drop("video frames beyond the recording", m - keep)
-    report.drop("recording frames beyond the video", n - keep)
+    report.drop("recording frames beyond the video", selected - keep)
+    if not video.every_frame:
+        report.drop("recording frames between the video's (start, step)", n - selected)
     report.frames_kept = keep
-    rec = recording[:keep]
+    rec = recording[start : start + step * keep : step]
     rec = dataclasses.replace(rec, images=video.frames[:keep], camera=fit_camera(recording.camera, video, video.source))
     return finish(rec, [report]), report
