@@ -20,17 +20,7 @@ def atomic_write(path: str | os.PathLike, *, suffix: str = "") -> Iterator[Path]
     The file gets the permissions of any new file (``0o666`` less the umask). A path that cannot be
     written raises :class:`OutputError` naming it.
     """
-    target = Path(path)
-    if not str(path) or target.is_dir():
-        raise OutputError(f"output {str(path)!r}: is a folder, not a file; name the file to write")
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f"{suffix}.tmp", dir=target.parent)
-        os.fchmod(fd, 0o666 & ~_umask())
-        os.close(fd)
-    except OSError as exc:
-        raise _cannot_write(target, exc) from None
-    tmp = Path(tmp_name)
+    target, tmp = _temporary(path, suffix)
     try:
         yield tmp
         with open(tmp, "rb+") as fh:
@@ -43,6 +33,27 @@ def atomic_write(path: str | os.PathLike, *, suffix: str = "") -> Iterator[Path]
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
+
+
+def check_writable(path: str | os.PathLike) -> None:
+    """Raise :class:`OutputError` now if :func:`atomic_write` could not write ``path`` (before long work)."""
+    _, tmp = _temporary(path, "")
+    tmp.unlink()
+
+
+def _temporary(path: str | os.PathLike, suffix: str) -> tuple[Path, Path]:
+    """The target and a new empty temporary file beside it (its folder made), or :class:`OutputError`."""
+    target = Path(path)
+    if not str(path) or target.is_dir():
+        raise OutputError(f"output {str(path)!r}: is a folder, not a file; name the file to write")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f"{suffix}.tmp", dir=target.parent)
+        os.fchmod(fd, 0o666 & ~_umask())
+        os.close(fd)
+    except OSError as exc:
+        raise _cannot_write(target, exc) from None
+    return target, Path(tmp_name)
 
 
 def output_folder(path: str | os.PathLike) -> Path:

@@ -72,6 +72,25 @@ def test_train_bad_setting_is_one_line(capsys, rec_paths, tmp_path):
     assert not (tmp_path / "m.pt").exists()
 
 
+def test_train_checks_its_output_and_every_recording_before_training(capsys, rec_paths, tmp_path):
+    """An unwritable output, or a validation file without images, is refused before any epoch runs; the
+    error names the file (both recordings here are called 'synthetic')."""
+    (tmp_path / "a_file").write_text("")
+    code, out, err = run(
+        capsys, "train", "-m", "lstm", "--train", str(rec_paths[0]), "-o", str(tmp_path / "a_file" / "m.pt")
+    )
+    assert code == 2 and "a_file' is a file, not a folder" in err and "epochs" not in out
+    import dataclasses
+
+    from handeye_opt import load_recording
+
+    no_images = save_recording(dataclasses.replace(load_recording(rec_paths[1]), images=None), tmp_path / "noimg.h5")
+    args = ["train", "-m", "lstm", "--train", str(rec_paths[0]), "--val", str(no_images), "-o", str(tmp_path / "m.pt")]
+    code, out, err = run(capsys, *args)
+    assert code == 2 and err.startswith(f"handeye-opt train: error: {no_images}: ") and "images" in err
+    assert not (tmp_path / "m.pt").exists()
+
+
 def test_solve_lstm_without_model_is_one_line(capsys, rec_paths):
     code, _, err = run(capsys, "solve", str(rec_paths[1]), "--method", "lstm")
     assert code == 2 and "--param model=MODEL.pt" in err and "handeye-opt train" in err

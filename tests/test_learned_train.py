@@ -163,3 +163,68 @@ def test_simulated_sessions_train_below_the_nominal_hand_eye():
     h = model.history
     assert h["loss"][-1] < h["loss"][0]
     assert h["val_px"][-1] < 0.5 * h["val_px_nominal"]
+
+
+def test_a_diverging_training_raises_and_saves_nothing(data):
+    """Rates of 1e3 blow the weights up within the first epoch: an error, never a model of NaNs."""
+    from handeye_opt.errors import SolverError
+
+    config = TrainConfig(method="lstm", **{**TINY, "epochs": 2, "lr_handeye": 1e3, "lr_robot": 1e3})
+    with pytest.raises(SolverError, match=r"training diverged in epoch 1 .*lower the learning rates"):
+        train(config, data[0][:1], data[1], progress=False)
+
+
+def test_recordings_without_detections_have_nothing_to_train_on(data):
+    from handeye_opt.errors import DegenerateMotionError
+
+    rec = data[0][0]
+    blind = {k: dataclasses.replace(kp, pixels=np.full_like(kp.pixels, np.nan)) for k, kp in rec.keypoints.items()}
+    blind_rec = dataclasses.replace(rec, keypoints=blind)
+    with pytest.raises(DegenerateMotionError, match="training recordings .* hold 0 detected keypoints"):
+        train(TrainConfig(method="lstm", **TINY), [blind_rec], data[1], progress=False)
+    with pytest.raises(DegenerateMotionError, match="validation recordings .* hold 0 detected keypoints"):
+        train(TrainConfig(method="lstm", **TINY), data[0], [blind_rec], progress=False)
+
+
+def test_numpy_settings_are_stored_as_python_numbers_and_unloadable_models_are_not_written(trained, tmp_path):
+    """A weights-only model file holds tensors and plain values; numpy numbers in the settings become
+    Python's, and anything else that would not load back is refused before the file is written."""
+    import io
+
+    config = TrainConfig(lr_handeye=np.float64(1e-3), nominal_T_cam_ecm=np.eye(4).ravel(), image_size=np.array([16, 9]))
+    assert type(config.lr_handeye) is float and type(config.nominal_T_cam_ecm[0]) is float
+    buffer = io.BytesIO()
+    torch.save(config.to_dict(), buffer)
+    assert torch.load(io.BytesIO(buffer.getvalue()), weights_only=True) == config.to_dict()
+    odd = dataclasses.replace(trained, history={**trained.history, "note": np.float64(1.0)})
+    with pytest.raises(CheckpointError, match="holds a value a model file cannot"):
+        save_model(odd, tmp_path / "odd.pt")
+    assert not (tmp_path / "odd.pt").exists()
+
+
+def test_a_model_with_non_finite_weights_is_refused(model_file, tmp_path):
+    payload = torch.load(model_file, weights_only=True)
+    name = next(k for k, v in payload["state_dict"].items() if v.is_floating_point())
+    payload["state_dict"][name] = torch.full_like(payload["state_dict"][name], float("nan"))
+    from comparisons.learned.checkpoint import _digest
+
+    payload["digest"] = _digest(payload)
+    torch.save(payload, tmp_path / "nan.pt")
+    with pytest.raises(CheckpointError, match="weights are not finite .*retrain"):
+        load_model(tmp_path / "nan.pt")
+
+
+def test_a_model_knows_its_training_camera(trained, model_file, data, caplog):
+    from comparisons.learned.methods import trained_on
+
+    camera = data[0][0].camera
+    assert trained.cameras == [[*map(float, camera.image_size), *camera.K[[0, 1, 0, 1], [0, 1, 2, 2]]]]
+    assert load_model(model_file).cameras == trained.cameras
+    assert trained_on(camera, trained.cameras) is True
+    other = camera.resized((camera.width // 2, camera.height // 2))
+    assert trained_on(other, trained.cameras) is False and trained_on(camera, []) is None
+    rec = dataclasses.replace(data[1][0], camera=other, images=data[1][0].images[:, ::2, ::2])
+    with caplog.at_level("WARNING"):
+        est = solve(rec, "lstm", model=str(model_file))
+    assert est.diagnostics["camera_as_trained"] is False
+    assert "trained on another camera" in caplog.text

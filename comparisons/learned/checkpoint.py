@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,10 +33,13 @@ class TrainedModel:
 
     ``history`` holds per-epoch lists (``loss``, ``z``, ``proj``, ``diff``, ``val_px``, ``lr_handeye``),
     ``val_px_nominal`` the validation reprojection error of the nominal hand-eye, ``train_s`` the time.
+    ``cameras`` are the training recordings' cameras, ``[width, height, fx, fy, cx, cy]`` each (px): a
+    learned hand-eye belongs to the rig it was trained on.
     """
 
     network: HandEyeNetwork
     history: dict[str, Any] = field(default_factory=dict)
+    cameras: list[list[float]] = field(default_factory=list)
 
     @property
     def config(self) -> TrainConfig:
@@ -56,12 +61,25 @@ def save_model(model: TrainedModel, path: str | os.PathLike) -> Path:
         "stats": stats,
         "state_dict": {k: v.clone() for k, v in model.network.state_dict().items()},
         "history": model.history,
+        "cameras": model.cameras,
     }
     payload["digest"] = _digest(payload)
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    try:  # what cannot be read back is not written
+        torch.load(io.BytesIO(buffer.getvalue()), weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"{path}: the model holds a value a model file cannot ({_first_line(exc)})") from None
     target = Path(path)
     with atomic_write(target, suffix=".pt") as tmp:
-        torch.save(payload, tmp)
+        tmp.write_bytes(buffer.getvalue())
     return target
+
+
+def _first_line(exc: Exception) -> str:
+    """An exception's first line without terminal colour codes, at most 200 characters."""
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc)).strip()
+    return (text.splitlines()[0] if text else type(exc).__name__)[:200]
 
 
 _STATS = ("image_mean", "image_std", "kinematics_mean", "kinematics_std", "tips_mean", "tips_std")
@@ -87,11 +105,19 @@ def load_model(path: str | os.PathLike, method: str | None = None) -> TrainedMod
     p = Path(path)
     if not p.is_file():
         raise CheckpointError(f"{p}: no such model file; train one with `handeye-opt train ... -o {p.name}`")
+    with open(p, "rb") as fh:
+        signature = fh.read(8)
+    if signature == b"\x89HDF\r\n\x1a\n":
+        raise CheckpointError(
+            f"{p}: an HDF5 file (a recording or an estimate?), not a model; pass the .pt `handeye-opt train` wrote"
+        )
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # on arbitrary bytes torch's unpickler raises anything (UnpicklingError, KeyError, ...)
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"{p}: not a handeye-opt model file ({first[:200]})") from None
+        reason = "it holds more than tensors and plain values" if "weights_only" in str(exc) else _first_line(exc)
+        raise CheckpointError(
+            f"{p}: not a handeye-opt model file (a .pt written by `handeye-opt train`): {reason}"
+        ) from None
     if not isinstance(payload, dict) or payload.get("kind") != KIND:
         kind = payload.get("kind") if isinstance(payload, dict) else type(payload).__name__
         raise CheckpointError(f"{p}: not a handeye-opt learned model (kind {kind!r}, expected {KIND!r})")
@@ -112,6 +138,11 @@ def load_model(path: str | os.PathLike, method: str | None = None) -> TrainedMod
         raise CheckpointError(
             f"{p}: model was trained for method {config.method!r}, not {method!r}; use --method {config.method}"
         )
+    if not all(torch.isfinite(v).all() for v in network.state_dict().values() if v.is_floating_point()):
+        raise CheckpointError(f"{p}: the weights are not finite (the training diverged); retrain with lower rates")
     network.eval()
     history = payload.get("history", {})
-    return TrainedModel(network, history if isinstance(history, dict) else {})
+    cameras = payload.get("cameras", [])
+    return TrainedModel(
+        network, history if isinstance(history, dict) else {}, cameras if isinstance(cameras, list) else []
+    )

@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from handeye_opt.atomic import check_writable
+from handeye_opt.errors import MissingStreamError, ValidationError
+from handeye_opt.recording import Recording
 from handeye_opt.recording_io import load_recording
 
 from .config import METHODS, TrainConfig, parse_settings
-from .data import split_recordings
+from .data import check_recording, split_recordings
 from .figures import save_loss_curve
 from .train import train
 
@@ -41,6 +44,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run_train)
 
 
+def _checked(path: str, config: TrainConfig) -> Recording:
+    """The recording at ``path``, checked for what ``config`` trains on; errors name the file."""
+    recording = load_recording(path)
+    try:
+        check_recording(recording, config)
+    except (MissingStreamError, ValidationError) as exc:
+        raise type(exc)(f"{path}: {exc}") from None
+    return recording
+
+
 def run_train(args: argparse.Namespace) -> int:
     overrides: dict[str, object] = dict(parse_settings(args.set))
     if args.epochs is not None:
@@ -48,13 +61,14 @@ def run_train(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides["seed"] = args.seed
     config = TrainConfig(method=args.method).with_overrides(overrides)
-    train_recs = [load_recording(path) for path in args.train]
-    val_recs = [load_recording(path) for path in args.val]
+    output = Path(args.output)
+    check_writable(output)  # before the training, not after it
+    train_recs = [_checked(path, config) for path in args.train]
+    val_recs = [_checked(path, config) for path in args.val]
     if not val_recs:
         train_recs, val_recs = split_recordings(train_recs, config.val_fraction)
         print(f"validating on the last {config.val_fraction:.0%} of each training recording (no --val given)")
     model = train(config, train_recs, val_recs, progress=not args.no_progress)
-    output = Path(args.output)
     model.save(output)
     png, pdf = save_loss_curve(model, output.with_suffix("").as_posix() + "-loss")
     h = model.history

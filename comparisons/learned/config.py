@@ -104,6 +104,9 @@ class TrainConfig:
         def fail(name: str, message: str) -> None:
             raise ParameterError(f"training setting {name}={getattr(self, name)!r}: {message}")
 
+        for f in dataclasses.fields(self):  # numpy numbers and arrays as Python's (a model file holds only those)
+            object.__setattr__(self, f.name, _plain(getattr(self, f.name)))
+
         if self.method not in METHODS:
             fail("method", f"choose one of {', '.join(METHODS)}")
         for name in (
@@ -185,6 +188,15 @@ class TrainConfig:
 
 
 _NAME_LISTS = ("psms", "keypoints")
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars as Python numbers and sequences (lists, arrays) as tuples of them."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, list | tuple):
+        return tuple(_plain(v) for v in value)
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def parse_settings(pairs: Sequence[str]) -> dict[str, str]:

@@ -2,16 +2,36 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any, ClassVar
 
 import numpy as np
 
+from handeye_opt.camera import Camera
 from handeye_opt.errors import MissingStreamError, ParameterError
 from handeye_opt.methods.base import FrameEstimate, OnlineMethod, Param, StreamSpec
 from handeye_opt.recording import Frame, Recording
 
 from .checkpoint import TrainedModel, load_model
 from .inference import OnlinePredictor
+
+logger = logging.getLogger(__name__)
+
+CAMERA_TOLERANCE = 0.05
+"""Focal lengths (relative) and principal point (fraction of the image) within which a camera is the training rig's."""
+
+
+def trained_on(camera: Camera, cameras: list[list[float]]) -> bool | None:
+    """Whether ``camera`` is one of a model's training cameras (``[width, height, fx, fy, cx, cy]``); None: unknown."""
+    if not cameras:
+        return None
+    w, h = camera.image_size
+    fx, fy, cx, cy = camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]
+    for tw, th, tfx, tfy, tcx, tcy in cameras:
+        if (tw, th) == (w, h) and abs(fx / tfx - 1) <= CAMERA_TOLERANCE and abs(fy / tfy - 1) <= CAMERA_TOLERANCE:
+            if abs(cx - tcx) <= CAMERA_TOLERANCE * w and abs(cy - tcy) <= CAMERA_TOLERANCE * h:
+                return True
+    return False
 
 
 class LearnedSession:
@@ -33,6 +53,14 @@ class LearnedSession:
         }
         self._last_time: float | None = None
         self._last_pose: dict[str, np.ndarray] = {}
+        self.camera_as_trained = trained_on(spec.camera, model.cameras)
+        if self.camera_as_trained is False:
+            trained = ", ".join(f"{int(c[0])}x{int(c[1])} fx {c[2]:.0f}" for c in model.cameras)
+            logger.warning(
+                "method %s: the model was trained on another camera (%s) than this stream's (%dx%d fx %.0f); a "
+                "learned hand-eye belongs to the rig it was trained on: train on recordings of this one",
+                method, trained, *spec.camera.image_size, spec.camera.K[0, 0],
+            )  # fmt: skip
         missing = [psm for psm in self.psms if psm not in spec.psms]
         if missing:
             raise MissingStreamError(
@@ -83,6 +111,7 @@ class LearnedSession:
             "image_size": list(cfg.image_size),
             "hidden_size": cfg.hidden_size,
             "robot_net": bool(cfg.robot_net),
+            "camera_as_trained": self.camera_as_trained,
         }
 
 

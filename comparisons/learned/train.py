@@ -13,11 +13,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from handeye_opt.errors import DegenerateMotionError, SolverError
 from handeye_opt.recording import Recording
 
 from .checkpoint import TrainedModel
 from .config import TrainConfig
-from .data import SequenceData, batch, normalisation, prepare, windows
+from .data import SequenceData, batch, check_recording, normalisation, prepare, windows
 from .geometry_torch import inverse, transform_points
 from .inference import predict_sequence, reprojection_px
 from .loss import loss_terms
@@ -73,14 +74,20 @@ def _train_epoch(
     order: np.ndarray,
     config: TrainConfig,
     bar: tqdm,
-    status: str,
+    epoch: int,
+    val_px: float,
 ) -> dict[str, float]:
-    """One pass over the windows ``order`` (rows of :func:`windows`); the summed loss terms."""
+    """Epoch ``epoch`` (from 1): a pass over the windows ``order`` (rows of :func:`windows`); the summed loss terms.
+
+    ``val_px`` (the validation error after the previous epoch) is shown on the bar.
+    """
     network.train()
     sums = dict.fromkeys(("loss", "z", "proj", "diff"), 0.0)
     for first in range(0, len(order), config.batch_size):
         b = batch(sequences, order[first : first + config.batch_size], config.sequence_length)
         terms = loss_terms(*_step_inputs(network, b), b, config)
+        if not torch.isfinite(terms["loss"]):
+            raise _diverged(f"in epoch {epoch} (loss {float(terms['loss'].detach())})", config)
         optimiser.zero_grad(set_to_none=True)
         terms["loss"].backward()
         optimiser.step()
@@ -88,12 +95,44 @@ def _train_epoch(
         for key, value in values.items():
             sums[key] += value
         bar.set_postfix_str(
-            f"epoch {status}; loss {values['loss']:.2f}, L_z {values['z']:.4f}, L_proj {values['proj']:.1f}, "
-            f"L_diff {values['diff']:.2f}",
+            f"epoch {epoch} (validation after {epoch - 1}: {val_px:.1f} px); loss {values['loss']:.2f}, "
+            f"L_z {values['z']:.4f}, L_proj {values['proj']:.1f}, L_diff {values['diff']:.2f}",
             refresh=False,
         )
         bar.update()
     return sums
+
+
+def _diverged(where: str, config: TrainConfig) -> SolverError:
+    return SolverError(
+        f"training diverged {where}; nothing was saved: lower the learning rates (lr_handeye "
+        f"{config.lr_handeye:g}, lr_robot {config.lr_robot:g})"
+    )
+
+
+MIN_DETECTIONS = 10
+"""Fewest detected keypoints (confidence > 0) the training, and the validation, recordings must hold."""
+
+
+def _require_detections(sequences: Sequence[SequenceData], role: str) -> None:
+    count = int(sum((s.weights > 0).sum() for s in sequences))
+    if sequences and count < MIN_DETECTIONS:
+        names = ", ".join(repr(s.name) for s in sequences)
+        raise DegenerateMotionError(
+            f"the {role} recordings ({names}) hold {count} detected keypoints, fewer than {MIN_DETECTIONS}: "
+            "there is nothing to learn from; add detections (handeye-opt import dlc) or other recordings"
+        )
+
+
+def _cameras(recordings: Sequence[Recording]) -> list[list[float]]:
+    """The distinct cameras of ``recordings`` as ``[width, height, fx, fy, cx, cy]`` (px)."""
+    out: list[list[float]] = []
+    for rec in recordings:
+        K = rec.camera.K
+        entry = [float(v) for v in (*rec.camera.image_size, K[0, 0], K[1, 1], K[0, 2], K[1, 2])]
+        if entry not in out:
+            out.append(entry)
+    return out
 
 
 def train(
@@ -112,6 +151,13 @@ def train(
     progress : bool
         Show a tqdm bar on stderr with the running loss terms and the validation error.
 
+    Raises
+    ------
+    DegenerateMotionError
+        When the training or the validation recordings hold fewer than :data:`MIN_DETECTIONS` detections.
+    SolverError
+        When the loss or the network's outputs stop being finite (the training diverged).
+
     Returns
     -------
     TrainedModel
@@ -126,9 +172,13 @@ def train(
     configuration, data and thread count give the same weights.
     """
     start = time.perf_counter()
+    for rec in (*train_recordings, *val_recordings):  # before reading any frames
+        check_recording(rec, config)
     with torch_settings(config.threads):
         train_seqs = [prepare(rec, config, progress) for rec in train_recordings]
         val_seqs = [prepare(rec, config, progress) for rec in val_recordings]
+        for role, seqs in (("training", train_seqs), ("validation", val_seqs)):
+            _require_detections(seqs, role)
         rows = windows(train_seqs, config.sequence_length, config.stride)
         torch.manual_seed(config.seed)
         network = HandEyeNetwork(config, normalisation(train_seqs))
@@ -137,7 +187,7 @@ def train(
             groups.append({"params": network.robot_parameters(), "lr": config.lr_robot})
         optimiser = torch.optim.Adam(groups)
         schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=config.lr_decay_every, gamma=config.lr_decay)
-        model = TrainedModel(network)
+        model = TrainedModel(network, cameras=_cameras(train_recordings))
         nominal = np.asarray(config.nominal_T_cam_ecm, dtype=np.float64).reshape(4, 4)
         history: dict = {key: [] for key in ("loss", "z", "proj", "diff", "val_px", "lr_handeye")}
         history["val_px_nominal"] = validation_px(model, val_seqs, nominal)
@@ -156,13 +206,13 @@ def train(
         try:
             for epoch in range(config.epochs):
                 order = rows[torch.randperm(len(rows), generator=generator).numpy()]
-                sums = _train_epoch(
-                    network, optimiser, train_seqs, order, config, bar, f"{epoch + 1}, val {val_px:.1f} px"
-                )
+                sums = _train_epoch(network, optimiser, train_seqs, order, config, bar, epoch + 1, val_px)
                 history["lr_handeye"].append(float(optimiser.param_groups[0]["lr"]))
                 schedule.step()
                 network.eval()
                 val_px = validation_px(model, val_seqs)
+                if not np.isfinite(val_px):
+                    raise _diverged(f"in epoch {epoch + 1} (the network's outputs are not finite)", config)
                 for key, total in sums.items():
                     history[key].append(total / n_batches)
                 history["val_px"].append(val_px)
