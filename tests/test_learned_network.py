@@ -95,3 +95,20 @@ def test_torch_settings_are_restored():
     with torch_settings(1):
         assert torch.get_num_threads() == 1 and torch.are_deterministic_algorithms_enabled()
     assert torch.get_num_threads() == threads and torch.are_deterministic_algorithms_enabled() == deterministic
+
+
+def test_image_pixels_that_barely_vary_are_scaled_by_the_floor(sequence):
+    """A static camera's background varies by a fraction of a grey level; scaled by its own spread, a
+    grey level of brightness on another recording would be tens of sigmas. The floor holds it to 1/4."""
+    import dataclasses
+
+    from comparisons.learned.data import IMAGE_STD_FLOOR
+
+    images = sequence.images.copy()
+    images[:, :2] = 100
+    images[::50, 1] = 101  # a spread of 0.14 grey levels
+    stats = normalisation([dataclasses.replace(sequence, images=images)])
+    assert stats["image_std"][0] == stats["image_std"][1] == IMAGE_STD_FLOOR == 4.0
+    assert (stats["image_std"] >= IMAGE_STD_FLOOR).all()
+    spread = np.std(sequence.images[:, 2].astype(np.float64))
+    assert spread > IMAGE_STD_FLOOR and np.isclose(stats["image_std"][2], spread)  # a varying pixel keeps its own

@@ -131,21 +131,28 @@ def tip_points(T_ecm_psm: NDArray, offsets: NDArray, keypoint_psm: NDArray) -> N
     return (np.einsum("...kij,kj->...ki", T[..., :3, :3], offsets) + T[..., :3, 3]).astype(np.float32)
 
 
+IMAGE_STD_FLOOR = 4.0
+"""Least std of an image feature, grey levels: a pixel that barely varies in training (a static camera's
+background) is scaled as if it varied by a sensor's noise, not blown up by its own tiny spread."""
+
+
 def normalisation(sequences: Sequence[SequenceData]) -> dict[str, torch.Tensor]:
     """Per-feature mean and std over the training frames: images, kinematics, keypoints in the ECM frame.
 
-    A feature that never varies gets std 1 (it is centred only).
+    A kinematic feature that never varies gets std 1 (it is centred only); image features get at least
+    :data:`IMAGE_STD_FLOOR`.
     """
     if not sequences:
         raise ValidationError("no training recordings: pass at least one with --train")
 
-    def stats(arrays: list[NDArray]) -> tuple[torch.Tensor, torch.Tensor]:
+    def stats(arrays: list[NDArray], floor: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
         stacked = np.concatenate([a.reshape(a.shape[0], -1).astype(np.float64) for a in arrays])
         mean, std = stacked.mean(axis=0), stacked.std(axis=0)
         std = np.where(std > 1e-6 * max(1.0, float(np.abs(mean).max(initial=0.0))), std, 1.0)
+        std = np.maximum(std, floor)
         return torch.tensor(mean, dtype=torch.float32), torch.tensor(std, dtype=torch.float32)
 
-    image_mean, image_std = stats([s.images for s in sequences])
+    image_mean, image_std = stats([s.images for s in sequences], IMAGE_STD_FLOOR)
     kin_mean, kin_std = stats([s.kinematics for s in sequences])
     tip_mean, tip_std = stats([tip_points(s.T_ecm_psm, s.offsets, s.keypoint_psm) for s in sequences])
     return {
