@@ -3,8 +3,9 @@
 import pytest
 from learned_synthetic import recording_with_images
 
+from comparisons.learned import load_model, train
 from comparisons.learned.config import TrainConfig, parse_settings
-from handeye_opt import save_recording
+from handeye_opt import load_recording, save_recording
 from handeye_opt.cli.main import main
 from handeye_opt.errors import ParameterError
 
@@ -89,6 +90,26 @@ def test_train_checks_its_output_and_every_recording_before_training(capsys, rec
     code, out, err = run(capsys, *args)
     assert code == 2 and err.startswith(f"handeye-opt train: error: {no_images}: ") and "images" in err
     assert not (tmp_path / "m.pt").exists()
+
+
+def test_train_resumes_from_the_state_it_keeps_while_training(capsys, rec_paths, tmp_path):
+    """The state file lives beside the model while it trains, continues a run with --resume, and is
+    removed once the model is written."""
+    model = tmp_path / "m.pt"
+    args = ["train", "-m", "lstm-fixed", "--train", str(rec_paths[0]), "--val", str(rec_paths[1]), "-o", str(model)]
+    tiny = ["--no-progress", "--set", "hidden_size=8", "--set", "head_sizes=16x8", "--set", "image_size=8x6"]
+    code, _, err = run(capsys, *args, *tiny, "--resume", "--epochs", "2")
+    assert code == 2 and "m.pt.state: no training state to resume" in err
+    assert run(capsys, *args, *tiny, "--epochs", "1")[0] == 0
+    assert model.is_file() and not (tmp_path / "m.pt.state").exists()
+    one = load_model(model)
+    recordings = [load_recording(rec_paths[0])], [load_recording(rec_paths[1])]
+    train(one.config, *recordings, progress=False, state=tmp_path / "m.pt.state")  # as if stopped after epoch 1
+    code, out, err = run(capsys, *args, *tiny, "--resume", "--epochs", "2")
+    assert code == 0, err
+    resumed = load_model(model).history["val_px"]
+    assert len(resumed) == 2 and resumed[0] == one.history["val_px"][0]
+    assert not (tmp_path / "m.pt.state").exists()
 
 
 def test_solve_lstm_without_model_is_one_line(capsys, rec_paths):

@@ -228,3 +228,22 @@ def test_a_model_knows_its_training_camera(trained, model_file, data, caplog):
         est = solve(rec, "lstm", model=str(model_file))
     assert est.diagnostics["camera_as_trained"] is False
     assert "trained on another camera" in caplog.text
+
+
+def test_a_resumed_training_ends_with_the_weights_of_an_uninterrupted_one(trained, data, tmp_path):
+    """Two epochs, then two more from the saved state: the weights, moments, learning rate and shuffling
+    continue, so the result is the four-epoch training's to the bit."""
+    state = tmp_path / "lstm.pt.state"
+    config = trained.config
+    train(dataclasses.replace(config, epochs=2), *data, progress=False, state=state)
+    resumed = train(config, *data, progress=False, state=state, resume=True)
+    whole = trained.network.state_dict()
+    assert all(torch.equal(value, whole[name]) for name, value in resumed.network.state_dict().items())
+    assert resumed.history["val_px"] == trained.history["val_px"]
+    assert resumed.history["lr_handeye"] == trained.history["lr_handeye"]
+    with pytest.raises(CheckpointError, match=r"other settings \(lr_handeye=0.001\)"):
+        train(dataclasses.replace(config, lr_handeye=2e-3), *data, progress=False, state=state, resume=True)
+    with pytest.raises(CheckpointError, match="made on other recordings"):
+        train(config, data[0][:1], data[1], progress=False, state=state, resume=True)
+    with pytest.raises(CheckpointError, match="no training state to resume"):
+        train(config, *data, progress=False, state=tmp_path / "absent.state", resume=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from handeye_opt.atomic import check_writable
@@ -13,6 +14,7 @@ from handeye_opt.recording_io import load_recording
 from .config import METHODS, TrainConfig, parse_settings
 from .data import check_recording, split_recordings
 from .figures import save_loss_curve
+from .resume import state_path
 from .train import train
 
 
@@ -39,6 +41,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=[],
         metavar="KEY=VALUE",
         help="training setting, e.g. --set image_size=640x360 (see docs/methods/learned.md)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted training from MODEL.pt.state (written after every epoch) up to --epochs",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run_train)
@@ -68,8 +75,15 @@ def run_train(args: argparse.Namespace) -> int:
     if not val_recs:
         train_recs, val_recs = split_recordings(train_recs, config.val_fraction)
         print(f"validating on the last {config.val_fraction:.0%} of each training recording (no --val given)")
-    model = train(config, train_recs, val_recs, progress=not args.no_progress)
+    state = state_path(output)
+    try:
+        model = train(config, train_recs, val_recs, progress=not args.no_progress, state=state, resume=args.resume)
+    except KeyboardInterrupt:
+        if state.is_file():
+            print(f"interrupted; {state} holds the last finished epoch: continue with --resume", file=sys.stderr)
+        raise
     model.save(output)
+    state.unlink(missing_ok=True)
     png, pdf = save_loss_curve(model, output.with_suffix("").as_posix() + "-loss")
     h = model.history
     print(

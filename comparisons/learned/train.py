@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
 import sys
 import time
 from collections.abc import Iterator, Sequence
@@ -13,7 +14,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from handeye_opt.errors import DegenerateMotionError, SolverError
+from handeye_opt.errors import DegenerateMotionError, ParameterError, SolverError
 from handeye_opt.recording import Recording
 
 from .checkpoint import TrainedModel
@@ -23,6 +24,7 @@ from .geometry_torch import inverse, transform_points
 from .inference import predict_sequence, reprojection_px
 from .loss import loss_terms
 from .network import HandEyeNetwork
+from .resume import TrainingState, data_digest, load_state, save_state
 
 __all__ = ["TrainedModel", "train", "validation_px"]
 
@@ -140,6 +142,9 @@ def train(
     train_recordings: Sequence[Recording],
     val_recordings: Sequence[Recording] = (),
     progress: bool = True,
+    *,
+    state: str | os.PathLike | None = None,
+    resume: bool = False,
 ) -> TrainedModel:
     """Train the ``config.method`` network on ``train_recordings`` (all together), validating each epoch.
 
@@ -150,6 +155,11 @@ def train(
         Each needs kinematics for ``config.psms``, the keypoints ``config.keypoints`` and images.
     progress : bool
         Show a tqdm bar on stderr with the running loss terms and the validation error.
+    state : path, optional
+        Write the training state there after every epoch (:mod:`~comparisons.learned.resume`).
+    resume : bool
+        Continue from ``state`` (made with the same settings, ``epochs`` aside, and recordings) up to
+        ``config.epochs``; the weights are those of an uninterrupted training.
 
     Raises
     ------
@@ -193,18 +203,29 @@ def train(
         history["val_px_nominal"] = validation_px(model, val_seqs, nominal)
         history["windows"] = int(len(rows))
         generator = torch.Generator().manual_seed(config.seed)
+        digest = data_digest([*train_seqs, *val_seqs]) if state is not None else ""
+        first_epoch, earlier_s = 0, 0.0
+        if resume:
+            if state is None:
+                raise ParameterError("resume needs the state file to continue from (state=...)")
+            saved = load_state(state, config, digest)
+            network.load_state_dict(saved.network)
+            optimiser.load_state_dict(saved.optimiser)
+            schedule.load_state_dict(saved.schedule)
+            generator.set_state(saved.generator)
+            history, first_epoch, earlier_s = saved.history, saved.epochs_done, saved.train_s
         n_batches = math.ceil(len(rows) / config.batch_size)
         bar = tqdm(
-            total=config.epochs * n_batches,
+            total=max(config.epochs - first_epoch, 0) * n_batches,
             desc=f"train {config.method}",
             unit="step",
             disable=not progress,
             file=sys.stderr,
             dynamic_ncols=True,
         )
-        val_px = history["val_px_nominal"]
+        val_px = history["val_px"][-1] if history["val_px"] else history["val_px_nominal"]
         try:
-            for epoch in range(config.epochs):
+            for epoch in range(first_epoch, config.epochs):
                 order = rows[torch.randperm(len(rows), generator=generator).numpy()]
                 sums = _train_epoch(network, optimiser, train_seqs, order, config, bar, epoch + 1, val_px)
                 history["lr_handeye"].append(float(optimiser.param_groups[0]["lr"]))
@@ -224,9 +245,15 @@ def train(
                     history["proj"][-1],
                     val_px,
                 )
+                if state is not None:
+                    snapshot = TrainingState(
+                        epoch + 1, network.state_dict(), optimiser.state_dict(), schedule.state_dict(),
+                        generator.get_state(), history, earlier_s + time.perf_counter() - start,
+                    )  # fmt: skip
+                    save_state(state, snapshot, config, digest)
         finally:
             bar.close()
     network.eval()
-    history["train_s"] = time.perf_counter() - start
+    history["train_s"] = earlier_s + time.perf_counter() - start
     model.history = history
     return model
