@@ -4,7 +4,7 @@ Every detection of keypoint k at frame t gives a 2-D/3-D pair: the point ``p_ecm
 offset_k`` in the ECM frame, from kinematics, and its detected pixel. Over the recording these form one
 PnP problem whose pose is ``T_cam_ecm``. RANSAC (``cv2.solvePnPRansac``) finds a starting pose; then
 all detections are re-scored and a confidence-weighted robust least squares (Cauchy by default) is
-solved, which is what brings the estimate to the Cramer-Rao limit (RANSAC alone is ~4x off it).
+solved, which is what brings the estimate to the Cramer-Rao limit (RANSAC's own pose is 1.3-1.5x off it).
 """
 
 from __future__ import annotations

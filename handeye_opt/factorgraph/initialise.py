@@ -208,7 +208,7 @@ def refine_pose(
     Each round keeps the detections within a gate of ``max(threshold_sigmas, 3 median(|r| / sigma))``
     sigmas of the current pose and re-solves (``cv2.solvePnPRefineLM``); the gate anneals to
     ``threshold_sigmas`` as the pose improves, so a start a few degrees off (the nominal rig) converges
-    as a RANSAC start does. Re-selection is what brings RANSAC to the bound (RANSAC alone is ~4x off).
+    as a RANSAC start does. Re-selection is what brings RANSAC to the bound (its own pose is 1.3-1.5x off it).
     The mask is the final pose's inliers at ``threshold_sigmas`` (in front of the camera). ``None``:
     fewer than 6 inliers.
     """
