@@ -9,7 +9,6 @@ epochs aside) or other recordings is refused.
 from __future__ import annotations
 
 import hashlib
-import io
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -76,10 +75,8 @@ def save_state(path: str | os.PathLike, state: TrainingState, config: TrainConfi
         "history": state.history,
         "train_s": state.train_s,
     }
-    buffer = io.BytesIO()
-    torch.save(payload, buffer)
     with atomic_write(path, suffix=".state") as tmp:
-        tmp.write_bytes(buffer.getvalue())
+        torch.save(payload, tmp)
 
 
 def load_state(path: str | os.PathLike, config: TrainConfig, digest: str) -> TrainingState:

@@ -107,7 +107,7 @@ def _train_epoch(
 
 def _diverged(where: str, config: TrainConfig) -> SolverError:
     return SolverError(
-        f"training diverged {where}; nothing was saved: lower the learning rates (lr_handeye "
+        f"training diverged {where}; no model was written: lower the learning rates (lr_handeye "
         f"{config.lr_handeye:g}, lr_robot {config.lr_robot:g})"
     )
 
