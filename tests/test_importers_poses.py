@@ -183,6 +183,23 @@ def test_cli_refuses_a_target_file_the_format_does_not_read(tmp_path, capsys):
     assert main([*args, "-o", str(tmp_path / "m.h5")]) == 0
 
 
+@needs(REAL / "moveit_calibration" / "pose_samples.json")
+def test_eye_to_hand_samples_solve_through_a_recording():
+    """A fixed camera and a target on the hand: with setup eye-to-hand the base plays the ECM, and the
+    recording methods give the direct eye-to-hand solve's T_cam_base; as eye-in-hand they are refused."""
+    from baselines.axxb import calibrate_hand_eye
+    from handeye_opt import solve
+
+    hand, target = load_moveit_samples(REAL / "moveit_calibration" / "pose_samples.json")
+    rec, report = pose_recording(hand, CAMERA, target=target, setup="eye-to-hand")
+    assert rec.meta["setup"] == "eye-to-hand" and "a solve gives T_cam_base" in report.line()
+    direct = calibrate_hand_eye(hand.T, target.T, "park", setup="eye-to-hand").X
+    T_cam_base = solve(rec, "park").T_cam_ecm[0]
+    assert rotation_error(T_cam_base, direct) < 1e-9 and translation_error(T_cam_base, direct) < 1e-9
+    with pytest.raises(ValidationError, match="looks inverted.*import poses --setup eye-to-hand"):
+        solve(pose_recording(hand, CAMERA, target=target)[0], "park")
+
+
 def test_tabb_robot_cali_in_metres():
     stream = load_tabb_robot_cali(REAL / "tabb_ds1" / "robot_cali.txt")
     assert len(stream) == 88 and (stream.parent, stream.child) == ("hand", "base")

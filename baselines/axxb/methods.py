@@ -14,7 +14,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_opt.errors import DegenerateMotionError
+from handeye_opt.errors import DegenerateMotionError, ValidationError
 from handeye_opt.estimate import Estimate
 from handeye_opt.methods import Method, Param
 from handeye_opt.methods.base import parse_bool
@@ -74,22 +74,30 @@ class _AxxbMethod(Method):
     def fit(self, recording: Recording, params: dict[str, Any]) -> Estimate:
         T_base_ecm, T_cam_target, frames = calibration_poses(recording, by=f"method {self.name}")
         start = time.perf_counter()
-        result = calibrate_hand_eye(
-            T_base_ecm,
-            T_cam_target,
-            method=self.solver,
-            setup="eye-in-hand",
-            pairs=params["pairs"],
-            min_rotation_deg=params["min_rotation_deg"],
-            max_rotation_deg=params["max_rotation_deg"],
-            screw_tol_deg=params["screw_tol_deg"],
-            screw_tol_m=None if params["screw_tol_mm"] is None else 1e-3 * params["screw_tol_mm"],
-            ransac=params["ransac"],
-            ransac_threshold_deg=params["ransac_threshold_deg"],
-            ransac_threshold_m=1e-3 * params["ransac_threshold_mm"],
-            ransac_iterations=params["ransac_iterations"],
-            seed=params["seed"],
-        )
+        try:
+            result = calibrate_hand_eye(
+                T_base_ecm,
+                T_cam_target,
+                method=self.solver,
+                setup="eye-in-hand",
+                pairs=params["pairs"],
+                min_rotation_deg=params["min_rotation_deg"],
+                max_rotation_deg=params["max_rotation_deg"],
+                screw_tol_deg=params["screw_tol_deg"],
+                screw_tol_m=None if params["screw_tol_mm"] is None else 1e-3 * params["screw_tol_mm"],
+                ransac=params["ransac"],
+                ransac_threshold_deg=params["ransac_threshold_deg"],
+                ransac_threshold_m=1e-3 * params["ransac_threshold_mm"],
+                ransac_iterations=params["ransac_iterations"],
+                seed=params["seed"],
+            )
+        except ValidationError as exc:
+            if "looks inverted" not in str(exc):
+                raise
+            raise ValidationError(
+                f"{exc}. Poses of a fixed camera looking at a target on the hand are eye-to-hand: import them "
+                "with `handeye-opt import poses --setup eye-to-hand`"
+            ) from None
         elapsed = time.perf_counter() - start
         diagnostics = {k: v for k, v in result.diagnostics.to_dict().items() if k != "pairs_used"}
         diagnostics.update(frames_used=int(frames.size), warnings=list(result.warnings))

@@ -12,6 +12,7 @@ from .cameras import load_calibration
 from .dlc import add_dlc_tracks, parse_offset, parse_pairs, read_dlc
 from .jigsaws import jigsaws_recording, read_jigsaws_kinematics
 from .poses import (
+    SETUPS,
     PoseStream,
     load_ethz_csv,
     load_moveit_samples,
@@ -140,6 +141,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _camera_args(p, required=True)
     p.add_argument("--time-offset", type=float, help="t_hand = t_target + OFFSET, s (default: estimated)")
     p.add_argument("--max-offset", type=float, default=1.0, help="search range of the offset estimate, s")
+    p.add_argument(
+        "--setup",
+        choices=SETUPS,
+        default="eye-in-hand",
+        help="eye-to-hand (a fixed camera, the target on the hand): the base plays the ECM, and a solve gives "
+        "T_cam_base",
+    )
     p.set_defaults(run=run_poses)
 
     p = kinds.add_parser("camera", help="convert a calibration (OpenCV/ROS YAML, stereo INI) to OpenCV or ROS YAML")
@@ -254,6 +262,7 @@ def run_poses(args: argparse.Namespace) -> int:
         time_offset_s=args.time_offset,
         max_offset_s=args.max_offset,
         name=Path(args.hand).stem,
+        setup=args.setup,
     )
     return _write(rec, args, report)
 

@@ -19,8 +19,8 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from ..atomic import atomic_write
 from ..camera import Camera
-from ..errors import RecordingFormatError, ValidationError
-from ..geometry import check_transforms, interpolate_poses, make_transform, project_to_so3
+from ..errors import ParameterError, RecordingFormatError, ValidationError
+from ..geometry import check_transforms, interpolate_poses, inverse, make_transform, project_to_so3
 from ..recording import Recording, Target
 from ._text import is_number, numeric_rows, read_text
 from .summary import ImportReport, finish, unique_increasing
@@ -404,6 +404,8 @@ def synchronise(
 
 UNSTAMPED_STEP_S = 1.0
 """Frame spacing given to unstamped pose samples (moveit, Tabb): they are poses, not a time series."""
+SETUPS = ("eye-in-hand", "eye-to-hand")
+"""Where the camera is: on the hand (it plays the ECM) or fixed, looking at a target on the hand."""
 
 
 def pose_recording(
@@ -414,10 +416,14 @@ def pose_recording(
     time_offset_s: float | None = None,
     max_offset_s: float = 1.0,
     name: str = "",
+    setup: str = "eye-in-hand",
 ) -> tuple[Recording, ImportReport]:
     """A recording for AX=XB solvers: ``T_base_ecm`` from the hand stream, ``T_cam_target`` from the target's.
 
-    ``hand`` is ``T_base_hand`` (the hand plays the ECM); ``target`` ``T_cam_target``. Stamped streams
+    ``hand`` is ``T_base_hand``; ``target`` ``T_cam_target``. Eye-in-hand (the camera on the hand) the
+    hand plays the ECM, and a solve gives ``T_cam_hand``. Eye-to-hand (a fixed camera, the target on the
+    hand) the base plays it: ``T_base_ecm`` holds ``inv(T_base_hand)``, the base's pose in the hand
+    (AX=XB's usual reduction of eye-to-hand to eye-in-hand), and a solve gives ``T_cam_base``. Stamped streams
     are synchronised on the target's (camera's) frames: the hand is interpolated at
     ``t_target + offset``, the offset given or estimated by :func:`estimate_time_offset` (reported).
     Unstamped streams must have equal lengths and are paired by index, frames
@@ -427,10 +433,21 @@ def pose_recording(
         raise ValidationError(
             f"{hand.report.source}: expected T_base_hand, got T_{hand.parent}_{hand.child}; invert it"
         )
+    if setup not in SETUPS:
+        raise ParameterError(f"setup {setup!r}: one of {', '.join(SETUPS)}")
+
+    def ecm_poses(T_base_hand: NDArray[np.float64], report: ImportReport) -> NDArray[np.float64]:
+        if setup == "eye-in-hand":
+            return T_base_hand
+        report.note("eye-to-hand: T_base_ecm holds inv(T_base_hand), so a solve gives T_cam_base")
+        return inverse(T_base_hand)  # the base's pose in the hand
+
     reports = [hand.report]
     if target is None:
         time = hand.time if hand.time is not None else UNSTAMPED_STEP_S * np.arange(len(hand))
-        rec = Recording(time=time, camera=camera, T_base_ecm=hand.T, name=name, meta={"source": hand.report.source})
+        T_base_ecm = ecm_poses(hand.T, hand.report)
+        meta = {"source": hand.report.source, "setup": setup}
+        rec = Recording(time=time, camera=camera, T_base_ecm=T_base_ecm, name=name, meta=meta)
         return finish(rec, reports), hand.report
     reports.append(target.report)
     if hand.time is None or target.time is None:
@@ -462,9 +479,13 @@ def pose_recording(
     rec = Recording(
         time=time,
         camera=camera,
-        T_base_ecm=T_base_hand,
+        T_base_ecm=ecm_poses(T_base_hand, report),
         target=Target(T_cam_target, np.ones(len(time), dtype=bool)),
         name=name,
-        meta={"source": f"{hand.report.source} + {target.report.source}", "time_offset_s": time_offset_s},
+        meta={
+            "source": f"{hand.report.source} + {target.report.source}",
+            "time_offset_s": time_offset_s,
+            "setup": setup,
+        },
     )
     return finish(rec, reports), reports[-1]
