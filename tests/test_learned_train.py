@@ -247,3 +247,21 @@ def test_a_resumed_training_ends_with_the_weights_of_an_uninterrupted_one(traine
         train(config, data[0][:1], data[1], progress=False, state=state, resume=True)
     with pytest.raises(CheckpointError, match="no training state to resume"):
         train(config, *data, progress=False, state=tmp_path / "absent.state", resume=True)
+
+
+def test_a_session_reports_inputs_unlike_the_training_data(model_file, data, caplog, monkeypatch):
+    """The share of inputs beyond 10 training sigmas: ~0 on a recording like the training ones; with both
+    instruments 0.3 m off (positions the network never saw) it is their 6 translation features' share of
+    the 16 x 9 + 24 inputs, and above the warning level it is warned of."""
+    from comparisons.learned import methods
+
+    rec = data[1][0]
+    assert solve(rec, "lstm", model=str(model_file)).diagnostics["outlying_inputs"] < 1e-3
+    shifted = {psm: T.copy() for psm, T in rec.T_ecm_psm.items()}
+    for T in shifted.values():
+        T[:, :3, 3] += 0.3
+    monkeypatch.setattr(methods, "OUTLYING_WARNED", 0.02)
+    with caplog.at_level("WARNING"):
+        est = solve(dataclasses.replace(rec, T_ecm_psm=shifted), "lstm", model=str(model_file))
+    assert est.diagnostics["outlying_inputs"] == pytest.approx(6 / (16 * 9 + 24), abs=1e-4)
+    assert "of the inputs lie beyond 10 training sigmas" in caplog.text

@@ -42,6 +42,10 @@ def _T_cam_ecm_from_output(out: NDArray[np.float64]) -> NDArray[np.float64]:
     return T_cam_ecm
 
 
+OUTLYING_SIGMAS = 10.0
+"""An input this many training standard deviations from the training mean is outside what the network saw."""
+
+
 class OnlinePredictor:
     """The network as a stream: :meth:`step` takes one frame, returns ``T_cam_ecm`` from frames up to it.
 
@@ -76,6 +80,7 @@ class OnlinePredictor:
         self._c = [np.zeros(self._hidden) for _ in self._lstm]
         self.T_cam_ecm = np.reshape(np.asarray(self.config.nominal_T_cam_ecm, dtype=np.float64), (4, 4))
         self.frames_seen = 0
+        self._outlying = 0.0
 
     def state(self) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]], NDArray[np.float64], int]:
         """The recurrent state (copies), for :meth:`restore` after a rejected step."""
@@ -96,6 +101,7 @@ class OnlinePredictor:
         """
         features = np.concatenate([image_features(image, self.config.image_size), kinematic_features(T_ecm_psm)])
         x = (features - self._mean) * self._inv_std
+        self._outlying += float(np.mean(np.abs(x) > OUTLYING_SIGMAS))
         n = self._hidden
         for k, (W_ih, W_hh, bias) in enumerate(self._lstm):
             gates = W_ih @ x + W_hh @ self._h[k] + bias
@@ -109,6 +115,11 @@ class OnlinePredictor:
         self.T_cam_ecm = _T_cam_ecm_from_output(x)
         self.frames_seen += 1
         return self.T_cam_ecm
+
+    @property
+    def outlying_fraction(self) -> float:
+        """Mean share of a frame's inputs beyond :data:`OUTLYING_SIGMAS` of the training data (0 before a frame)."""
+        return self._outlying / self.frames_seen if self.frames_seen else 0.0
 
 
 def predict_sequence(model: TrainedModel, sequence: SequenceData) -> NDArray[np.float64]:

@@ -13,10 +13,12 @@ from handeye_opt.methods.base import FrameEstimate, OnlineMethod, Param, StreamS
 from handeye_opt.recording import Frame, Recording
 
 from .checkpoint import TrainedModel, load_model
-from .inference import OnlinePredictor
+from .inference import OUTLYING_SIGMAS, OnlinePredictor
 
 logger = logging.getLogger(__name__)
 
+OUTLYING_WARNED = 0.05
+"""A share of inputs beyond 10 training sigmas above this is warned of: the recording is unlike the training data."""
 CAMERA_TOLERANCE = 0.05
 """Focal lengths (relative) and principal point (fraction of the image) within which a camera is the training rig's."""
 
@@ -53,6 +55,7 @@ class LearnedSession:
         }
         self._last_time: float | None = None
         self._last_pose: dict[str, np.ndarray] = {}
+        self._warned_outlying = False
         self.camera_as_trained = trained_on(spec.camera, model.cameras)
         if self.camera_as_trained is False:
             trained = ", ".join(f"{int(c[0])}x{int(c[1])} fx {c[2]:.0f}" for c in model.cameras)
@@ -104,7 +107,17 @@ class LearnedSession:
 
     def diagnostics(self) -> dict[str, Any]:
         cfg = self.predictor.config
+        outlying = self.predictor.outlying_fraction
+        if outlying > OUTLYING_WARNED and not self._warned_outlying:
+            self._warned_outlying = True
+            logger.warning(
+                "method %s: %.0f %% of the inputs lie beyond %g training sigmas: these frames or kinematics are "
+                "unlike the training recordings' (another session, scene or lighting); the learned hand-eye "
+                "is not to be trusted on them",
+                self.method, 100 * outlying, OUTLYING_SIGMAS,
+            )  # fmt: skip
         return {
+            "outlying_inputs": round(outlying, 4),
             "frames": self.predictor.frames_seen,
             **self.faults,
             "trained_method": cfg.method,
