@@ -44,6 +44,10 @@ INCONSISTENT_RESIDUAL_DEG = 10.0
 """A median rotation residual of AX=XB beyond this (deg): the poses fit no X (board-pose noise gives tenths)."""
 
 
+class InvertedPosesError(ValidationError):
+    """The hand poses fit AX=XB far better inverted: base-to-hand given for hand-to-base, or another setup."""
+
+
 @dataclass(frozen=True)
 class MotionDiagnostics:
     """How the motions excite X and how well X fits them (JSON-ready through :meth:`to_dict`).
@@ -284,7 +288,7 @@ def inversion_check(
     residuals: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     logs_hand_inverted: NDArray[np.float64] | None = None,
 ) -> None:
-    """Raise ``ValidationError`` if inverting the hand poses fits AX=XB far better than the input.
+    """Raise :class:`InvertedPosesError` if inverting the hand poses fits AX=XB far better than the input.
 
     Parameters
     ----------
@@ -323,7 +327,7 @@ def inversion_check(
     trans_inverted = translation_residuals(A, B_hand_inverted, X_inverted)
     inverted = _fit_score((rot_inverted, trans_inverted), length)
     if inverted[2] < bar:
-        raise ValidationError(
+        raise InvertedPosesError(
             "inconsistent inputs, T_base_hand looks inverted: AX=XB fits with median residual "
             f"{np.rad2deg(given[0]):.3g} deg / {1e3 * given[1]:.3g} mm as given but {np.rad2deg(inverted[0]):.3g} deg"
             f" / {1e3 * inverted[1]:.3g} mm with T_base_hand inverted. Pass the hand pose in the base "

@@ -14,13 +14,14 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_opt.errors import DegenerateMotionError, ValidationError
+from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.estimate import Estimate
 from handeye_opt.methods import Method, Param
 from handeye_opt.methods.base import parse_bool
 from handeye_opt.recording import Recording
 
 from .api import calibrate_hand_eye
+from .diagnostics import InvertedPosesError
 from .motions import PAIR_SCHEMES
 
 MIN_VALID_VIEWS = 3
@@ -91,10 +92,8 @@ class _AxxbMethod(Method):
                 ransac_iterations=params["ransac_iterations"],
                 seed=params["seed"],
             )
-        except ValidationError as exc:
-            if "looks inverted" not in str(exc):
-                raise
-            raise ValidationError(
+        except InvertedPosesError as exc:
+            raise InvertedPosesError(
                 f"{exc}. Poses of a fixed camera looking at a target on the hand are eye-to-hand: import them "
                 "with `handeye-opt import poses --setup eye-to-hand`"
             ) from None
