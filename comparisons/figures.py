@@ -198,6 +198,7 @@ def translation_figure(recording: Recording, estimates: Mapping[str, Estimate], 
     moving = camera_motion(recording)
     truth = recording.truth.T_cam_ecm if recording.has("truth") else None
     spans = _spans(moving) if moving is not None else []
+    std_m = {method: est.translation_std_m() for method, est in estimates.items()}  # (N, 3) m or None
     for k, axis in enumerate("xyz"):
         ax = axes[k][0]
         for j, (start, stop) in enumerate(spans):
@@ -207,9 +208,8 @@ def translation_figure(recording: Recording, estimates: Mapping[str, Estimate], 
         for (method, est), colour in zip(estimates.items(), colours, strict=True):
             mm = est.T_cam_ecm[:, k, 3] * 1e3
             ax.plot(t, mm, color=colour, lw=1.2, label=method if k == 0 else None)
-            std_m = est.translation_std_m()
-            if std_m is not None:
-                half_mm = BAND_SIGMAS * std_m[:, k] * 1e3
+            if std_m[method] is not None:
+                half_mm = BAND_SIGMAS * std_m[method][:, k] * 1e3
                 ax.fill_between(t, mm - half_mm, mm + half_mm, color=colour, alpha=0.2, lw=0)
             lines.append(mm)
         if truth is not None:
