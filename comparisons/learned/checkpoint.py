@@ -14,6 +14,7 @@ from typing import Any
 import torch
 
 from handeye_opt.atomic import atomic_write
+from handeye_opt.camera import Camera
 from handeye_opt.errors import ParameterError, RecordingFormatError
 
 from .config import TrainConfig
@@ -33,8 +34,8 @@ class TrainedModel:
 
     ``history`` holds per-epoch lists (``loss``, ``z``, ``proj``, ``diff``, ``val_px``, ``lr_handeye``),
     ``val_px_nominal`` the validation reprojection error of the nominal hand-eye, ``train_s`` the time.
-    ``cameras`` are the training recordings' cameras, ``[width, height, fx, fy, cx, cy]`` each (px): a
-    learned hand-eye belongs to the rig it was trained on.
+    ``cameras`` are the training recordings' cameras (:func:`camera_signature` each): a learned hand-eye
+    belongs to the rig it was trained on.
     """
 
     network: HandEyeNetwork
@@ -48,6 +49,12 @@ class TrainedModel:
     def save(self, path: str | os.PathLike) -> Path:
         """Write the model file atomically (see :func:`save_model`)."""
         return save_model(self, path)
+
+
+def camera_signature(camera: Camera) -> list[float]:
+    """What a model records of a training camera: ``[width, height, fx, fy, cx, cy]`` (px)."""
+    K = camera.K
+    return [float(v) for v in (*camera.image_size, K[0, 0], K[1, 1], K[0, 2], K[1, 2])]
 
 
 def save_model(model: TrainedModel, path: str | os.PathLike) -> Path:

@@ -12,7 +12,7 @@ from handeye_opt.errors import MissingStreamError, ParameterError
 from handeye_opt.methods.base import FrameEstimate, OnlineMethod, Param, StreamSpec
 from handeye_opt.recording import Frame, Recording
 
-from .checkpoint import TrainedModel, load_model
+from .checkpoint import TrainedModel, camera_signature, load_model
 from .inference import OUTLYING_SIGMAS, OnlinePredictor
 
 logger = logging.getLogger(__name__)
@@ -24,11 +24,10 @@ CAMERA_TOLERANCE = 0.05
 
 
 def trained_on(camera: Camera, cameras: list[list[float]]) -> bool | None:
-    """Whether ``camera`` is one of a model's training cameras (``[width, height, fx, fy, cx, cy]``); None: unknown."""
+    """Whether ``camera`` is one of a model's training cameras (:func:`camera_signature` s); None: unknown."""
     if not cameras:
         return None
-    w, h = camera.image_size
-    fx, fy, cx, cy = camera.K[0, 0], camera.K[1, 1], camera.K[0, 2], camera.K[1, 2]
+    w, h, fx, fy, cx, cy = camera_signature(camera)
     for tw, th, tfx, tfy, tcx, tcy in cameras:
         if (tw, th) == (w, h) and abs(fx / tfx - 1) <= CAMERA_TOLERANCE and abs(fy / tfy - 1) <= CAMERA_TOLERANCE:
             if abs(cx - tcx) <= CAMERA_TOLERANCE * w and abs(cy - tcy) <= CAMERA_TOLERANCE * h:

@@ -17,7 +17,7 @@ from tqdm import tqdm
 from handeye_opt.errors import DegenerateMotionError, ParameterError, SolverError
 from handeye_opt.recording import Recording
 
-from .checkpoint import TrainedModel
+from .checkpoint import TrainedModel, camera_signature
 from .config import TrainConfig
 from .data import SequenceData, batch, check_recording, normalisation, prepare, windows
 from .geometry_torch import inverse, transform_points
@@ -127,11 +127,10 @@ def _require_detections(sequences: Sequence[SequenceData], role: str) -> None:
 
 
 def _cameras(recordings: Sequence[Recording]) -> list[list[float]]:
-    """The distinct cameras of ``recordings`` as ``[width, height, fx, fy, cx, cy]`` (px)."""
+    """The distinct cameras of ``recordings`` (:func:`~comparisons.learned.checkpoint.camera_signature` each)."""
     out: list[list[float]] = []
     for rec in recordings:
-        K = rec.camera.K
-        entry = [float(v) for v in (*rec.camera.image_size, K[0, 0], K[1, 1], K[0, 2], K[1, 2])]
+        entry = camera_signature(rec.camera)
         if entry not in out:
             out.append(entry)
     return out
@@ -182,6 +181,8 @@ def train(
     configuration, data and thread count give the same weights.
     """
     start = time.perf_counter()
+    if resume and state is None:
+        raise ParameterError("resume needs the state file to continue from (state=...)")
     for rec in (*train_recordings, *val_recordings):  # before reading any frames
         check_recording(rec, config)
     with torch_settings(config.threads):
@@ -198,22 +199,22 @@ def train(
         optimiser = torch.optim.Adam(groups)
         schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=config.lr_decay_every, gamma=config.lr_decay)
         model = TrainedModel(network, cameras=_cameras(train_recordings))
-        nominal = np.asarray(config.nominal_T_cam_ecm, dtype=np.float64).reshape(4, 4)
-        history: dict = {key: [] for key in ("loss", "z", "proj", "diff", "val_px", "lr_handeye")}
-        history["val_px_nominal"] = validation_px(model, val_seqs, nominal)
-        history["windows"] = int(len(rows))
         generator = torch.Generator().manual_seed(config.seed)
         digest = data_digest([*train_seqs, *val_seqs]) if state is not None else ""
-        first_epoch, earlier_s = 0, 0.0
+        history: dict
         if resume:
-            if state is None:
-                raise ParameterError("resume needs the state file to continue from (state=...)")
-            saved = load_state(state, config, digest)
+            saved = load_state(state, config, digest)  # type: ignore[arg-type]
             network.load_state_dict(saved.network)
             optimiser.load_state_dict(saved.optimiser)
             schedule.load_state_dict(saved.schedule)
             generator.set_state(saved.generator)
             history, first_epoch, earlier_s = saved.history, saved.epochs_done, saved.train_s
+        else:
+            nominal = np.asarray(config.nominal_T_cam_ecm, dtype=np.float64).reshape(4, 4)
+            history = {key: [] for key in ("loss", "z", "proj", "diff", "val_px", "lr_handeye")}
+            history["val_px_nominal"] = validation_px(model, val_seqs, nominal)
+            history["windows"] = int(len(rows))
+            first_epoch, earlier_s = 0, 0.0
         n_batches = math.ceil(len(rows) / config.batch_size)
         bar = tqdm(
             total=max(config.epochs - first_epoch, 0) * n_batches,
