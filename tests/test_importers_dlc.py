@@ -267,6 +267,14 @@ def test_rows_land_on_the_video_frames_their_index_names(tmp_path, kind):
     np.testing.assert_array_equal(shifted, [0, frames[2] - frames[1]])  # the first row falls before the recording
 
 
+def test_frame_lists_in_messages_name_every_frame_of_a_short_list():
+    from handeye_opt.importers.dlc import _spans
+
+    assert _spans(np.arange(3, 45)) == "3..44"
+    assert _spans(np.array([12, 47, 80, 95])) == "12, 47, 80, 95"
+    assert _spans(np.array([0, 2, 4, 6, 88])) == "0, 2, 4, .., 88"
+
+
 def test_an_index_that_names_no_frame_or_one_twice_is_refused(tmp_path):
     header = "scorer,,,me,me\nbodyparts,,,tip,tip\ncoords,,,x,y\n"
     path = tmp_path / "CollectedData_me.csv"

@@ -442,8 +442,9 @@ def _check_in_image(pixels: NDArray[np.float64], recording: Recording, what: str
 
 
 def _spans(frames: NDArray[np.intp]) -> str:
-    """``0..44`` for consecutive frames, else the first and last few (``12, 47, 80``)."""
+    """``0..44`` for consecutive frames, up to four listed (``12, 47, 80``), else the first three and the last."""
     if len(frames) > 1 and np.array_equal(frames, np.arange(frames[0], frames[0] + len(frames))):
         return f"{frames[0]}..{frames[-1]}"
-    shown = ", ".join(str(f) for f in frames[:3])
-    return shown if len(frames) <= 4 else f"{shown}, .., {frames[-1]}"
+    if len(frames) <= 4:
+        return ", ".join(str(f) for f in frames)
+    return ", ".join(str(f) for f in frames[:3]) + f", .., {frames[-1]}"
