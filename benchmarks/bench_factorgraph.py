@@ -92,10 +92,21 @@ def _stats(ms: np.ndarray) -> str:
     return f"{np.median(ms):.3f} / {np.percentile(ms, 95):.3f} / {ms.max():.2f}"
 
 
-def _scores(recording, estimate) -> tuple[float, float, float, float]:
-    s = score(estimate, recording)
+def _scores(recording, estimate, use_psm_correction: bool = True) -> tuple[float, float, float, float]:
+    s = score(estimate, recording, use_psm_correction=use_psm_correction)
     ref = frame_errors(estimate, recording)["handeye"]["reference_px"]
     return s.overall["reproj_clean_px"].rms, s.overall["tip_error_mm"].rms, rms(ref), rms(ref[100:])
+
+
+def _as_recorded(recording, estimate, start: int = 0) -> str:
+    """For an estimate with an arm correction, its clean px / tip mm with the kinematics as recorded (RMS over
+    frames ``start:``), as a cell suffix; empty otherwise."""
+    if estimate.psm_correction_m is None:
+        return ""
+    keypoints = frame_errors(estimate, recording, use_psm_correction=False)["keypoints"].values()
+    clean = rms(np.concatenate([k["reproj_clean_px"][start:] for k in keypoints]))
+    tip = rms(np.concatenate([k["tip_error_mm"][start:] for k in keypoints]))
+    return f" (as recorded {clean:.2f} / {tip:.2f})"
 
 
 def causal_pnp(recording, every: int = 100) -> Estimate:
@@ -111,6 +122,11 @@ def causal_pnp(recording, every: int = 100) -> Estimate:
     T[:every] = T[every]
     return Estimate(method="pnp-causal", T_cam_ecm=T, latency_s=np.zeros(n), online=False, recording=recording.name)
 
+
+CORRECTED_CELLS = (
+    "+psm cells: keypoints placed where the method puts them, with its arm shifts (the scorer's default); "
+    "'as recorded': clean px / tip mm of its hand-eye with the kinematics as recorded"
+)
 
 CAUSAL_START = 300
 """Table 2b scores from this frame: on the presets the window's PnP initialisation waits until frame
@@ -129,12 +145,13 @@ def true_hand_eye(recording) -> Estimate:
 
 
 def _late_scores(recording, estimate, start: int = CAUSAL_START) -> str:
-    """Clean px / tip mm / reference px RMS over frames ``start:``."""
+    """Clean px / tip mm / reference px RMS over frames ``start:`` (and as recorded, with an arm correction)."""
     errors = frame_errors(estimate, recording)
     keypoints = errors["keypoints"].values()
     clean = rms(np.concatenate([k["reproj_clean_px"][start:] for k in keypoints]))
     tip = rms(np.concatenate([k["tip_error_mm"][start:] for k in keypoints]))
-    return f"{clean:.2f} / {tip:.2f} / {rms(errors['handeye']['reference_px'][start:]):.2f}"
+    reference = rms(errors["handeye"]["reference_px"][start:])
+    return f"{clean:.2f} / {tip:.2f} / {reference:.2f}{_as_recorded(recording, estimate, start)}"
 
 
 def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | None = None) -> None:
@@ -148,6 +165,7 @@ def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | 
     print("pnp-causal: pnp re-solved every 100 frames on the frames before (the static estimate a live user has)")
     print("gtsam-window +psm: with psm_correction_mm=2 (the arms' relative shift, filtered online; presets only)")
     print("true hand-eye: the simulator's T_cam_ecm scored the same way (on the presets, the kinematic errors' own)")
+    print(CORRECTED_CELLS)
     print(
         "| recording | seed | pnp-causal | gtsam-window | gtsam-window +psm | pnp (all frames, not causal) | "
         "true hand-eye | init frame |"
@@ -189,6 +207,7 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     print("+psm: with psm_correction_mm=2 (each arm's kinematic shift; presets only): the window filters the arms'")
     print("relative shift online, the batch estimates a constant shift per arm")
     print("true hand-eye: clean px / tip mm of the simulator's T_cam_ecm (on the presets, the kinematic errors' own)")
+    print(CORRECTED_CELLS)
     print(
         "| recording | seed | pnp | gtsam-window | gtsam-window +psm | gtsam-batch | gtsam-batch +psm | "
         "CRB static / causal | true hand-eye | window s | batch s |"
@@ -226,7 +245,7 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
                     continue
                 times.append(time.perf_counter() - start)
                 clean, tip, ref, ref_late = _scores(recording, estimate)
-                cells.append(f"{clean:.2f} / {tip:.2f} / {ref:.2f} [{ref_late:.2f}]")
+                cells.append(f"{clean:.2f} / {tip:.2f} / {ref:.2f} [{ref_late:.2f}]{_as_recorded(recording, estimate)}")
             bound = case_bound(recording)
             causal = np.sqrt(np.nanmean(np.asarray(bound["reference_px_causal_per_frame"])[100:] ** 2))
             crb = f"{bound['static']['reference_px']:.2f} / {causal:.2f}"
@@ -260,7 +279,8 @@ def suj_table(seeds: int, frames: int) -> None:
     )
     print(
         "uncorrected: psm_correction_auto=false; default: the correction turns itself on (2 mm) for arms more "
-        "than 10 mm apart; +psm15: psm_correction_mm=15; refused: no start"
+        "than 10 mm apart; +psm15: psm_correction_mm=15; refused: no start; a cell marked + has the arms "
+        "corrected (keypoints placed with the method's shifts)"
     )
     print(
         "| recording | seed | pnp | window uncorrected | window default | window +psm15 | batch uncorrected | "
@@ -274,12 +294,16 @@ def suj_table(seeds: int, frames: int) -> None:
             windows = [solved_or_refused("gtsam-window", recording, params) for params in settings]
             batches = [solved_or_refused("gtsam-batch", recording, params) for params in settings]
             estimates = (get_method("pnp").solve(recording), *windows, *batches, true_hand_eye(recording))
-            cells = [
-                "refused" if e is None else "{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, e)[:3])
-                for e in estimates
-            ]
+            cells = [_suj_cell(recording, e) for e in estimates]
             starts = " / ".join("never" if w is None else str(w.diagnostics["init_frame"]) for w in windows[:2])
             print(f"| {preset} | {seed} | {' | '.join(cells)} | {starts} |", flush=True)
+
+
+def _suj_cell(recording: Recording, estimate: Estimate | None) -> str:
+    if estimate is None:
+        return "refused"
+    corrected = "" if estimate.psm_correction_m is None else " +"
+    return "{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, estimate)[:3]) + corrected
 
 
 def bound_table(seeds: int, frames: int) -> None:

@@ -41,6 +41,11 @@ CAUSAL_NOTE = (
 CALIBRATION_NOTE = (
     "Methods marked ^ calibrated on the case's calibration session; their static answer is scored on the scene."
 )
+CORRECTION_NOTE = (
+    "Methods marked + also estimate the arms' kinematic errors (psm_correction_mm): their keypoint metrics "
+    "place each keypoint with the method's shift added to the kinematics; the hand-eye metrics are the "
+    "hand-eye's alone."
+)
 
 
 # --------------------------------------------------------------------------- pooling
@@ -168,9 +173,16 @@ def _pm(p: Pooled | None, digits: int = 2) -> str:
     return "-" if p is None else f"{p.mean:.{digits}f} +- {p.std:.{digits}f}"
 
 
-def _method_label(record: Mapping[str, Any]) -> str:
-    marks = ("*" if record.get("online") else "") + ("^" if record.get("source") == "calibration" else "")
-    return f"{record['method']}{marks}"
+def _method_label(runs: Sequence[Mapping[str, Any]]) -> str:
+    """The method's name with its marks: * online, ^ calibrated on a session, + arms corrected (any run)."""
+    first = runs[0]
+    marks = ("*" if first.get("online") else "") + ("^" if first.get("source") == "calibration" else "")
+    marks += "+" if any(_psm_corrected(r) for r in runs) else ""
+    return f"{first['method']}{marks}"
+
+
+def _psm_corrected(record: Mapping[str, Any]) -> bool:
+    return bool((record.get("score") or {}).get("psm_corrected"))
 
 
 def _group(records: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[str], dict[tuple[str, str], list]]:
@@ -203,6 +215,8 @@ def _common_notes(records: Sequence[Mapping[str, Any]]) -> list[str]:
     notes = [CAUSAL_NOTE]
     if any(r.get("source") == "calibration" for r in records):
         notes.append(CALIBRATION_NOTE)
+    if any(_psm_corrected(r) for r in records):
+        notes.append(CORRECTION_NOTE)
     return notes
 
 
@@ -215,7 +229,7 @@ def _label_rows(methods, cells, datasets) -> list[str]:
     labels = {}
     for m in methods:
         runs = [r for d in datasets for r in cells.get((m, d), [])]
-        labels[m] = _method_label(runs[0]) if runs else m
+        labels[m] = _method_label(runs) if runs else m
     return [labels[m] for m in methods]
 
 

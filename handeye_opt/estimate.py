@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import h5py
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -24,6 +25,8 @@ if TYPE_CHECKING:
 
 FORMAT = "handeye-opt estimate"
 SCHEMA_VERSION = 1
+MAX_CORRECTION_M = 0.5
+"""An arm correction beyond this (m) is refused: a unit mistake, not a kinematic error."""
 
 
 def _frozen(a: ArrayLike | None) -> NDArray | None:
@@ -55,6 +58,12 @@ class Estimate:
         Smoothed estimates (a fixed-lag smoother's value of a frame as it leaves the window).
     covariance : array-like, shape (N, 6, 6), optional
         Marginal covariance of ``T_cam_ecm[t]`` (tangent ``[omega, v]``, rad and m).
+    psm_correction_m : dict of str to array-like, shape (N, 3), optional
+        Methods that estimate the arms' kinematic errors as well (``psm_correction_mm``): per PSM, the
+        shift (m, ECM frame) added to that arm's kinematic points at frame t, so that the method places a
+        keypoint at ``T_cam_ecm[t] @ (points_ecm[t] + psm_correction_m[psm][t])``. Online methods: the
+        shift applied to frame t, estimated from frames < t. The scorer uses it; None: the kinematics as
+        recorded.
     recording : str
         Name of the recording it was computed on.
     params, diagnostics : dict
@@ -68,6 +77,7 @@ class Estimate:
     T_cam_ecm_predicted: NDArray[np.float64] | None = None
     T_cam_ecm_smoothed: NDArray[np.float64] | None = None
     covariance: NDArray[np.float64] | None = None
+    psm_correction_m: dict[str, NDArray[np.float64]] | None = None
     recording: str = ""
     params: dict[str, Any] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
@@ -75,6 +85,15 @@ class Estimate:
     def __post_init__(self) -> None:
         for name in ("T_cam_ecm", "latency_s", "T_cam_ecm_predicted", "T_cam_ecm_smoothed", "covariance"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
+        if self.psm_correction_m is not None:
+            if not isinstance(self.psm_correction_m, dict):
+                raise ValidationError(
+                    f"estimate {self.method}: psm_correction_m must be a dict {{psm: (N, 3) shifts}}, got "
+                    f"{type(self.psm_correction_m).__name__}"
+                )
+            object.__setattr__(
+                self, "psm_correction_m", {str(psm): _frozen(v) for psm, v in self.psm_correction_m.items()}
+            )
         self.validate()
 
     @classmethod
@@ -131,6 +150,18 @@ class Estimate:
                     check_transforms(value[rows], f"estimate {self.method}: {name}")
         if self.covariance is not None:
             _check_covariance(self.covariance, f"estimate {self.method}: covariance", n)
+        for psm, shifts in (self.psm_correction_m or {}).items():
+            if shifts.shape != (n, 3) or not np.isfinite(shifts).all():
+                raise ValidationError(
+                    f"estimate {self.method}: psm_correction_m[{psm!r}] must be ({n}, 3) finite shifts (m), got "
+                    f"shape {shifts.shape}; zeros where the method applied none"
+                )
+            if (np.abs(shifts) > MAX_CORRECTION_M).any():
+                raise ValidationError(
+                    f"estimate {self.method}: psm_correction_m[{psm!r}] reaches "
+                    f"{np.abs(shifts).max():.3g} m; the shifts are in metres (more than {MAX_CORRECTION_M} m is "
+                    "not a kinematic error)"
+                )
         for name in ("params", "diagnostics"):
             try:
                 json.dumps(getattr(self, name))
@@ -186,6 +217,10 @@ def save_estimate(estimate: Estimate, path: str | os.PathLike) -> Path:
             value = getattr(estimate, name)
             if value is not None:
                 put(fh, name, value)
+        if estimate.psm_correction_m is not None:
+            group = fh.create_group("psm_correction_m")
+            for psm, shifts in estimate.psm_correction_m.items():
+                put(group, psm, shifts)
     return target
 
 
@@ -210,6 +245,11 @@ def load_estimate(path: str | os.PathLike) -> Estimate:
             for name in ("T_cam_ecm_predicted", "T_cam_ecm_smoothed", "covariance")
             if name in fh
         }
+        if "psm_correction_m" in fh:
+            group = fh["psm_correction_m"]
+            if not isinstance(group, h5py.Group):
+                raise RecordingFormatError(f"{p}: 'psm_correction_m' is a dataset, expected a group of arms")
+            optional["psm_correction_m"] = {psm: read_array(fh, f"psm_correction_m/{psm}", p) for psm in group}
         try:
             return Estimate(
                 method=str(attr("method")),

@@ -7,6 +7,11 @@ pixels (px) and the 3-D tip error in the camera frame (mm). With truth, the hand
 
 Causal scoring: an online estimate scores frame t with what it knew before frame t, its one-step-ahead
 prediction ``T_cam_ecm_predicted[t]`` (or ``T_cam_ecm[t - 1]`` when it has none, frame 0 then unscored).
+
+Keypoints are placed where the method places them: a method that also estimates the arms' kinematic
+errors (``Estimate.psm_correction_m``) has its shifts added to the kinematic points before the
+keypoint metrics; ``use_psm_correction=False`` scores its hand-eye with the kinematics as recorded. The
+hand-eye's own metrics never depend on it.
 """
 
 from __future__ import annotations
@@ -69,6 +74,7 @@ class Score:
     overall: dict[str, Stats]
     handeye: dict[str, Stats] = field(default_factory=dict)
     latency_ms: Stats | None = None
+    psm_corrected: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -125,11 +131,13 @@ def frame_errors(
     *,
     min_confidence: float = DEFAULT_MIN_CONFIDENCE,
     causal: bool | None = None,
+    use_psm_correction: bool = True,
 ) -> dict[str, Any]:
     """Per-frame error arrays (NaN where a frame is not scored), the raw material of :func:`score`.
 
-    Returns ``{"causal": bool, "keypoints": {name: {"reproj_px", "reproj_clean_px", "tip_error_mm",
-    "low_confidence"}}, "handeye": {"rotation_deg", "translation_mm", "reference_px"}}``, arrays ``(N,)``.
+    Returns ``{"causal": bool, "psm_corrected": bool, "keypoints": {name: {"reproj_px", "reproj_clean_px",
+    "tip_error_mm", "low_confidence"}}, "handeye": {"rotation_deg", "translation_mm", "reference_px"}}``,
+    arrays ``(N,)``.
     """
     if not isinstance(estimate, Estimate) or not isinstance(recording, Recording):
         raise ValidationError(
@@ -145,13 +153,17 @@ def frame_errors(
             f"{recording.n_frames}; score an estimate on the recording it was computed on"
         )
     T, causal = scoring_transforms(estimate, causal=causal)
+    correction = _psm_correction(estimate, recording) if use_psm_correction else {}
     cam = recording.camera
     truth = recording.truth
     has_truth = truth is not None and truth.T_cam_ecm is not None
-    out: dict[str, Any] = {"causal": causal, "keypoints": {}, "handeye": {}}
+    out: dict[str, Any] = {"causal": causal, "psm_corrected": bool(correction), "keypoints": {}, "handeye": {}}
     scored = np.isfinite(T).all(axis=(1, 2))
     for name, kp in recording.keypoints.items():
-        p_cam = transform_points(T, recording.points_ecm(name))
+        points_ecm = recording.points_ecm(name)
+        if kp.psm in correction:
+            points_ecm = points_ecm + correction[kp.psm]
+        p_cam = transform_points(T, points_ecm)
         pixels = cam.project(np.where(scored[:, None], p_cam, np.nan))
         low = kp.detected & (kp.confidence < min_confidence)
         use = kp.detected & ~low & scored
@@ -179,19 +191,35 @@ def frame_errors(
     return out
 
 
+def _psm_correction(estimate: Estimate, recording: Recording) -> dict[str, NDArray[np.float64]]:
+    """The estimate's arm shifts ``{psm: (N, 3)}`` m, checked against the recording's arms."""
+    correction = estimate.psm_correction_m or {}
+    unknown = sorted(set(correction) - set(recording.T_ecm_psm))
+    if unknown:
+        raise ValidationError(
+            f"estimate {estimate.method!r} corrects arms {unknown} that recording {recording.name!r} does not have "
+            f"(it has {sorted(recording.T_ecm_psm)}); score an estimate on the recording it was computed on"
+        )
+    return correction
+
+
 def score(
     estimate: Estimate,
     recording: Recording,
     *,
     min_confidence: float = DEFAULT_MIN_CONFIDENCE,
     causal: bool | None = None,
+    use_psm_correction: bool = True,
 ) -> Score:
     """Score an estimate on its recording (causally if the estimate is online, unless ``causal`` says).
 
     Detections with confidence below ``min_confidence`` are excluded from the detection metric and
-    counted. Metrics with truth need ``recording.truth``; without it they are absent.
+    counted. Metrics with truth need ``recording.truth``; without it they are absent. The keypoint
+    metrics include the method's arm correction unless ``use_psm_correction`` is False.
     """
-    errors = frame_errors(estimate, recording, min_confidence=min_confidence, causal=causal)
+    errors = frame_errors(
+        estimate, recording, min_confidence=min_confidence, causal=causal, use_psm_correction=use_psm_correction
+    )
     keypoints: dict[str, dict[str, Any]] = {}
     pooled: dict[str, list[NDArray]] = {}
     for name, entry in errors["keypoints"].items():
@@ -219,4 +247,5 @@ def score(
         overall=overall,
         handeye=handeye,
         latency_ms=Stats.of(estimate.latency_s * 1e3),
+        psm_corrected=errors["psm_corrected"],
     )

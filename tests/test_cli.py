@@ -50,6 +50,16 @@ def test_solve_writes_estimate_and_json_score(capsys, rec_path, tmp_path):
     assert est.T_cam_ecm.shape == (120, 4, 4)
     code, out, _ = run(capsys, "score", str(est_path), str(rec_path))
     assert code == 0 and "3-D tip error" in out and "non-causal" in out
+    assert "arm correction" not in out
+
+
+def test_a_score_with_the_arms_corrected_says_so(capsys, rec_path, tmp_path):
+    code, out, _ = run(
+        capsys, "solve", str(rec_path), "-m", "gtsam-batch", "--param", "psm_correction_mm=2", "-o",
+        str(tmp_path / "est.h5"),
+    )  # fmt: skip
+    assert code == 0 and "keypoints placed with the method's arm correction" in out
+    assert set(load_estimate(tmp_path / "est.h5").psm_correction_m) == {"psm1", "psm2"}
 
 
 @pytest.mark.parametrize(

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from comparisons.paper import PUBLISHED, paper_config, paper_table, split
-from comparisons.tables import Table, pool, render_latex, render_markdown, tex_escape
+from comparisons.tables import Table, pool, render_latex, render_markdown, reprojection_table, tex_escape
 from handeye_opt.errors import ValidationError
 from handeye_opt.scoring import Stats
 
@@ -120,3 +120,17 @@ def test_latex_tables_compile(tmp_path):
     )
     assert run.returncode == 0, run.stdout[-2000:]
     assert "Overfull" not in run.stdout
+
+
+def test_a_method_that_corrects_the_arms_is_marked_and_the_mark_explained():
+    score = {"keypoints": {"psm1_tip": {"psm": "psm1", "reproj_px": _stats(np.array([3.0, 5.0]))}}}
+    corrected = score | {"psm_corrected": True}
+    records = [
+        {"method": "gtsam-batch", "dataset": "d", "case": "a", "status": "ok", "score": score},
+        {"method": "gtsam-batch", "dataset": "d", "case": "b", "status": "ok", "score": corrected},
+        {"method": "pnp", "dataset": "d", "case": "a", "status": "ok", "score": score},
+    ]
+    text = render_markdown(reprojection_table(records))
+    assert "| gtsam-batch+ |" in text and "| pnp |" in text
+    assert "Methods marked + also estimate the arms' kinematic errors" in text
+    assert "marked +" not in render_markdown(reprojection_table(records[2:]))

@@ -31,7 +31,11 @@ def test_estimate_round_trip(tmp_path):
     assert back.params == est.params and back.diagnostics == est.diagnostics
     for name in ("T_cam_ecm", "latency_s", "T_cam_ecm_predicted", "covariance"):
         assert np.array_equal(getattr(back, name), getattr(est, name))
-    assert back.T_cam_ecm_smoothed is None
+    assert back.T_cam_ecm_smoothed is None and back.psm_correction_m is None
+    shifts = {"psm1": np.linspace(0.0, 2e-3, 60).reshape(20, 3), "psm2": np.zeros((20, 3))}
+    corrected = dataclasses.replace(est, psm_correction_m=shifts)
+    back = load_estimate(save_estimate(corrected, tmp_path / "c.h5")).psm_correction_m
+    assert set(back) == {"psm1", "psm2"} and np.array_equal(back["psm1"], shifts["psm1"])
 
 
 def test_translation_std_matches_poses_sampled_on_gtsams_tangent():
@@ -71,6 +75,14 @@ def test_estimate_validation(tmp_path):
         Estimate("m", bad, np.zeros(5))
     with pytest.raises(ValidationError, match="JSON"):
         Estimate("m", T, np.zeros(5), params={"x": object()})
+    with pytest.raises(ValidationError, match=r"psm_correction_m\['psm1'\] must be \(5, 3\) finite"):
+        Estimate("m", T, np.zeros(5), psm_correction_m={"psm1": np.zeros((4, 3))})
+    with pytest.raises(ValidationError, match=r"psm_correction_m\['psm1'\] must be \(5, 3\) finite"):
+        Estimate("m", T, np.zeros(5), psm_correction_m={"psm1": np.full((5, 3), np.nan)})
+    with pytest.raises(ValidationError, match="shifts are in metres"):
+        Estimate("m", T, np.zeros(5), psm_correction_m={"psm1": np.full((5, 3), 3.0)})  # 3 mm written as 3
+    with pytest.raises(ValidationError, match="must be a dict"):
+        Estimate("m", T, np.zeros(5), psm_correction_m=np.zeros((5, 3)))
     path = save_estimate(Estimate("m", T, np.zeros(5)), tmp_path / "e.h5")
     with open(path, "r+b") as fh:  # drop the seal, as an editing tool would
         fh.write(b"\0" * 512)
@@ -103,6 +115,33 @@ def test_known_translation_error_gives_known_tip_error():
     assert s.handeye["rotation_deg"].max < 1e-9
     # a pure camera-frame translation of 2.2 mm at ~12 cm depth moves tips by ~fx * 2.2e-3 / 0.12 ~ 30 px
     assert 15 < s.overall["reproj_clean_px"].mean < 60
+
+
+def test_an_arm_correction_places_the_keypoints_where_the_method_puts_them():
+    # psm1's recorded kinematics 3 mm off in the ECM frame: the true hand-eye with the kinematics as
+    # recorded puts psm1's tip 3.7 mm off; with the correction that undoes the error exactly, 0. The
+    # hand-eye's own metrics do not change, and use_psm_correction=False scores the recorded kinematics
+    rec = synthetic_recording(40, seed=3, sigma_px=0.0)
+    b = np.array([0.003, -0.002, 0.001])
+    reported = dict(rec.T_ecm_psm)
+    reported["psm1"] = reported["psm1"].copy()
+    reported["psm1"][:, :3, 3] += b
+    biased = dataclasses.replace(rec, T_ecm_psm=reported)
+    plain = Estimate("truth", rec.truth.T_cam_ecm, np.zeros(40), recording=rec.name)
+    corrected = dataclasses.replace(plain, psm_correction_m={"psm1": np.broadcast_to(-b, (40, 3))})
+    as_recorded = score(plain, biased)
+    assert not as_recorded.psm_corrected
+    np.testing.assert_allclose(as_recorded.keypoints["psm1_tip"]["tip_error_mm"].mean, np.linalg.norm(b) * 1e3)
+    assert as_recorded.keypoints["psm2_tip"]["tip_error_mm"].max < 1e-9
+    placed = score(corrected, biased)
+    assert placed.psm_corrected
+    for metric in ("tip_error_mm", "reproj_clean_px", "reproj_px"):
+        assert placed.overall[metric].max < 1e-6
+    assert placed.handeye == as_recorded.handeye
+    assert score(corrected, biased, use_psm_correction=False).overall == as_recorded.overall
+    elsewhere = dataclasses.replace(plain, psm_correction_m={"psm3": np.zeros((40, 3))})
+    with pytest.raises(ValidationError, match=r"corrects arms \['psm3'\] that recording"):
+        score(elsewhere, biased)
 
 
 def test_reference_points_see_rotation_error():

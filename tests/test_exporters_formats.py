@@ -221,4 +221,13 @@ def test_cli_export(tmp_path, capsys):
     np.testing.assert_array_equal(
         read_dvrk_json(tmp_path / "o.json")[0], T_CAM_ISI @ static_transform(est.T_cam_ecm, "mean")
     )
-    assert "wrote" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "wrote" in out and "corrects the arms" not in out
+    shifts = np.zeros((est.n_frames, 3))
+    shifts[-1] = [0.001, -0.0025, 0.0]
+    corrected = Estimate(est.method, est.T_cam_ecm, est.latency_s, psm_correction_m={"psm1": shifts})
+    save_estimate(corrected, tmp_path / "corrected.h5")
+    args = parser.parse_args(["export", str(tmp_path / "corrected.h5"), "-f", "csv", "-o", str(tmp_path / "c.csv")])
+    assert args.run(args) == 0
+    out = capsys.readouterr().out
+    assert "corrects the arms' kinematics (last frame, ECM frame: psm1 [1.00, -2.50, 0.00] mm)" in out

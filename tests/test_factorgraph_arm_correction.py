@@ -25,6 +25,10 @@ from handeye_opt.sim import simulate
 SIGMA_PX = 2.5  # the synthetic rig's detector noise
 
 
+def rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.nanmean(values**2)))
+
+
 @pytest.mark.parametrize("arms", [2, 3, 4])
 def test_the_contrast_basis_is_orthonormal_and_its_shifts_sum_to_zero(arms: int) -> None:
     basis = zero_sum_basis(arms)
@@ -87,7 +91,23 @@ def test_the_window_recovers_an_arms_offset_and_the_hand_eye_with_it(seed: int) 
     common = (np.linalg.inv(recording.truth.T_cam_ecm[-1]) @ estimate.T_cam_ecm[-1])[:3, 3]
     np.testing.assert_allclose(common, -b / 2, atol=1e-3)
     # the applied shifts follow the estimate in a few refreshes (measured 2-9, seeds 0-3), not every frame
-    assert 1 <= estimate.diagnostics["psm_correction_refreshes"] <= 20
+    refreshes = estimate.diagnostics["psm_correction_refreshes"]
+    assert 1 <= refreshes <= 20
+    # the estimate records the shifts applied to each frame: none before the start, then the start's and
+    # each refresh's, zero-sum
+    applied = estimate.psm_correction_m
+    assert set(applied) == {"psm1", "psm2"}
+    assert not applied["psm1"][: estimate.diagnostics["init_frame"] + 1].any()
+    assert int(np.abs(np.diff(applied["psm1"], axis=0)).any(axis=1).sum()) == refreshes + 1
+    np.testing.assert_allclose(applied["psm1"] + applied["psm2"], 0.0, atol=1e-15)
+    # so the window places the tips where they are: psm1's recorded kinematics are |b| = 3.7 mm off, the
+    # hand-eye takes half, and scored as recorded both arms' tips are |b| / 2 = 1.9 mm off (measured
+    # 1.84-1.99 mm, seeds 0-3); with the applied shifts 0.17-0.36 mm
+    late = slice(300, None)
+    placed = frame_errors(estimate, biased)["keypoints"]
+    recorded = frame_errors(estimate, biased, use_psm_correction=False)["keypoints"]
+    assert rms(np.concatenate([k["tip_error_mm"][late] for k in placed.values()])) < 0.75
+    assert rms(np.concatenate([k["tip_error_mm"][late] for k in recorded.values()])) > 1.5
 
 
 def synthetic_detections(frames: int, seed: int, b: np.ndarray):
@@ -150,8 +170,8 @@ def glove():
     return simulate("glove-suturing", frames=1200, seed=0)
 
 
-def tip_rms_mm(estimate, recording, start: int = 300) -> float:
-    keypoints = frame_errors(estimate, recording)["keypoints"].values()
+def tip_rms_mm(estimate, recording, start: int = 300, *, use_psm_correction: bool = True) -> float:
+    keypoints = frame_errors(estimate, recording, use_psm_correction=use_psm_correction)["keypoints"].values()
     errors = np.concatenate([k["tip_error_mm"][start:] for k in keypoints])
     return float(np.sqrt(np.nanmean(errors**2)))
 
@@ -159,13 +179,15 @@ def tip_rms_mm(estimate, recording, start: int = 300) -> float:
 def test_the_window_takes_the_arms_relative_kinematic_error_and_its_tips_move_closer(glove) -> None:
     # glove-suturing seed 0: the arms' kinematic errors differ by ~5 mm, and the plain window's hand-eye
     # explains that by moving the camera along its axis (tips 9.9 mm off after the start-up); with the
-    # correction they are 2.9 mm off (measured). The estimated difference b_2 - b_1 is minus the
+    # correction they are 2.9 mm off with the kinematics as recorded, 1.8 mm where the window places them
+    # with its shifts (measured). The estimated difference b_2 - b_1 is minus the
     # kinematics' mean error difference: within 0.5 mm across the optical axis (measured 0.07 and 0.35),
     # the axis component less determined and the errors rigid only to ~1 mm (measured 0.1 mm off here,
     # 1.3-2.4 mm on seeds 1-2)
     plain = GtsamWindowMethod().solve(glove)
     corrected = GtsamWindowMethod().solve(glove, psm_correction_mm=2.0)
-    assert tip_rms_mm(corrected, glove) < 0.5 * tip_rms_mm(plain, glove)
+    assert tip_rms_mm(corrected, glove, use_psm_correction=False) < 0.5 * tip_rms_mm(plain, glove)
+    assert tip_rms_mm(corrected, glove) < 0.8 * tip_rms_mm(corrected, glove, use_psm_correction=False)
     errors: dict[str, list[np.ndarray]] = {}
     for name, keypoint in glove.keypoints.items():
         errors.setdefault(keypoint.psm, []).append(glove.points_ecm(name) - glove.points_ecm(name, truth=True))

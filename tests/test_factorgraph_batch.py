@@ -161,12 +161,20 @@ def test_arm_corrections_take_each_arms_kinematic_offset_and_the_hand_eye_its_co
         np.testing.assert_allclose(sigma, 5.0 / np.sqrt(2.0), rtol=0.05)
     shift = np.linalg.inv(recording.truth.T_cam_ecm[300]) @ corrected.T_cam_ecm[300]
     np.testing.assert_allclose(shift[:3, 3], -b / 2, atol=3e-4)
+    # the estimate carries the constant shifts, and with them the tips are where they are: X (p + b_i) is
+    # the truth to the data's precision (measured 0.03-0.09 mm, seeds 0-3), where the recorded kinematics
+    # leave both arms |b| / 2 = 1.9 mm off
+    np.testing.assert_allclose(corrected.psm_correction_m["psm1"], np.broadcast_to(b1, (600, 3)), atol=1e-6)
+    placed = frame_errors(corrected, biased)["keypoints"]
+    recorded = frame_errors(corrected, biased, use_psm_correction=False)["keypoints"]
+    assert rms(np.concatenate([k["tip_error_mm"] for k in placed.values()])) < 0.3
+    assert rms(np.concatenate([k["tip_error_mm"] for k in recorded.values()])) > 1.5
     # without corrections the hand-eye takes the arms' disagreement: its clean error is several px
     # (b projects to ~20 px at 0.1 m), with them it is the detector noise's (the bound's ~0.2 px)
     plain = GtsamBatchMethod().solve(biased, sigma_px=SIGMA_PX, covariance=False)
     clean_plain = rms(frame_errors(plain, recording)["keypoints"]["psm2_tip"]["reproj_clean_px"])
     assert clean_plain > 3.0
-    assert "psm_correction_mm" not in plain.diagnostics
+    assert "psm_correction_mm" not in plain.diagnostics and plain.psm_correction_m is None
 
 
 def tip_rms_mm(estimate, recording) -> float:

@@ -75,6 +75,8 @@ def print_score(result: dict[str, Any]) -> None:
         f"score of {result['method']} on {result['recording']}: {mode}, {result['frames_scored']} frames, "
         f"detections with confidence >= {result['min_confidence']}"
     )
+    if result.get("psm_corrected"):
+        print("  keypoints placed with the method's arm correction (psm_correction_mm) added to the kinematics")
     for name, kp in result["keypoints"].items():
         print(
             f"  {name}: reprojection vs detections {_stats(kp.get('reproj_px'), 'px')}; "

@@ -86,7 +86,8 @@ class BatchConfig:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """``T_cam_ecm (N, 4, 4)``, ``covariance (N, 6, 6)`` or None, wall time (s), diagnostics."""
+    """``T_cam_ecm (N, 4, 4)``, ``covariance (N, 6, 6)`` or None, wall time (s), diagnostics; with the
+    arm correction each arm's constant shift ``psm_correction_m`` ``{psm: (3,)}`` m in the ECM frame."""
 
     T_cam_ecm: NDArray[np.float64]
     covariance: NDArray[np.float64] | None
@@ -94,6 +95,7 @@ class BatchResult:
     diagnostics: dict[str, Any]
     time_offset_s: float | None = None
     time_offset_sigma_s: float | None = None
+    psm_correction_m: dict[str, NDArray[np.float64]] | None = None
 
 
 def build_graph(
@@ -297,7 +299,7 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
             diagnostics["psm_correction_sigma_mm"] = millimetres_by_psm(correction_sigmas)
     if offset is not None:
         diagnostics.update(time_offset_s=offset, time_offset_sigma_s=offset_sigma)
-    return BatchResult(T, covariance, elapsed, diagnostics, offset, offset_sigma)
+    return BatchResult(T, covariance, elapsed, diagnostics, offset, offset_sigma, corrections)
 
 
 def _select_drift(

@@ -221,6 +221,11 @@ class GtsamBatchMethod(Method):
             latency_s=np.full(n, result.elapsed_s / max(n, 1)),
             online=False,
             covariance=result.covariance,
+            psm_correction_m=(
+                None
+                if result.psm_correction_m is None
+                else {psm: np.broadcast_to(shift, (n, 3)) for psm, shift in result.psm_correction_m.items()}
+            ),
             recording=recording.name,
             params=params,
             diagnostics=result.diagnostics,

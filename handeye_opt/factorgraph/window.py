@@ -205,7 +205,16 @@ class WindowSession:
 
     # ------------------------------------------------------------------ public API
     def update(self, frame: Frame) -> FrameEstimate:
-        """Add one frame; return the prediction, the causal estimate, its covariance, a smoothed frame."""
+        """Add one frame; return the prediction, the causal estimate, its covariance, a smoothed frame, and
+        with the arm correction the shifts applied to this frame's kinematic points."""
+        applied = self._applied_shifts
+        out = self._update(frame)
+        if self._arms is None:
+            return out
+        shifts = np.zeros((len(self._arm_psms), 3)) if applied is None else applied
+        return replace(out, psm_correction_m=dict(zip(self._arm_psms, shifts.copy(), strict=True)))
+
+    def _update(self, frame: Frame) -> FrameEstimate:
         points, pixels, confidence = _frame_arrays(frame, self.spec.keypoint_names)
         dt_raw = self._nominal_dt if self._prev_time is None else frame.time - self._prev_time
         dt, replaced = safe_dt(dt_raw, self._nominal_dt)

@@ -99,7 +99,9 @@ class FrameEstimate:
 
     ``T_cam_ecm`` after the update with this frame; ``T_cam_ecm_predicted`` the prediction for this
     frame from earlier frames only; ``covariance`` (6, 6) of ``T_cam_ecm`` if known;
-    ``smoothed`` the smoothed estimate of frame ``smoothed_index`` (the frame leaving the window).
+    ``smoothed`` the smoothed estimate of frame ``smoothed_index`` (the frame leaving the window);
+    ``psm_correction_m`` per PSM the shift ``(3,)`` m (ECM frame) applied to this frame's kinematic
+    points, from earlier frames, if the session corrects the arms' kinematics.
     """
 
     T_cam_ecm: NDArray[np.float64]
@@ -107,6 +109,7 @@ class FrameEstimate:
     covariance: NDArray[np.float64] | None = None
     smoothed: NDArray[np.float64] | None = None
     smoothed_index: int | None = None
+    psm_correction_m: dict[str, NDArray[np.float64]] | None = None
 
 
 class Session(Protocol):
@@ -190,6 +193,7 @@ class OnlineMethod(Method):
         predicted = np.empty((n, 4, 4))
         smoothed = np.full((n, 4, 4), np.nan)
         covariance = np.full((n, 6, 6), np.nan)
+        correction: dict[str, NDArray[np.float64]] = {}
         latency_s = np.empty(n)
         need_images = "images" in self.requires
         for frame in recording.frames(images=need_images):
@@ -202,6 +206,8 @@ class OnlineMethod(Method):
                 covariance[frame.index] = out.covariance
             if out.smoothed is not None and out.smoothed_index is not None:
                 smoothed[out.smoothed_index] = out.smoothed
+            for psm, shift in (out.psm_correction_m or {}).items():
+                correction.setdefault(psm, np.zeros((n, 3)))[frame.index] = shift
         # frames still in the window at the end keep their latest (smoothed) value
         if np.isfinite(smoothed).any():
             missing = ~np.isfinite(smoothed).all(axis=(1, 2))
@@ -214,6 +220,7 @@ class OnlineMethod(Method):
             T_cam_ecm_predicted=predicted,
             T_cam_ecm_smoothed=smoothed if np.isfinite(smoothed).all() else None,
             covariance=covariance if np.isfinite(covariance).all() else None,
+            psm_correction_m=correction or None,
             recording=recording.name,
             params=params,
             diagnostics=session.diagnostics(),
