@@ -65,6 +65,7 @@ def seed_estimate(folder: Path) -> Path:
         online=True,
         T_cam_ecm_predicted=T,
         covariance=np.broadcast_to(np.eye(6), (30, 6, 6)),
+        psm_correction_m={"psm1": np.full((30, 3), 1e-3), "psm2": np.full((30, 3), -1e-3)},
         params={"a": 1},
         diagnostics={"b": [1, 2]},
     )

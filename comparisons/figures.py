@@ -26,7 +26,7 @@ from handeye_opt.atomic import atomic_write
 from handeye_opt.estimate import Estimate
 from handeye_opt.geometry import inverse, so3_log, transform_points
 from handeye_opt.recording import Recording
-from handeye_opt.scoring import frame_errors, scoring_transforms
+from handeye_opt.scoring import frame_errors, placed_points_ecm, psm_correction, scoring_transforms
 
 FORMATS = ("png", "pdf")
 MOTION_ROTATION_RAD = 1e-4
@@ -96,6 +96,12 @@ def reprojection_figure(
     fig, axes = _figure(4.2 * len(frames), 4.2 * h / w + 0.9, 1, len(frames))
     colours = _colours(len(estimates))
     transforms = {name: scoring_transforms(est)[0] for name, est in estimates.items()}
+    placed = {  # (N, K, 3) m: the keypoints where each method places them, as the scorer does
+        name: np.stack(
+            [placed_points_ecm(recording, k, psm_correction(est, recording)) for k in recording.keypoints], axis=1
+        )
+        for name, est in estimates.items()
+    }
     for ax, i in zip(axes[0], frames, strict=True):
         if recording.images is not None:
             image = np.asarray(recording.images[i])
@@ -116,8 +122,7 @@ def reprojection_figure(
         for (method, T), colour in zip(transforms.items(), colours, strict=True):
             if not np.isfinite(T[i]).all():
                 continue
-            points = np.stack([recording.points_ecm(name)[i] for name in recording.keypoints])
-            pixels = recording.camera.project(transform_points(T[i], points))
+            pixels = recording.camera.project(transform_points(T[i], placed[method][i]))
             ax.plot(pixels[:, 0], pixels[:, 1], "+", ms=9, mew=1.5, color=colour, label=method)
         ax.set_xlim(-0.5, w - 0.5)
         ax.set_ylim(h - 0.5, -0.5)

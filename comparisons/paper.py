@@ -18,7 +18,7 @@ from handeye_opt.errors import ValidationError
 
 from .cases import Case, RecordingSpec
 from .config import CompareConfig
-from .tables import Table, psm_stats
+from .tables import CORRECTION_NOTE, Table, psm_corrected, psm_stats
 
 DATASETS = {"glove-suturing": (10, 3), "prostatectomy": (9, 2)}
 """Preset -> (training, validation) proportions of the paper's splits."""
@@ -69,7 +69,7 @@ def paper_table(records: Sequence[Mapping[str, Any]]) -> Table:
         runs = [r for r in records if r["method"] == method]
         if method not in PUBLISHED and not any(r["status"] == "ok" for r in runs):
             continue  # n/a or failed everywhere: the main tables give the reasons
-        row = [method, "ours, simulated"]
+        row = [method + ("+" if any(psm_corrected(r) for r in runs) else ""), "ours, simulated"]
         for dataset in datasets:
             ok = [r["score"] for r in runs if r["dataset"] == dataset and r["status"] == "ok"]
             other = [r for r in runs if r["dataset"] == dataset and r["status"] != "ok"]
@@ -101,5 +101,6 @@ def paper_table(records: Sequence[Mapping[str, Any]]) -> Table:
             "The paper reports the previous network failing on prostatectomy (unusable results). Methods that "
             "could not run on either split are left out here; the tables above give the reasons.",
             "Online methods are scored causally: frame t is scored with the prediction made from frames before t.",
-        ],
+        ]
+        + ([CORRECTION_NOTE] if any(psm_corrected(r) for r in records) else []),
     )

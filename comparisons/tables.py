@@ -113,6 +113,7 @@ def result_rows(records: Sequence[Mapping[str, Any]], bounds: Mapping[str, Mappi
         if record.get("status") == "ok":
             score = record["score"]
             row["causal"] = score["causal"]
+            row["psm_corrected"] = bool(score.get("psm_corrected"))
             row["frames_scored"] = score["frames_scored"]
             row.update(flatten({k: score[k] for k in ("overall", "handeye", "keypoints") if score.get(k)}))
             if score.get("latency_ms"):
@@ -145,7 +146,7 @@ def write_results(
     payload = {
         "schema_version": RESULTS_SCHEMA_VERSION,
         "metrics": METRIC_DESCRIPTIONS,
-        "notes": [CAUSAL_NOTE, CALIBRATION_NOTE],
+        "notes": [CAUSAL_NOTE, CALIBRATION_NOTE, CORRECTION_NOTE],
         "runs": [{k: v for k, v in r.items() if k != "folder"} for r in records],
         "bounds": {case: {k: v for k, v in b.items() if not k.endswith("_per_frame")} for case, b in bounds.items()},
     }
@@ -177,11 +178,12 @@ def _method_label(runs: Sequence[Mapping[str, Any]]) -> str:
     """The method's name with its marks: * online, ^ calibrated on a session, + arms corrected (any run)."""
     first = runs[0]
     marks = ("*" if first.get("online") else "") + ("^" if first.get("source") == "calibration" else "")
-    marks += "+" if any(_psm_corrected(r) for r in runs) else ""
+    marks += "+" if any(psm_corrected(r) for r in runs) else ""
     return f"{first['method']}{marks}"
 
 
-def _psm_corrected(record: Mapping[str, Any]) -> bool:
+def psm_corrected(record: Mapping[str, Any]) -> bool:
+    """Whether the run's keypoints were scored with the method's arm correction."""
     return bool((record.get("score") or {}).get("psm_corrected"))
 
 
@@ -215,7 +217,7 @@ def _common_notes(records: Sequence[Mapping[str, Any]]) -> list[str]:
     notes = [CAUSAL_NOTE]
     if any(r.get("source") == "calibration" for r in records):
         notes.append(CALIBRATION_NOTE)
-    if any(_psm_corrected(r) for r in records):
+    if any(psm_corrected(r) for r in records):
         notes.append(CORRECTION_NOTE)
     return notes
 

@@ -12,13 +12,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import h5py
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import RecordingFormatError, ValidationError
 from .geometry import check_transforms
-from .h5file import check_header, open_h5, put, read_array, reading, write_h5
+from .h5file import check_header, group, open_h5, put, read_array, reading, write_h5
 
 if TYPE_CHECKING:
     from .recording import Recording
@@ -151,10 +150,16 @@ class Estimate:
         if self.covariance is not None:
             _check_covariance(self.covariance, f"estimate {self.method}: covariance", n)
         for psm, shifts in (self.psm_correction_m or {}).items():
-            if shifts.shape != (n, 3) or not np.isfinite(shifts).all():
+            if shifts.shape != (n, 3):
                 raise ValidationError(
-                    f"estimate {self.method}: psm_correction_m[{psm!r}] must be ({n}, 3) finite shifts (m), got "
-                    f"shape {shifts.shape}; zeros where the method applied none"
+                    f"estimate {self.method}: psm_correction_m[{psm!r}] must be ({n}, 3) shifts (m), got shape "
+                    f"{shifts.shape}"
+                )
+            if not np.isfinite(shifts).all():
+                frame = int(np.flatnonzero(~np.isfinite(shifts).all(axis=1))[0])
+                raise ValidationError(
+                    f"estimate {self.method}: psm_correction_m[{psm!r}] is not finite at frame {frame}; write "
+                    "zeros where the method applied no shift"
                 )
             if (np.abs(shifts) > MAX_CORRECTION_M).any():
                 raise ValidationError(
@@ -218,9 +223,9 @@ def save_estimate(estimate: Estimate, path: str | os.PathLike) -> Path:
             if value is not None:
                 put(fh, name, value)
         if estimate.psm_correction_m is not None:
-            group = fh.create_group("psm_correction_m")
+            arms = fh.create_group("psm_correction_m")
             for psm, shifts in estimate.psm_correction_m.items():
-                put(group, psm, shifts)
+                put(arms, psm, shifts)
     return target
 
 
@@ -245,11 +250,9 @@ def load_estimate(path: str | os.PathLike) -> Estimate:
             for name in ("T_cam_ecm_predicted", "T_cam_ecm_smoothed", "covariance")
             if name in fh
         }
-        if "psm_correction_m" in fh:
-            group = fh["psm_correction_m"]
-            if not isinstance(group, h5py.Group):
-                raise RecordingFormatError(f"{p}: 'psm_correction_m' is a dataset, expected a group of arms")
-            optional["psm_correction_m"] = {psm: read_array(fh, f"psm_correction_m/{psm}", p) for psm in group}
+        shifts = group(fh, "psm_correction_m", p)
+        if shifts is not None:
+            optional["psm_correction_m"] = {psm: read_array(fh, f"psm_correction_m/{psm}", p) for psm in shifts}
         try:
             return Estimate(
                 method=str(attr("method")),

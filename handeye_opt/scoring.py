@@ -153,17 +153,14 @@ def frame_errors(
             f"{recording.n_frames}; score an estimate on the recording it was computed on"
         )
     T, causal = scoring_transforms(estimate, causal=causal)
-    correction = _psm_correction(estimate, recording) if use_psm_correction else {}
+    correction = psm_correction(estimate, recording) if use_psm_correction else {}
     cam = recording.camera
     truth = recording.truth
     has_truth = truth is not None and truth.T_cam_ecm is not None
     out: dict[str, Any] = {"causal": causal, "psm_corrected": bool(correction), "keypoints": {}, "handeye": {}}
     scored = np.isfinite(T).all(axis=(1, 2))
     for name, kp in recording.keypoints.items():
-        points_ecm = recording.points_ecm(name)
-        if kp.psm in correction:
-            points_ecm = points_ecm + correction[kp.psm]
-        p_cam = transform_points(T, points_ecm)
+        p_cam = transform_points(T, placed_points_ecm(recording, name, correction))
         pixels = cam.project(np.where(scored[:, None], p_cam, np.nan))
         low = kp.detected & (kp.confidence < min_confidence)
         use = kp.detected & ~low & scored
@@ -191,8 +188,19 @@ def frame_errors(
     return out
 
 
-def _psm_correction(estimate: Estimate, recording: Recording) -> dict[str, NDArray[np.float64]]:
-    """The estimate's arm shifts ``{psm: (N, 3)}`` m, checked against the recording's arms."""
+def placed_points_ecm(
+    recording: Recording, keypoint: str, correction: dict[str, NDArray[np.float64]]
+) -> NDArray[np.float64]:
+    """The keypoint's points ``(N, 3)`` m in the ECM frame where a method places them: the kinematics'
+    plus its arm's shift in ``correction`` (:func:`psm_correction`), if it has one."""
+    points = recording.points_ecm(keypoint)
+    psm = recording.keypoints[keypoint].psm
+    return points + correction[psm] if psm in correction else points
+
+
+def psm_correction(estimate: Estimate, recording: Recording) -> dict[str, NDArray[np.float64]]:
+    """The estimate's arm shifts ``{psm: (N, 3)}`` m (ECM frame), checked against the recording's arms;
+    empty when the method corrects none."""
     correction = estimate.psm_correction_m or {}
     unknown = sorted(set(correction) - set(recording.T_ecm_psm))
     if unknown:

@@ -60,6 +60,10 @@ def test_a_score_with_the_arms_corrected_says_so(capsys, rec_path, tmp_path):
     )  # fmt: skip
     assert code == 0 and "keypoints placed with the method's arm correction" in out
     assert set(load_estimate(tmp_path / "est.h5").psm_correction_m) == {"psm1", "psm2"}
+    code, out, _ = run(capsys, "score", str(tmp_path / "est.h5"), str(rec_path), "--json")
+    assert code == 0 and json.loads(out)["psm_corrected"]
+    code, out, _ = run(capsys, "score", str(tmp_path / "est.h5"), str(rec_path), "--kinematics-as-recorded")
+    assert code == 0 and "arm correction" not in out
 
 
 @pytest.mark.parametrize(

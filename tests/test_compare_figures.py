@@ -54,3 +54,25 @@ def test_translation_figure_bands_and_axes_that_fit_the_curves(tmp_path):
     assert ax.get_ylim() == (2.0 - 1.5, 12.0 + 1.5)
     _limit_to(ax, [np.array([5.0, 5.0])])  # a constant line gets the minimum pad
     assert ax.get_ylim() == (4.0, 6.0)
+
+
+def test_the_reprojection_figure_draws_the_tips_where_the_scorer_places_them(tmp_path, monkeypatch):
+    # psm1's kinematics 3 mm off and an estimate that corrects them: the drawn '+' marks are the true
+    # hand-eye's projection of the corrected points, i.e. the clean pixels (to rounding), not the points
+    # as recorded (~30 px away at this depth)
+    import comparisons.figures as figures
+    from handeye_opt import Estimate
+
+    rec = synthetic_recording(20, 3, sigma_px=0.0)
+    b = np.array([0.003, -0.002, 0.001])
+    reported = dict(rec.T_ecm_psm)
+    reported["psm1"] = reported["psm1"].copy()
+    reported["psm1"][:, :3, 3] += b
+    biased = dataclasses.replace(rec, T_ecm_psm=reported)
+    est = Estimate("m", rec.truth.T_cam_ecm, np.zeros(20), psm_correction_m={"psm1": np.broadcast_to(-b, (20, 3))})
+    drawn = {}
+    monkeypatch.setattr(figures, "save_figure", lambda fig, stem: drawn.setdefault("fig", fig) and [])
+    figures.reprojection_figure(biased, {"m": est}, tmp_path / "f", frames=[7])
+    (marks,) = [line for line in drawn["fig"].axes[0].get_lines() if line.get_label() == "m"]
+    clean = np.stack([rec.truth.keypoints[name][7] for name in rec.keypoints])
+    np.testing.assert_allclose(np.column_stack(marks.get_data()), clean, atol=1e-6)

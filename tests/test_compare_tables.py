@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from comparisons.paper import PUBLISHED, paper_config, paper_table, split
-from comparisons.tables import Table, pool, render_latex, render_markdown, reprojection_table, tex_escape
+from comparisons.tables import (
+    Table,
+    pool,
+    render_latex,
+    render_markdown,
+    reprojection_table,
+    result_rows,
+    tex_escape,
+)
 from handeye_opt.errors import ValidationError
 from handeye_opt.scoring import Stats
 
@@ -123,7 +131,8 @@ def test_latex_tables_compile(tmp_path):
 
 
 def test_a_method_that_corrects_the_arms_is_marked_and_the_mark_explained():
-    score = {"keypoints": {"psm1_tip": {"psm": "psm1", "reproj_px": _stats(np.array([3.0, 5.0]))}}}
+    keypoints = {"psm1_tip": {"psm": "psm1", "reproj_px": _stats(np.array([3.0, 5.0]))}}
+    score = {"keypoints": keypoints, "causal": False, "frames_scored": 2}
     corrected = score | {"psm_corrected": True}
     records = [
         {"method": "gtsam-batch", "dataset": "d", "case": "a", "status": "ok", "score": score},
@@ -134,3 +143,6 @@ def test_a_method_that_corrects_the_arms_is_marked_and_the_mark_explained():
     assert "| gtsam-batch+ |" in text and "| pnp |" in text
     assert "Methods marked + also estimate the arms' kinematic errors" in text
     assert "marked +" not in render_markdown(reprojection_table(records[2:]))
+    paper = render_markdown(paper_table([dict(r, dataset="glove-suturing") for r in records]))
+    assert "| gtsam-batch+ | ours, simulated |" in paper and "Methods marked + also" in paper
+    assert [row["psm_corrected"] for row in result_rows(records, {})] == [False, True, False]

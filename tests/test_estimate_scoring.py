@@ -75,10 +75,12 @@ def test_estimate_validation(tmp_path):
         Estimate("m", bad, np.zeros(5))
     with pytest.raises(ValidationError, match="JSON"):
         Estimate("m", T, np.zeros(5), params={"x": object()})
-    with pytest.raises(ValidationError, match=r"psm_correction_m\['psm1'\] must be \(5, 3\) finite"):
+    with pytest.raises(ValidationError, match=r"psm_correction_m\['psm1'\] must be \(5, 3\) shifts"):
         Estimate("m", T, np.zeros(5), psm_correction_m={"psm1": np.zeros((4, 3))})
-    with pytest.raises(ValidationError, match=r"psm_correction_m\['psm1'\] must be \(5, 3\) finite"):
-        Estimate("m", T, np.zeros(5), psm_correction_m={"psm1": np.full((5, 3), np.nan)})
+    gap = np.zeros((5, 3))
+    gap[2, 1] = np.nan
+    with pytest.raises(ValidationError, match=r"psm_correction_m\['psm1'\] is not finite at frame 2"):
+        Estimate("m", T, np.zeros(5), psm_correction_m={"psm1": gap})
     with pytest.raises(ValidationError, match="shifts are in metres"):
         Estimate("m", T, np.zeros(5), psm_correction_m={"psm1": np.full((5, 3), 3.0)})  # 3 mm written as 3
     with pytest.raises(ValidationError, match="must be a dict"):

@@ -175,28 +175,35 @@ def test_arm_corrections_take_each_arms_kinematic_offset_and_the_hand_eye_its_co
     clean_plain = rms(frame_errors(plain, recording)["keypoints"]["psm2_tip"]["reproj_clean_px"])
     assert clean_plain > 3.0
     assert "psm_correction_mm" not in plain.diagnostics and plain.psm_correction_m is None
+    # one arm in view: its shift would be a translation of the hand-eye, so nothing is corrected
+    one_arm = dataclasses.replace(biased, keypoints={"psm1_tip": biased.keypoints["psm1_tip"]})
+    single = GtsamBatchMethod().solve(one_arm, sigma_px=SIGMA_PX, psm_correction_mm=5.0, covariance=False)
+    assert single.psm_correction_m is None and "psm_correction_mm" not in single.diagnostics
 
 
-def tip_rms_mm(estimate, recording) -> float:
-    return rms(np.concatenate([k["tip_error_mm"] for k in frame_errors(estimate, recording)["keypoints"].values()]))
+def tip_rms_mm(estimate, recording, *, use_psm_correction: bool = True) -> float:
+    keypoints = frame_errors(estimate, recording, use_psm_correction=use_psm_correction)["keypoints"].values()
+    return rms(np.concatenate([k["tip_error_mm"] for k in keypoints]))
 
 
 def test_on_arms_centimetres_apart_the_batch_starts_from_the_joint_fit() -> None:
     # setup-joint errors of 15 mm per arm: no single PnP pose is within the nominal check. Uncorrected
     # (the automatic correction off) the batch cannot start, and says which parameter would let it; with
-    # the correction it starts from the joint fit of pose and shifts (from the nominal rig) and its tips
-    # are no further than the true hand-eye's, whose error is the kinematics' own (measured 0.72-0.98 of
-    # it, seeds 0-3). By default the correction turns on by itself (2 mm) for arms that far apart
+    # the correction it starts from the joint fit of pose and shifts (from the nominal rig). Its tips, placed
+    # with its shifts, are far nearer than the true hand-eye's with the recorded kinematics, whose error is
+    # the kinematics' own (measured 0.08-0.38 of it, seeds 0-3; its hand-eye with the recorded kinematics
+    # 0.72-0.99). By default the correction turns on by itself (2 mm) for arms that far apart (0.16-0.50)
     recording = simulate("glove-suturing", frames=300, seed=1, overrides=["kinematic_error.suj_translation_mm=15"])
     with pytest.raises(DegenerateMotionError, match="psm_correction_mm"):
         GtsamBatchMethod().solve(recording, psm_correction_auto=False)
     estimate = GtsamBatchMethod().solve(recording, psm_correction_mm=15.0)
     assert estimate.diagnostics["init_joint_fit"] and estimate.diagnostics["arm_disagreement_mm"] > 15.0
-    truth = dataclasses.replace(estimate, T_cam_ecm=recording.truth.T_cam_ecm, online=False)
-    assert tip_rms_mm(estimate, recording) < 1.1 * tip_rms_mm(truth, recording)
+    truth = dataclasses.replace(estimate, T_cam_ecm=recording.truth.T_cam_ecm, online=False, psm_correction_m=None)
+    assert tip_rms_mm(estimate, recording) < 0.6 * tip_rms_mm(truth, recording)
+    assert tip_rms_mm(estimate, recording, use_psm_correction=False) < 1.1 * tip_rms_mm(truth, recording)
     automatic = GtsamBatchMethod().solve(recording)
     assert automatic.diagnostics["psm_correction_auto_on"] and "psm_correction_mm" in automatic.diagnostics
-    assert tip_rms_mm(automatic, recording) < 1.1 * tip_rms_mm(truth, recording)
+    assert tip_rms_mm(automatic, recording) < 0.6 * tip_rms_mm(truth, recording)
 
 
 def test_frozen_instruments_are_degenerate_not_the_prior() -> None:

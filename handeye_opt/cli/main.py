@@ -96,7 +96,9 @@ def cmd_solve(args: argparse.Namespace) -> int:
 def cmd_score(args: argparse.Namespace) -> int:
     rec = load_recording(args.recording)
     estimate = load_estimate(args.estimate)
-    result = score(estimate, rec, min_confidence=args.min_confidence).to_dict()
+    result = score(
+        estimate, rec, min_confidence=args.min_confidence, use_psm_correction=not args.kinematics_as_recorded
+    ).to_dict()
     if args.json:
         print(json.dumps(jsonable(result), indent=2))
     else:
@@ -140,6 +142,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("estimate")
     p.add_argument("recording")
     p.add_argument("--min-confidence", type=float, default=DEFAULT_MIN_CONFIDENCE)
+    p.add_argument(
+        "--kinematics-as-recorded",
+        action="store_true",
+        help="place the keypoints with the recorded kinematics, without the method's arm correction",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_score)
 

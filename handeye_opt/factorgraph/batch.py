@@ -386,7 +386,8 @@ def _initial_pose(
         points, pixels, sigmas, recording.camera, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
     )
     info: dict[str, Any] = {"init_joint_fit": False, "arm_disagreement_mm": None, "psm_correction_auto_on": False}
-    sigma_m = config.psm_correction_sigma_m
+    # with one arm its shift is a translation of the hand-eye: nothing to correct, as in the window
+    sigma_m = config.psm_correction_sigma_m if len(psms) >= 2 else 0.0
     corrected = sigma_m > 0.0
     auto = not corrected and config.psm_correction_auto
     fit = None

@@ -81,8 +81,9 @@ WINDOW_PARAMS: dict[str, Param] = {
                               minimum=1e-3),
     "psm_correction_mm": Param(0.0, "estimate the arms' relative kinematic shift (ECM frame) online under a "
                                "zero-mean prior of this sigma per arm, mm, and correct each frame's points by it; "
-                               "0 = off; needs two arms (see the docs: closer 3-D tips, larger clean-pixel error; "
-                               "needed when the arms' poses come through the setup joints, 2-15 all work there)",
+                               "0 = off; needs two arms (see the docs: the keypoints, placed with the shifts, and "
+                               "the hand-eye come closer; needed when the arms' poses come through the setup "
+                               "joints, 2-15 all work there)",
                                float, minimum=0.0),
     "relinearize": Param(0.1, "iSAM2 relinearisation threshold (tangent units: rad, m); from 0.1 up the "
                          "reprojection factors enter linearised at the prediction (iSAM2 never relinearised them "
@@ -103,8 +104,9 @@ BATCH_PARAMS: dict[str, Param] = {
     "max_iterations": Param(100, "Levenberg-Marquardt iteration limit", int, minimum=1),
     "covariance": Param(True, "compute per-frame marginal covariances", parse_bool),
     "psm_correction_mm": Param(0.0, "estimate a constant 3-D shift of each arm's kinematic points (ECM frame) "
-                               "under a zero-mean prior of this sigma, mm; 0 = off (see the docs: closer "
-                               "3-D tips and hand-eye, larger clean-pixel error)", float, minimum=0.0),
+                               "under a zero-mean prior of this sigma, mm; 0 = off; needs two arms (see the docs: "
+                               "the keypoints, placed with the shifts, and the hand-eye come closer)", float,
+                               minimum=0.0),
     "select_drift": Param(True, "choose the smooth model's acceleration noise among 0.2, 1, 5 times a_rot/a_trans "
                           "by held-out (odd frames) robust reprojection cost", parse_bool),
     **COMMON_PARAMS,
