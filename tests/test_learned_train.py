@@ -174,6 +174,18 @@ def test_a_diverging_training_raises_and_saves_nothing(data):
         train(config, data[0][:1], data[1], progress=False)
 
 
+def test_training_without_validation_recordings_gives_a_model_and_still_catches_divergence(data, tmp_path):
+    # no validation recordings: the validation error is undefined (NaN), which is not a divergence
+    from handeye_opt.errors import SolverError
+
+    model = train(TrainConfig(method="lstm", **{**TINY, "epochs": 1}), data[0][:1], [], progress=False)
+    assert np.isnan(model.history["val_px"]).all() and len(model.history["loss"]) == 1
+    assert load_model(save_model(model, tmp_path / "m.pt")).history["loss"] == model.history["loss"]
+    config = TrainConfig(method="lstm", **{**TINY, "epochs": 2, "lr_handeye": 1e3, "lr_robot": 1e3})
+    with pytest.raises(SolverError, match="training diverged"):
+        train(config, data[0][:1], [], progress=False)
+
+
 def test_recordings_without_detections_have_nothing_to_train_on(data):
     from handeye_opt.errors import DegenerateMotionError
 

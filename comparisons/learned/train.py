@@ -233,7 +233,7 @@ def train(
                 schedule.step()
                 network.eval()
                 val_px = validation_px(model, val_seqs)
-                if not np.isfinite(val_px):
+                if val_seqs and not np.isfinite(val_px):  # without validation recordings it is NaN
                     raise _diverged(f"in epoch {epoch + 1} (the network's outputs are not finite)", config)
                 for key, total in sums.items():
                     history[key].append(total / n_batches)
