@@ -72,6 +72,20 @@ def seed_estimate(folder: Path) -> Path:
     return save_estimate(est, folder / "seed-estimate.h5")
 
 
+def seed_pose_csv(folder: Path) -> Path:
+    """An exported estimate: poses, covariance diagonal and two arms' shifts."""
+    from handeye_opt import load_estimate
+    from handeye_opt.exporters import export_estimate
+
+    return export_estimate(load_estimate(seed_estimate(folder)), folder / "seed-poses.csv", "csv")
+
+
+def _load_pose_csv(path: str) -> object:
+    from handeye_opt.exporters import read_csv
+
+    return read_csv(path, with_psm_correction=True)
+
+
 def seed_camera_yaml(folder: Path) -> Path:
     from synthetic import DVRK_HD
 
@@ -171,6 +185,7 @@ SHARED = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "real"
 LOADERS: dict[str, tuple[str, Callable[[Path], Path]]] = {
     "recording": ("handeye_opt.recording_io:load_recording", seed_recording),
     "estimate": ("handeye_opt.estimate:load_estimate", seed_estimate),
+    "pose-csv": ("fuzz_loaders:_load_pose_csv", seed_pose_csv),
     "camera-ros": ("handeye_opt.camera:load_camera", seed_camera_yaml),
     "camera-opencv": ("handeye_opt.camera:load_camera", seed_camera_opencv),
     "dlc-csv": ("handeye_opt.importers:read_dlc", seed_dlc_csv),

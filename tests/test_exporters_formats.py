@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
@@ -136,6 +137,36 @@ def test_csv_per_frame(tmp_path, covariance):
     assert np.isnan(read_csv(tmp_path / "notime.csv")[1]).all()
 
 
+@pytest.mark.parametrize("covariance", [True, False])
+def test_csv_carries_the_arm_correction(tmp_path, covariance):
+    base = estimate(covariance)
+    shifts = {"psm1": RNG.normal(scale=2e-3, size=(N, 3)), "psm2": RNG.normal(scale=2e-3, size=(N, 3))}
+    predicted = base.T_cam_ecm.copy()
+    predicted[0] = np.nan
+    est = dataclasses.replace(base, T_cam_ecm_predicted=predicted, psm_correction_m=shifts)
+    # the estimate series (with the covariance diagonal when there is one), and the prediction (no covariance)
+    export_estimate(est, tmp_path / "e.csv", "csv")
+    _, _, _, var, back = read_csv(tmp_path / "e.csv", with_psm_correction=True)
+    assert (var is None) == (not covariance)
+    for psm in shifts:
+        np.testing.assert_array_equal(back[psm], shifts[psm])  # repr text is exact
+    export_estimate(est, tmp_path / "c.csv", "csv", which="predicted")
+    text = (tmp_path / "c.csv").read_text()
+    assert "psm1_bx,psm1_by,psm1_bz,psm2_bx,psm2_by,psm2_bz\n" in text and "ECM frame" in text
+    frames, _, T, var, back = read_csv(tmp_path / "c.csv", with_psm_correction=True)
+    np.testing.assert_array_equal(frames, np.arange(1, N))  # the frames the series has, shifts with them
+    assert set(back) == {"psm1", "psm2"} and var is None
+    for psm in shifts:
+        np.testing.assert_array_equal(back[psm], shifts[psm][1:])
+    assert len(read_csv(tmp_path / "c.csv")) == 4  # the plain reading is as it was
+    export_estimate(base, tmp_path / "plain.csv", "csv")
+    assert read_csv(tmp_path / "plain.csv", with_psm_correction=True)[4] is None
+    header = text.splitlines()[2]
+    (tmp_path / "bad.csv").write_text(text.replace(header, header.replace("psm2_bz", "psm2_b_z")))
+    with pytest.raises(RecordingFormatError, match="bad.csv, line 3: header .* shift PSM_bx"):
+        read_csv(tmp_path / "bad.csv")
+
+
 def test_predicted_series_skips_undefined_frames(tmp_path):
     base = estimate()
     predicted = base.T_cam_ecm.copy()
@@ -229,5 +260,8 @@ def test_cli_export(tmp_path, capsys):
     save_estimate(corrected, tmp_path / "corrected.h5")
     args = parser.parse_args(["export", str(tmp_path / "corrected.h5"), "-f", "csv", "-o", str(tmp_path / "c.csv")])
     assert args.run(args) == 0
+    assert "the CSV also holds the arms' kinematic shifts" in capsys.readouterr().out
+    args = parser.parse_args(["export", str(tmp_path / "corrected.h5"), "-f", "ros-yaml", "-o", str(tmp_path / "c.y")])
+    assert args.run(args) == 0
     out = capsys.readouterr().out
-    assert "corrects the arms' kinematics (last frame, ECM frame: psm1 [1.00, -2.50, 0.00] mm)" in out
+    assert "corrects the arms' kinematics (last frame, ECM frame: psm1 [1.00, -2.50, 0.00] mm); a ros-yaml" in out

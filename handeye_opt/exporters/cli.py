@@ -72,14 +72,16 @@ def run(args: argparse.Namespace) -> int:
     )
     what = "per-frame" if args.fmt == "csv" else f"{args.statistic} of {estimate.n_frames} frames"
     print(f"wrote {path} ({args.fmt}, {what}, method {estimate.method})")
-    if estimate.psm_correction_m:
+    if estimate.psm_correction_m and args.fmt == "csv":
+        print("the CSV also holds the arms' kinematic shifts (columns PSM_bx, PSM_by, PSM_bz; m, ECM frame)")
+    elif estimate.psm_correction_m:
         last = ", ".join(
             f"{psm} [{', '.join(f'{1e3 * v:.2f}' for v in shifts[-1])}] mm"
             for psm, shifts in estimate.psm_correction_m.items()
         )
         print(
-            f"note: the estimate also corrects the arms' kinematics (last frame, ECM frame: {last}); the exported "
-            "hand-eye holds none of it, so tips drawn with it and the recorded kinematics miss the correction "
-            "(the estimate file keeps it: Estimate.psm_correction_m)"
+            f"note: the estimate also corrects the arms' kinematics (last frame, ECM frame: {last}); a {args.fmt} "
+            "file holds the hand-eye alone, so tips drawn with it and the recorded kinematics miss the correction "
+            "(--format csv writes the shifts per frame; the estimate file keeps them too)"
         )
     return 0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Literal
 
@@ -180,6 +181,11 @@ CSV_COLUMNS = ("frame", "time", "x", "y", "z", "qx", "qy", "qz", "qw")
 CSV_COVARIANCE_COLUMNS = ("var_rx", "var_ry", "var_rz", "var_tx", "var_ty", "var_tz")
 
 
+def csv_shift_columns(psm: str) -> tuple[str, str, str]:
+    """The CSV columns of arm ``psm``'s correction (m, ECM frame)."""
+    return f"{psm}_bx", f"{psm}_by", f"{psm}_bz"
+
+
 def write_csv(
     T_cam_ecm: ArrayLike,
     path: str | os.PathLike,
@@ -188,13 +194,16 @@ def write_csv(
     covariance: ArrayLike | None = None,
     convention: Convention = "opencv",
     frames: ArrayLike | None = None,
+    psm_correction_m: Mapping[str, ArrayLike] | None = None,
 ) -> Path:
-    """Write one row per frame: ``frame, time, x, y, z, qx, qy, qz, qw`` (+ covariance diagonal).
+    """Write one row per frame: ``frame, time, x, y, z, qx, qy, qz, qw`` (+ covariance diagonal, + arm shifts).
 
     Rows hold ``T_cam_ecm[t]`` (translation m, unit quaternion w >= 0); ``time`` s is empty when not
     known. With ``covariance (N, 6, 6)`` the diagonal is appended as ``var_rx .. var_tz`` (rad^2, m^2,
-    GTSAM Pose3 tangent order: rotation first). ``frames (N,)`` numbers the rows (default 0..N-1).
-    Values use ``repr`` precision (bit-exact on re-read).
+    GTSAM Pose3 tangent order: rotation first). With ``psm_correction_m`` (``{psm: (N, 3)}`` m, ECM
+    frame: the method's arm shifts) each arm's shift follows as ``{psm}_bx, {psm}_by, {psm}_bz``; a
+    keypoint of that arm is then at ``T_cam_ecm @ (p_ecm + b)``. ``frames (N,)`` numbers the rows
+    (default 0..N-1). Values use ``repr`` precision (bit-exact on re-read).
     """
     T = check_transforms(np.asarray(T_cam_ecm, dtype=np.float64), "T_cam_ecm")
     T = np.stack([camera_convention(Ti, convention) for Ti in T])
@@ -211,17 +220,25 @@ def write_csv(
     index = np.arange(n) if frames is None else np.asarray(frames, dtype=np.intp)
     if index.shape != (n,):
         raise ValidationError(f"frames: shape {index.shape}, expected ({n},)")
+    shifts = {psm: np.asarray(b, dtype=np.float64) for psm, b in (psm_correction_m or {}).items()}
+    for psm, b in shifts.items():
+        if b.shape != (n, 3):
+            raise ValidationError(f"psm_correction_m[{psm!r}]: shape {b.shape}, expected ({n}, 3)")
     xyz, q = xyz_quat_from_transforms(T)
     columns = CSV_COLUMNS + (CSV_COVARIANCE_COLUMNS if var is not None else ())
+    columns += tuple(c for psm in shifts for c in csv_shift_columns(psm))
     with atomic_write(path, suffix=".csv") as tmp:
         with open(tmp, "w") as fh:
             fh.write(f"# T_cam_ecm per frame, {convention} camera convention, metres\n")
+            if shifts:
+                fh.write("# <psm>_bx,by,bz: the method's shift of that arm's kinematic points, m, ECM frame\n")
             fh.write(",".join(columns) + "\n")
             for i in range(n):
                 values = [str(int(index[i])), "" if t is None else repr(float(t[i]))]
                 values += [repr(float(v)) for v in (*xyz[i], *q[i])]
                 if var is not None:
                     values += [repr(float(v)) for v in var[i]]
+                values += [repr(float(v)) for b in shifts.values() for v in b[i]]
                 fh.write(",".join(values) + "\n")
     return Path(path)
 
@@ -283,6 +300,11 @@ def export_estimate(
             covariance=cov,
             convention=convention or "opencv",
             frames=rows,
+            psm_correction_m=(
+                None
+                if estimate.psm_correction_m is None
+                else {psm: b[rows] for psm, b in estimate.psm_correction_m.items()}
+            ),
         )
     T = static_transform(T_all[rows], statistic)
     if fmt == "dvrk-json":

@@ -14,7 +14,7 @@ from ..errors import RecordingFormatError, ValidationError
 from ..geometry import check_transforms, project_to_so3
 from ..importers._text import read_text
 from ..importers.poses import TEXT_ROTATION_TOL, transforms_from_xyz_quat
-from .formats import CSV_COLUMNS, CSV_COVARIANCE_COLUMNS
+from .formats import CSV_COLUMNS, CSV_COVARIANCE_COLUMNS, csv_shift_columns
 
 FULL_PRECISION_TOL = 1e-12
 """``|R^T R - I|`` of a rotation written at full precision (``repr``); beyond it a file's rotation is projected."""
@@ -96,23 +96,28 @@ def read_opencv_yaml(path: str | os.PathLike, name: str = "T_cam_ecm") -> NDArra
     return _rigid(np.asarray(T, dtype=np.float64), path, name)
 
 
-def read_csv(
-    path: str | os.PathLike,
-) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
+PoseCsv = tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]
+"""frames, time, ``T_cam_ecm`` and the covariance diagonal of a pose CSV (see :func:`read_csv`)."""
+PoseCsvShifts = tuple[
+    NDArray[np.intp], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None,
+    dict[str, NDArray[np.float64]] | None,
+]  # fmt: skip
+"""A pose CSV's columns as :data:`PoseCsv`, then the arms' shifts (see :func:`read_csv`)."""
+
+
+def read_csv(path: str | os.PathLike, *, with_psm_correction: bool = False) -> PoseCsv | PoseCsvShifts:
     """Read a :func:`~handeye_opt.exporters.formats.write_csv` file.
 
     Returns frames ``(N,)``, time ``(N,)`` s (NaN where empty), ``T (N, 4, 4)`` and the covariance
-    diagonal ``(N, 6)`` (or None).
+    diagonal ``(N, 6)`` (or None); with ``with_psm_correction`` also the arms' shifts ``{psm: (N, 3)}`` m
+    (or None when the file has none).
     """
     lines = [(n, line) for n, line in enumerate(read_text(path, "pose CSV").splitlines(), 1) if line.strip()]
     lines = [(n, line) for n, line in lines if not line.startswith("#")]
     if not lines:
         raise RecordingFormatError(f"{path}: empty CSV")
     header = tuple(lines[0][1].strip().split(","))
-    if header not in (CSV_COLUMNS, CSV_COLUMNS + CSV_COVARIANCE_COLUMNS):
-        raise RecordingFormatError(
-            f"{path}, line {lines[0][0]}: header {','.join(header)!r} is not {','.join(CSV_COLUMNS)}"
-        )
+    psms = _shift_arms(header, path, lines[0][0])
     frames, times, values = [], [], []
     for n, line in lines[1:]:
         tokens = line.strip().split(",")
@@ -129,5 +134,24 @@ def read_csv(
         T = transforms_from_xyz_quat(v[:, 0:3], v[:, 3:7], name=str(path))
     except ValidationError as exc:
         raise RecordingFormatError(str(exc)) from None
-    var = v[:, 7:13] if v.shape[1] > 7 else None
-    return np.asarray(frames, dtype=np.intp), np.asarray(times), T, var
+    first_shift = len(header) - 2 - 3 * len(psms)
+    var = v[:, 7:13] if first_shift > 7 else None
+    out = np.asarray(frames, dtype=np.intp), np.asarray(times), T, var
+    if not with_psm_correction:
+        return out
+    shifts = {psm: v[:, first_shift + 3 * i : first_shift + 3 * i + 3] for i, psm in enumerate(psms)}
+    return *out, shifts or None
+
+
+def _shift_arms(header: tuple[str, ...], path: str | os.PathLike, line: int) -> list[str]:
+    """The arms whose shift columns follow the pose (and covariance) columns of a pose CSV's header."""
+    with_covariance = CSV_COLUMNS + CSV_COVARIANCE_COLUMNS
+    fixed = with_covariance if header[: len(with_covariance)] == with_covariance else CSV_COLUMNS
+    rest = header[len(fixed) :]
+    psms = [name[: -len("_bx")] for name in rest[::3]]
+    if header[: len(fixed)] != fixed or rest != tuple(c for psm in psms for c in csv_shift_columns(psm)):
+        raise RecordingFormatError(
+            f"{path}, line {line}: header {','.join(header)!r} is not {','.join(CSV_COLUMNS)} (then, optional, "
+            f"the covariance diagonal {','.join(CSV_COVARIANCE_COLUMNS)} and each arm's shift PSM_bx,PSM_by,PSM_bz)"
+        )
+    return psms
