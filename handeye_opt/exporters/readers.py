@@ -96,16 +96,15 @@ def read_opencv_yaml(path: str | os.PathLike, name: str = "T_cam_ecm") -> NDArra
     return _rigid(np.asarray(T, dtype=np.float64), path, name)
 
 
-PoseCsv = tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]
-"""frames, time, ``T_cam_ecm`` and the covariance diagonal of a pose CSV (see :func:`read_csv`)."""
-PoseCsvShifts = tuple[
+# what read_csv returns: frames, time, T_cam_ecm, the covariance diagonal (and the arms' shifts)
+_PoseCsv = tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]
+_PoseCsvShifts = tuple[
     NDArray[np.intp], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None,
     dict[str, NDArray[np.float64]] | None,
 ]  # fmt: skip
-"""A pose CSV's columns as :data:`PoseCsv`, then the arms' shifts (see :func:`read_csv`)."""
 
 
-def read_csv(path: str | os.PathLike, *, with_psm_correction: bool = False) -> PoseCsv | PoseCsvShifts:
+def read_csv(path: str | os.PathLike, *, with_psm_correction: bool = False) -> _PoseCsv | _PoseCsvShifts:
     """Read a :func:`~handeye_opt.exporters.formats.write_csv` file.
 
     Returns frames ``(N,)``, time ``(N,)`` s (NaN where empty), ``T (N, 4, 4)`` and the covariance
