@@ -15,8 +15,10 @@ from handeye_opt.sim.scenario import (
 )
 
 
-def test_the_four_presets_load_with_their_defining_settings():
-    assert set(preset_names()) == {"glove-suturing", "prostatectomy", "calibration-rcm", "calibration-free"}
+def test_the_presets_load_with_their_defining_settings():
+    assert set(preset_names()) == {
+        "glove-suturing", "prostatectomy", "prostatectomy-suj", "calibration-rcm", "calibration-free"
+    }  # fmt: skip
     glove, prost = load_preset("glove-suturing"), load_preset("prostatectomy")
     assert glove.ecm.mode == "static" and glove.occluders.slots == 0 and not glove.render.specular
     assert prost.ecm.mode == "bursts" and prost.occluders.slots > 0 and prost.render.specular and prost.render.blood
@@ -25,6 +27,11 @@ def test_the_four_presets_load_with_their_defining_settings():
     assert load_preset("calibration-rcm").calibration.motion == "rcm"
     assert load_preset("calibration-free").calibration.motion == "free"
     assert load_preset("calibration-free").kind == "calibration"
+    # prostatectomy-suj is prostatectomy (its base preset) with 15 mm of setup-joint error per arm
+    suj = load_preset("prostatectomy-suj")
+    assert suj.name == "prostatectomy-suj" and suj.kinematic_error.suj_translation_mm == 15.0
+    assert dataclasses.replace(suj, name=prost.name, kinematic_error=prost.kinematic_error) == prost
+    assert dataclasses.replace(prost.kinematic_error, suj_translation_mm=15.0) == suj.kinematic_error
 
 
 def test_overrides_parse_toml_values_and_reach_every_section():

@@ -199,13 +199,15 @@ def preset_names() -> tuple[str, ...]:
 
 
 def load_preset(name: str) -> Scenario:
-    """The packaged preset ``name`` (see :func:`preset_names`)."""
+    """The packaged preset ``name`` (see :func:`preset_names`); a preset that names another
+    (``preset = "..."``) is that one's values with its own over them."""
     names = preset_names()
     if name not in names:
         raise ValidationError(f"unknown preset {name!r}; presets: {', '.join(names)}")
     text = resources.files("handeye_opt.sim").joinpath("presets").joinpath(f"{name}.toml").read_text()
     data = tomllib.loads(text)
-    return Scenario().merged(data, source=f"preset {name}")
+    base = data.pop("preset", None)
+    return (load_preset(base) if base not in (None, name) else Scenario()).merged(data, source=f"preset {name}")
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
