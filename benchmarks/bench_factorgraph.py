@@ -98,14 +98,20 @@ def _scores(recording, estimate, use_psm_correction: bool = True) -> tuple[float
     return s.overall["reproj_clean_px"].rms, s.overall["tip_error_mm"].rms, rms(ref), rms(ref[100:])
 
 
+def _keypoint_rms(errors: dict[str, Any], start: int) -> tuple[float, float]:
+    """Clean px and tip mm RMS over every keypoint's frames ``start:`` of :func:`frame_errors`' output."""
+    keypoints = errors["keypoints"].values()
+    clean = rms(np.concatenate([k["reproj_clean_px"][start:] for k in keypoints]))
+    tip = rms(np.concatenate([k["tip_error_mm"][start:] for k in keypoints]))
+    return clean, tip
+
+
 def _as_recorded(recording, estimate, start: int = 0) -> str:
     """For an estimate with an arm correction, its clean px / tip mm with the kinematics as recorded (RMS over
     frames ``start:``), as a cell suffix; empty otherwise."""
     if estimate.psm_correction_m is None:
         return ""
-    keypoints = frame_errors(estimate, recording, use_psm_correction=False)["keypoints"].values()
-    clean = rms(np.concatenate([k["reproj_clean_px"][start:] for k in keypoints]))
-    tip = rms(np.concatenate([k["tip_error_mm"][start:] for k in keypoints]))
+    clean, tip = _keypoint_rms(frame_errors(estimate, recording, use_psm_correction=False), start)
     return f" (as recorded {clean:.2f} / {tip:.2f})"
 
 
@@ -147,9 +153,7 @@ def true_hand_eye(recording) -> Estimate:
 def _late_scores(recording, estimate, start: int = CAUSAL_START) -> str:
     """Clean px / tip mm / reference px RMS over frames ``start:`` (and as recorded, with an arm correction)."""
     errors = frame_errors(estimate, recording)
-    keypoints = errors["keypoints"].values()
-    clean = rms(np.concatenate([k["reproj_clean_px"][start:] for k in keypoints]))
-    tip = rms(np.concatenate([k["tip_error_mm"][start:] for k in keypoints]))
+    clean, tip = _keypoint_rms(errors, start)
     reference = rms(errors["handeye"]["reference_px"][start:])
     return f"{clean:.2f} / {tip:.2f} / {reference:.2f}{_as_recorded(recording, estimate, start)}"
 
