@@ -116,7 +116,7 @@ def read_csv(path: str | os.PathLike, *, with_psm_correction: bool = False) -> _
     if not lines:
         raise RecordingFormatError(f"{path}: empty CSV")
     header = tuple(lines[0][1].strip().split(","))
-    psms = _shift_arms(header, path, lines[0][0])
+    with_covariance, psms = _header_layout(header, path, lines[0][0])
     frames, times, values = [], [], []
     for n, line in lines[1:]:
         tokens = line.strip().split(",")
@@ -133,19 +133,21 @@ def read_csv(path: str | os.PathLike, *, with_psm_correction: bool = False) -> _
         T = transforms_from_xyz_quat(v[:, 0:3], v[:, 3:7], name=str(path))
     except ValidationError as exc:
         raise RecordingFormatError(str(exc)) from None
-    first_shift = len(header) - 2 - 3 * len(psms)
-    var = v[:, 7:13] if first_shift > 7 else None
+    var = v[:, 7:13] if with_covariance else None
     out = np.asarray(frames, dtype=np.intp), np.asarray(times), T, var
     if not with_psm_correction:
         return out
-    shifts = {psm: v[:, first_shift + 3 * i : first_shift + 3 * i + 3] for i, psm in enumerate(psms)}
+    first = 13 if with_covariance else 7  # the first shift column among the values (frame and time left out)
+    shifts = {psm: v[:, first + 3 * i : first + 3 * i + 3] for i, psm in enumerate(psms)}
     return *out, shifts or None
 
 
-def _shift_arms(header: tuple[str, ...], path: str | os.PathLike, line: int) -> list[str]:
-    """The arms whose shift columns follow the pose (and covariance) columns of a pose CSV's header."""
-    with_covariance = CSV_COLUMNS + CSV_COVARIANCE_COLUMNS
-    fixed = with_covariance if header[: len(with_covariance)] == with_covariance else CSV_COLUMNS
+def _header_layout(header: tuple[str, ...], path: str | os.PathLike, line: int) -> tuple[bool, list[str]]:
+    """A pose CSV header's layout: whether the covariance diagonal follows the pose, and the arms whose
+    shift columns come after it."""
+    both = CSV_COLUMNS + CSV_COVARIANCE_COLUMNS
+    with_covariance = header[: len(both)] == both
+    fixed = both if with_covariance else CSV_COLUMNS
     rest = header[len(fixed) :]
     psms = [name[: -len("_bx")] for name in rest[::3]]
     if header[: len(fixed)] != fixed or rest != tuple(c for psm in psms for c in csv_shift_columns(psm)):
@@ -153,4 +155,4 @@ def _shift_arms(header: tuple[str, ...], path: str | os.PathLike, line: int) -> 
             f"{path}, line {line}: header {','.join(header)!r} is not {','.join(CSV_COLUMNS)} (then, optional, "
             f"the covariance diagonal {','.join(CSV_COVARIANCE_COLUMNS)} and each arm's shift PSM_bx,PSM_by,PSM_bz)"
         )
-    return psms
+    return with_covariance, psms
