@@ -27,15 +27,24 @@ def read_text(path: str | os.PathLike, kind: str) -> str:
 
 
 def numeric_rows(
-    path: str | os.PathLike, kind: str, columns: int | tuple[int, ...], *, sep: str | None = None, skip: int = 0
+    path: str | os.PathLike,
+    kind: str,
+    columns: int | tuple[int, ...],
+    *,
+    sep: str | None = None,
+    skip: int = 0,
+    text: str | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
     """Parse a table of numbers: rows ``(N, C)`` and their 1-based line numbers ``(N,)``.
 
-    Blank lines and lines starting with ``#`` are skipped; ``sep=None`` splits on whitespace. A row
-    with another column count (``columns`` may list the accepted counts; the first row fixes it) or
-    a token that is not a number raises :class:`RecordingFormatError` naming the file and the line.
+    Blank lines and lines starting with ``#`` are skipped, and so are the first ``skip`` lines;
+    ``sep=None`` splits on whitespace. A row with another column count (``columns`` may list the
+    accepted counts; the first row fixes it) or a token that is not a number raises
+    :class:`RecordingFormatError` naming the file and the line. ``text``: the file's contents, when the
+    caller has read them already (:func:`read_text`).
     """
-    text = read_text(path, kind)
+    if text is None:
+        text = read_text(path, kind)
     accepted = (columns,) if isinstance(columns, int) else tuple(columns)
     rows: list[list[float]] = []
     lines: list[int] = []

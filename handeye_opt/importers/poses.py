@@ -97,9 +97,9 @@ ETHZ_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
 _TIME_NAMES = ("t", "time", "stamp", "timestamp")
 
 
-def _ethz_header(path: str | os.PathLike) -> tuple[int, list[int]]:
+def _ethz_header(text: str, path: str | os.PathLike) -> tuple[int, list[int]]:
     """An optional header line naming the columns: (its line number or 0, each of ``ETHZ_COLUMNS``' column)."""
-    for number, raw in enumerate(read_text(path, "ethz-asl pose CSV").splitlines(), start=1):
+    for number, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip().lstrip("#").strip()
         if not line:
             continue
@@ -127,8 +127,11 @@ def load_ethz_csv(path: str | os.PathLike, *, parent: str = "parent", child: str
     raise :class:`RecordingFormatError` naming the line; stamps in ms, us or ns a
     :class:`ValidationError`.
     """
-    header_line, order = _ethz_header(path)
-    rows, lines = numeric_rows(path, "ethz-asl pose CSV (t, x, y, z, qx, qy, qz, qw)", 8, sep=",", skip=header_line)
+    text = read_text(path, "ethz-asl pose CSV")
+    header_line, order = _ethz_header(text, path)
+    rows, lines = numeric_rows(
+        path, "ethz-asl pose CSV (t, x, y, z, qx, qy, qz, qw)", 8, sep=",", skip=header_line, text=text
+    )
     rows = rows[:, order]
     report = ImportReport("poses", str(path), frames_read=rows.shape[0])
     if header_line:
