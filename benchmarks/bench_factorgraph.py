@@ -6,7 +6,7 @@ Prints four tables:
    estimate and its covariance) at L = 30 and L = 100: median, p95, max (ms) and the real-time factor;
 2. accuracy per preset and seed (simulator presets, and the synthetic constant / drifting rigs):
    causal clean-pixel reprojection RMS (px), 3-D tip error RMS (mm), reference-point error RMS (px)
-   for pnp, gtsam-window (causal) and gtsam-batch (on the presets both also with ``psm_correction_mm=2``),
+   for pnp, gtsam-window (causal) and gtsam-batch (on the presets both also with ``psm_correction_auto=false``),
    beside the Cramer-Rao bounds; and (2b) the window after its start-up (frames 300:) against pnp
    re-solved causally on the frames so far; (2c) the presets with setup-joint errors of 15 mm per arm,
    the window and the batch uncorrected, by default (the correction on by itself) and with
@@ -63,18 +63,20 @@ def latency_table(frames: int) -> None:
     """Wall time as ``Estimate.latency_s`` records it, and the thread's CPU time (unaffected by other load)."""
     print(f"\n## 1. gtsam-window per-frame latency (synthetic drifting rig, {frames} frames at 30 Hz)")
     print(f"load average at start: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores")
+    print("arm correction: on where the start finds the arms apart beyond chance (the presets), never on this")
+    print("rig's exact kinematics; its rows force it (psm_correction_mm=2) to time what it adds")
     print(
-        "| motion model | L | wall median / p95 / max ms | CPU median / p95 / max ms | real-time factor (wall, CPU) |"
+        "| motion model | arm correction | L | wall median / p95 / max ms | CPU median / p95 / max ms | "
+        "real-time factor (wall, CPU) |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|")
     recording, _ = synthetic_recording(frames, seed=0, drift=True)
     method = get_method("gtsam-window")
     dt_ms = 1e3 * recording.duration_s / (recording.n_frames - 1)
-    for motion in ("smooth", "random-walk"):
+    for motion, correction_mm in (("random-walk", 0.0), ("random-walk", 2.0), ("smooth", 0.0), ("smooth", 2.0)):
         for window in (30, 100):
-            session = method.open_session(
-                StreamSpec.from_recording(recording), **{**SYNTHETIC_WINDOW, "window": window, "motion_model": motion}
-            )
+            params = {**SYNTHETIC_WINDOW, "window": window, "motion_model": motion, "psm_correction_mm": correction_mm}
+            session = method.open_session(StreamSpec.from_recording(recording), **params)
             wall, cpu = [], []
             for frame in recording.frames():
                 w0, c0 = time.perf_counter(), time.thread_time()
@@ -83,7 +85,7 @@ def latency_table(frames: int) -> None:
                 wall.append(time.perf_counter() - w0)
             wall_ms, cpu_ms = np.array(wall[window:]) * 1e3, np.array(cpu[window:]) * 1e3  # full-window frames
             print(
-                f"| {motion} | {window} | {_stats(wall_ms)} | {_stats(cpu_ms)} | "
+                f"| {motion} | {'on' if correction_mm else 'off'} | {window} | {_stats(wall_ms)} | {_stats(cpu_ms)} | "
                 f"{dt_ms * len(wall_ms) / wall_ms.sum():.0f}x, {dt_ms * len(cpu_ms) / cpu_ms.sum():.0f}x |"
             )
 
@@ -104,6 +106,11 @@ def _keypoint_rms(errors: dict[str, Any], start: int) -> tuple[float, float]:
     clean = rms(np.concatenate([k["reproj_clean_px"][start:] for k in keypoints]))
     tip = rms(np.concatenate([k["tip_error_mm"][start:] for k in keypoints]))
     return clean, tip
+
+
+def _corrected_mark(estimate: Estimate) -> str:
+    """`` +`` for an estimate with an arm correction (its keypoints placed with the shifts), else empty."""
+    return "" if estimate.psm_correction_m is None else " +"
 
 
 def _as_recorded(recording, estimate, start: int = 0) -> str:
@@ -130,7 +137,7 @@ def causal_pnp(recording, every: int = 100) -> Estimate:
 
 
 CORRECTED_CELLS = (
-    "+psm cells: keypoints placed where the method puts them, with its arm shifts (the scorer's default); "
+    "+ cells: keypoints placed where the method puts them, with its arm shifts (the scorer's default); "
     "'as recorded': clean px / tip mm of its hand-eye with the kinematics as recorded"
 )
 
@@ -155,7 +162,8 @@ def _late_scores(recording, estimate, start: int = CAUSAL_START) -> str:
     errors = frame_errors(estimate, recording)
     clean, tip = _keypoint_rms(errors, start)
     reference = rms(errors["handeye"]["reference_px"][start:])
-    return f"{clean:.2f} / {tip:.2f} / {reference:.2f}{_as_recorded(recording, estimate, start)}"
+    mark = _corrected_mark(estimate)
+    return f"{clean:.2f} / {tip:.2f} / {reference:.2f}{mark}{_as_recorded(recording, estimate, start)}"
 
 
 def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | None = None) -> None:
@@ -167,11 +175,12 @@ def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | 
         f"{CAUSAL_START}:)"
     )
     print("pnp-causal: pnp re-solved every 100 frames on the frames before (the static estimate a live user has)")
-    print("gtsam-window +psm: with psm_correction_mm=2 (the arms' relative shift, filtered online; presets only)")
+    print("gtsam-window: the defaults, + where the arm correction turned itself on; uncorrected: the same with")
+    print("psm_correction_auto=false (presets only)")
     print("true hand-eye: the simulator's T_cam_ecm scored the same way (on the presets, the kinematic errors' own)")
     print(CORRECTED_CELLS)
     print(
-        "| recording | seed | pnp-causal | gtsam-window | gtsam-window +psm | pnp (all frames, not causal) | "
+        "| recording | seed | pnp-causal | gtsam-window | gtsam-window uncorrected | pnp (all frames, not causal) | "
         "true hand-eye | init frame |"
     )
     print("|---|---|---|---|---|---|---|---|")
@@ -185,14 +194,14 @@ def causal_table(seeds: int, frames: int, preset_frames: int, only: list[str] | 
         for seed in range(seeds):
             recording = make(seed)
             window = get_method("gtsam-window").solve(recording, **window_params)
-            corrected = "-"
-            if name in PRESETS:  # the synthetic rig's kinematics are exact: nothing for a correction to take
-                params = {**window_params, "psm_correction_mm": 2.0}
-                corrected = _late_scores(recording, get_method("gtsam-window").solve(recording, **params))
+            uncorrected = "-"
+            if name in PRESETS:  # the synthetic rig's kinematics are exact: the correction never turns on
+                params = {**window_params, "psm_correction_auto": False}
+                uncorrected = _late_scores(recording, get_method("gtsam-window").solve(recording, **params))
             cells = [
                 _late_scores(recording, causal_pnp(recording)),
                 _late_scores(recording, window),
-                corrected,
+                uncorrected,
                 _late_scores(recording, get_method("pnp").solve(recording)),
                 _late_scores(recording, true_hand_eye(recording)),
                 str(window.diagnostics["init_frame"]),
@@ -208,12 +217,13 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     print("includes the first frames, before the window has initialised). CRB: the constant hand-eye's reference-px")
     print("bound, static (all frames: pnp's and the batch's yardstick) / causal from frame 100 (frames < t: the")
     print("window's); on the presets it takes the kinematics as exact, so their errors are far above it")
-    print("+psm: with psm_correction_mm=2 (each arm's kinematic shift; presets only): the window filters the arms'")
-    print("relative shift online, the batch estimates a constant shift per arm")
+    print("default: a cell marked + had the arm correction turn itself on (2 mm; the start found the arms apart")
+    print("beyond chance): the window filters the arms' relative shift online, the batch estimates a constant shift")
+    print("per arm; uncorrected: psm_correction_auto=false (presets only; on the synthetic rig it never turns on)")
     print("true hand-eye: clean px / tip mm of the simulator's T_cam_ecm (on the presets, the kinematic errors' own)")
     print(CORRECTED_CELLS)
     print(
-        "| recording | seed | pnp | gtsam-window | gtsam-window +psm | gtsam-batch | gtsam-batch +psm | "
+        "| recording | seed | pnp | gtsam-window | gtsam-window uncorrected | gtsam-batch | gtsam-batch uncorrected | "
         "CRB static / causal | true hand-eye | window s | batch s |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
@@ -226,9 +236,9 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     for name, make, batch_params, window_params in presets + synthetic:
         if only and name not in only:
             continue
-        corrected = {"psm_correction_mm": 2.0}
-        runs = [("pnp", {}), ("gtsam-window", window_params), ("gtsam-window", {**window_params, **corrected}),
-                ("gtsam-batch", batch_params), ("gtsam-batch", {**batch_params, **corrected})]  # fmt: skip
+        uncorrected = {"psm_correction_auto": False}
+        runs = [("pnp", {}), ("gtsam-window", window_params), ("gtsam-window", {**window_params, **uncorrected}),
+                ("gtsam-batch", batch_params), ("gtsam-batch", {**batch_params, **uncorrected})]  # fmt: skip
         if name not in PRESETS:  # the synthetic rig's kinematics are exact: nothing for a correction to take
             runs = [runs[0], runs[1], None, runs[3], None]
         for seed in range(seeds):
@@ -249,7 +259,10 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
                     continue
                 times.append(time.perf_counter() - start)
                 clean, tip, ref, ref_late = _scores(recording, estimate)
-                cells.append(f"{clean:.2f} / {tip:.2f} / {ref:.2f} [{ref_late:.2f}]{_as_recorded(recording, estimate)}")
+                cells.append(
+                    f"{clean:.2f} / {tip:.2f} / {ref:.2f} [{ref_late:.2f}]{_corrected_mark(estimate)}"
+                    f"{_as_recorded(recording, estimate)}"
+                )
             bound = case_bound(recording)
             causal = np.sqrt(np.nanmean(np.asarray(bound["reference_px_causal_per_frame"])[100:] ** 2))
             crb = f"{bound['static']['reference_px']:.2f} / {causal:.2f}"
@@ -282,9 +295,9 @@ def suj_table(seeds: int, frames: int) -> None:
         "(RMS over all frames)"
     )
     print(
-        "uncorrected: psm_correction_auto=false; default: the correction turns itself on (2 mm) for arms more "
-        "than 10 mm apart; +psm15: psm_correction_mm=15; refused: no start; a cell marked + has the arms "
-        "corrected (keypoints placed with the method's shifts)"
+        "uncorrected: psm_correction_auto=false; default: the correction turns itself on (2 mm) for arms apart "
+        "beyond chance or more than 10 mm; +psm15: psm_correction_mm=15; refused: no start; a cell marked + has "
+        "the arms corrected (keypoints placed with the method's shifts)"
     )
     print(
         "| recording | seed | pnp | window uncorrected | window default | window +psm15 | batch uncorrected | "
@@ -306,8 +319,7 @@ def suj_table(seeds: int, frames: int) -> None:
 def _suj_cell(recording: Recording, estimate: Estimate | None) -> str:
     if estimate is None:
         return "refused"
-    corrected = "" if estimate.psm_correction_m is None else " +"
-    return "{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, estimate)[:3]) + corrected
+    return "{:.0f} / {:.1f} / {:.0f}".format(*_scores(recording, estimate)[:3]) + _corrected_mark(estimate)
 
 
 def bound_table(seeds: int, frames: int) -> None:

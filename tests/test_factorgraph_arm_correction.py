@@ -17,7 +17,7 @@ from handeye_opt.factorgraph.arm_correction import (
     zero_sum_basis,
 )
 from handeye_opt.factorgraph.factors import LeanCamera
-from handeye_opt.factorgraph.methods import GtsamWindowMethod
+from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
 from handeye_opt.geometry import make_transform, so3_exp
 from handeye_opt.scoring import frame_errors
 from handeye_opt.sim import simulate
@@ -184,7 +184,7 @@ def test_the_window_takes_the_arms_relative_kinematic_error_and_its_tips_move_cl
     # kinematics' mean error difference: within 0.5 mm across the optical axis (measured 0.07 and 0.35),
     # the axis component less determined and the errors rigid only to ~1 mm (measured 0.1 mm off here,
     # 1.3-2.4 mm on seeds 1-2)
-    plain = GtsamWindowMethod().solve(glove)
+    plain = GtsamWindowMethod().solve(glove, psm_correction_auto=False)
     corrected = GtsamWindowMethod().solve(glove, psm_correction_mm=2.0)
     assert tip_rms_mm(corrected, glove, use_psm_correction=False) < 0.5 * tip_rms_mm(plain, glove)
     assert tip_rms_mm(corrected, glove) < 0.8 * tip_rms_mm(corrected, glove, use_psm_correction=False)
@@ -226,23 +226,38 @@ def test_a_start_refused_over_a_full_buffer_says_to_correct_the_arms(caplog) -> 
     assert not caplog.records
 
 
-def test_the_arms_disagreement_is_reported_at_the_start_and_acted_on_beyond_a_centimetre(glove, caplog) -> None:
+def test_the_arms_disagreement_is_reported_at_the_start_and_acted_on_beyond_chance(glove, caplog) -> None:
     # without the correction the start's joint fit (under the guesses' 2 mm arm sigma) says how far apart
-    # the arms are: 4.4 mm on glove-suturing seed 0 (1.0-8.4 on the presets, seeds 0-9), 24 mm with
-    # setup-joint errors of 15 mm per arm (10.7-25.8 mm). Beyond 10 mm the correction turns on by itself;
-    # with that off, a warning names the parameter. The presets never turn it on
+    # the arms are: 4.4 mm on glove-suturing seed 0 (1.0-8.4 on the presets, seeds 0-9), and how far beyond
+    # chance (chi-square 30, against 16.3 at the 1e-3 false alarm for two arms); 24 mm with setup-joint
+    # errors of 15 mm per arm (10.7-25.8 mm). Beyond chance the correction turns on by itself, said as
+    # information (real arms always disagree a little), beyond 10 mm as a warning; with the automatic
+    # correction off, arms more than 10 mm apart are warned of and the parameter named
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
-        plain = GtsamWindowMethod().solve(glove)
+        plain = GtsamWindowMethod().solve(glove, psm_correction_auto=False)
     assert 2.0 < plain.diagnostics["arm_disagreement_mm"] < 8.0 and not caplog.records
+    assert plain.diagnostics["arm_disagreement_chi2"] > 16.3
     assert not plain.diagnostics["psm_correction_auto_on"] and "psm_correction_mm" not in plain.diagnostics
+    with caplog.at_level(logging.INFO, logger="handeye_opt.factorgraph.window"):
+        default = GtsamWindowMethod().solve(glove)
+    said = [r for r in caplog.records if "the arm correction is on" in r.getMessage()]
+    assert len(said) == 1 and said[0].levelno == logging.INFO
+    assert default.diagnostics["psm_correction_auto_on"] and default.psm_correction_m is not None
+    np.testing.assert_allclose(
+        default.T_cam_ecm, GtsamWindowMethod().solve(glove, psm_correction_mm=2.0).T_cam_ecm, atol=1e-12
+    )
+    caplog.clear()
     recording = simulate("glove-suturing", frames=470, seed=0, overrides=["kinematic_error.suj_translation_mm=15"])
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
         far = GtsamWindowMethod().solve(recording, psm_correction_auto=False)
     assert far.diagnostics["arm_disagreement_mm"] > 15.0 and not far.diagnostics["psm_correction_auto_on"]
     assert [r for r in caplog.records if "disagree" in r.getMessage() and "psm_correction_mm" in r.getMessage()]
     # by default the correction turns on and the tips come out as with it asked for (glove-suturing seed 0
-    # here: 12.9 mm against 80 mm uncorrected over 1500 frames); with it asked for, nothing is said
-    automatic = GtsamWindowMethod().solve(recording)
+    # here: 12.9 mm against 80 mm uncorrected over 1500 frames), with a warning; asked for, nothing is said
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
+        automatic = GtsamWindowMethod().solve(recording)
+    assert [r for r in caplog.records if "the arm correction is on" in r.getMessage()]
     corrected = GtsamWindowMethod().solve(recording, psm_correction_mm=2.0)
     assert automatic.diagnostics["psm_correction_auto_on"]
     np.testing.assert_allclose(automatic.T_cam_ecm[-1], corrected.T_cam_ecm[-1], atol=1e-9)
@@ -251,3 +266,17 @@ def test_the_arms_disagreement_is_reported_at_the_start_and_acted_on_beyond_a_ce
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
         GtsamWindowMethod().solve(recording, psm_correction_mm=2.0)
     assert corrected.diagnostics["arm_disagreement_mm"] > 15.0 and not caplog.records
+
+
+@pytest.mark.parametrize("drift", [False, True])
+def test_exact_kinematics_leave_the_automatic_correction_off(drift: bool) -> None:
+    # arms that agree: the start's test finds their fitted disagreement within chance (measured chi-square
+    # 0.1-4.2 for the window, 0.1-4.9 for the batch, seeds 0-4 constant and drifting, against 16.3), so
+    # neither method corrects. The batch tests its first frames: its fit of one pose to the whole drifting
+    # recording took the drift for a disagreement (chi-square 312 on seed 1)
+    recording, _ = synthetic_recording(1000, seed=1, drift=drift)
+    window = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX)
+    batch = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False)
+    for estimate in (window, batch):
+        assert estimate.diagnostics["arm_disagreement_chi2"] < 16.3
+        assert not estimate.diagnostics["psm_correction_auto_on"] and estimate.psm_correction_m is None

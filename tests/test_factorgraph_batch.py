@@ -171,10 +171,16 @@ def test_arm_corrections_take_each_arms_kinematic_offset_and_the_hand_eye_its_co
     assert rms(np.concatenate([k["tip_error_mm"] for k in recorded.values()])) > 1.5
     # without corrections the hand-eye takes the arms' disagreement: its clean error is several px
     # (b projects to ~20 px at 0.1 m), with them it is the detector noise's (the bound's ~0.2 px)
-    plain = GtsamBatchMethod().solve(biased, sigma_px=SIGMA_PX, covariance=False)
+    plain = GtsamBatchMethod().solve(biased, sigma_px=SIGMA_PX, covariance=False, psm_correction_auto=False)
     clean_plain = rms(frame_errors(plain, recording)["keypoints"]["psm2_tip"]["reproj_clean_px"])
     assert clean_plain > 3.0
     assert "psm_correction_mm" not in plain.diagnostics and plain.psm_correction_m is None
+    # by default the start's test on the first frames finds the 3.7 mm beyond chance (chi-square far above
+    # the 16.3 of two arms that agree) and the correction turns itself on, at 2 mm per arm
+    automatic = GtsamBatchMethod().solve(biased, sigma_px=SIGMA_PX, covariance=False)
+    assert automatic.diagnostics["psm_correction_auto_on"] and automatic.diagnostics["arm_disagreement_chi2"] > 16.3
+    clean_automatic = rms(frame_errors(automatic, recording)["keypoints"]["psm2_tip"]["reproj_clean_px"])
+    assert clean_automatic < 0.2 * clean_plain
     # one arm in view: its shift would be a translation of the hand-eye, so nothing is corrected
     one_arm = dataclasses.replace(biased, keypoints={"psm1_tip": biased.keypoints["psm1_tip"]})
     single = GtsamBatchMethod().solve(one_arm, sigma_px=SIGMA_PX, psm_correction_mm=5.0, covariance=False)

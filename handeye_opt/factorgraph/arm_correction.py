@@ -14,12 +14,14 @@ is a translation of the hand-eye, and is left to it. With one arm there is nothi
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, fields
 
 import gtsam
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import chi2
 
 from ..geometry import rotation_error
 from .factors import LeanCamera
@@ -28,6 +30,9 @@ from .selection import robust_loss
 
 _MAX_HALVINGS = 10
 """A joint-fit step is halved at most this many times (to 1/1024) in search of a lower cost."""
+
+_POSE_DIAGONAL = (np.arange(6), np.arange(6))
+"""Index of the pose block's diagonal in the filter's covariance, where the random walk adds."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,15 @@ class JointFit:
         """Marginal tangent covariance ``(6, 6)`` of the pose."""
         return self.covariance[:6, :6]
 
+    @property
+    def disagreement_chi2(self) -> float:
+        """Squared Mahalanobis distance of the contrasts from zero (arms that agree) in their posterior
+        covariance: chi-square with ``3 (A - 1)`` degrees of freedom, or less under the prior, if they agree."""
+        try:
+            return float(self.contrasts @ np.linalg.solve(self.covariance[6:, 6:], self.contrasts))
+        except np.linalg.LinAlgError:
+            return math.nan
+
 
 def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, list[float]]:
     """Per-arm 3-vectors (m) as the diagnostics report them, ``{psm: [x, y, z]}`` in mm to the micrometre."""
@@ -81,8 +95,39 @@ def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, l
 
 DISAGREEMENT_WARNED_MM = 10.0
 """Uncorrected arms whose kinematics disagree by more than this (mm) at the start turn the correction on
-(``psm_correction_auto``) or are warned of (measured at the window's start 1.0-8.4 mm on the presets,
-seeds 0-9; 10.7-25.8 mm with setup-joint errors of 15 mm per arm)."""
+(``psm_correction_auto``) or are warned of, even where the start's few detections leave that within
+chance (measured at the window's start 1.0-8.4 mm on the presets, seeds 0-9; 10.7-25.8 mm with
+setup-joint errors of 15 mm per arm)."""
+
+
+DISAGREEMENT_FALSE_ALARM = 1e-3
+"""Arms whose start's joint fit puts them apart beyond this chance for kinematics that agree (the
+contrasts' :attr:`JointFit.disagreement_chi2` against chi-square) turn the automatic correction on, however
+few mm apart; the threshold for two arms is 16.3. Measured on fits of about 120 detections at the start
+(seeds 0-9): 0.0-4.2 (window) and 0.3-7.5 (batch) on the synthetic rig's exact kinematics, constant and
+drifting; beyond it on 11 of 20 preset recordings (the arms 3.5-9.9 mm apart), 0.6-8.4 on the rest."""
+
+
+DISAGREEMENT_DETECTIONS = 120
+"""The start's test of the arms' disagreement fits about this many detections (every k-th frame's): a
+few ms once, where all of a few hundred frames' cost 20 ms."""
+
+DISAGREEMENT_FRAMES = 300
+"""``gtsam-batch`` tests its first this many frames, as the window its start buffer (at most 300 frames)."""
+
+
+def start_sample(frame: NDArray[np.intp]) -> NDArray[np.intp]:
+    """Indices of the detections of frames ``(K,)`` (each detection's frame index) that the start's test of
+    the arms' disagreement fits: those of every k-th of the first :data:`DISAGREEMENT_FRAMES` frames,
+    about :data:`DISAGREEMENT_DETECTIONS` of them."""
+    early = np.flatnonzero(frame < DISAGREEMENT_FRAMES)
+    stride = max(1, math.ceil(len(early) / DISAGREEMENT_DETECTIONS))
+    return early[frame[early] % stride == 0]
+
+
+def disagreement_significant(fit: JointFit) -> bool:
+    """Whether the joint fit's arms are apart beyond :data:`DISAGREEMENT_FALSE_ALARM` for kinematics that agree."""
+    return fit.disagreement_chi2 > float(chi2.isf(DISAGREEMENT_FALSE_ALARM, len(fit.contrasts)))
 
 
 def largest_difference_mm(shifts_m: NDArray[np.float64]) -> float:
@@ -102,12 +147,15 @@ def disagreement_warning(method: str, difference_mm: float) -> str | None:
     )
 
 
-def auto_correction_warning(method: str, difference_mm: float, sigma_m: float) -> str:
-    """The warning that the correction turned itself on (prior ``sigma_m`` m per arm) for arms ``difference_mm``
-    apart (``psm_correction_auto``)."""
-    return (
-        f"{method}: at the start the arms' kinematics disagree by {difference_mm:.0f} mm; the arm correction is "
-        f"on ({1e3 * sigma_m:.0f} mm per arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)"
+def log_auto_correction(logger: logging.Logger, method: str, difference_mm: float, sigma_m: float) -> None:
+    """Say that the correction turned itself on (prior ``sigma_m`` m per arm) for arms ``difference_mm`` apart
+    (``psm_correction_auto``): a warning beyond :data:`DISAGREEMENT_WARNED_MM`, where one hand-eye would be
+    centimetres off, else information (the kinematics of real arms never agree exactly)."""
+    level = logging.WARNING if difference_mm > DISAGREEMENT_WARNED_MM else logging.INFO
+    logger.log(
+        level,
+        f"{method}: at the start the arms' kinematics disagree by {difference_mm:.1f} mm; the arm correction is "
+        f"on ({1e3 * sigma_m:.0f} mm per arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)",
     )
 
 
@@ -148,6 +196,7 @@ class ArmCorrectionFilter:
         self.shifts = np.zeros((arms, 3))
         self.T_cam_ecm: NDArray[np.float64] | None = None
         self._covariance = np.zeros((self._size, self._size))
+        self._walk_density = np.array([config.q_rot**2] * 3 + [config.q_trans**2] * 3)  # rad^2/s, m^2/s
         self.failed_updates = 0
 
     @property
@@ -268,9 +317,7 @@ class ArmCorrectionFilter:
         """One frame's detections, ``dt`` s after the last frame. A failed step is counted and skipped."""
         if self.T_cam_ecm is None:
             return
-        c = self.config
-        self._covariance[:3, :3] += np.eye(3) * (c.q_rot**2 * dt)
-        self._covariance[3:6, 3:6] += np.eye(3) * (c.q_trans**2 * dt)
+        self._covariance[_POSE_DIAGONAL] += self._walk_density * dt
         rows = self._rows(self.T_cam_ecm, self._contrasts, detections)
         if rows is None:
             return
@@ -286,7 +333,7 @@ class ArmCorrectionFilter:
         covariance = self._covariance - gain_t.T @ JP
         step = -gain_t.T @ r
         T = gtsam.Pose3(self.T_cam_ecm).retract(step[:6]).matrix()
-        if not (np.isfinite(T).all() and np.isfinite(covariance).all()):
+        if not math.isfinite(T.sum() + covariance.sum()):  # a sum of finite values of this size is finite
             self.failed_updates += 1
             return
         self.T_cam_ecm = T

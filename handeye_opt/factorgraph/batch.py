@@ -30,10 +30,12 @@ from .arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
-    auto_correction_warning,
+    disagreement_significant,
     disagreement_warning,
     largest_difference_mm,
+    log_auto_correction,
     millimetres_by_psm,
+    start_sample,
 )
 from .factors import (
     CallbackCounters,
@@ -70,7 +72,8 @@ class BatchConfig:
     against (see :func:`~handeye_opt.factorgraph.initialise.pnp_initialisation`).
     ``psm_correction_sigma_m``: when positive, each arm's kinematic points are shifted by a constant
     3-vector in the ECM frame, estimated with this zero-mean prior (m); 0 leaves the kinematics as given,
-    unless ``psm_correction_auto`` turns the correction on (2 mm) for arms more than 10 mm apart.
+    unless ``psm_correction_auto`` turns the correction on (2 mm) for arms apart beyond chance or more
+    than 10 mm (:func:`~handeye_opt.factorgraph.arm_correction.disagreement_significant`).
     """
 
     graph: GraphConfig
@@ -365,10 +368,11 @@ def _initial_pose(
     Robust PnP over every usable detection, checked against the nominal rig (no acceptance limit: the
     graph that follows sees the same detections). With two arms or more the pose and the arms' shifts are
     also fitted jointly from it (as the window's arm correction starts), under the correction's sigma or,
-    without it, the guesses' 2 mm: how far apart the arms are (``arm_disagreement_mm``). Uncorrected
-    arms more than 10 mm apart turn the correction on at 2 mm (``psm_correction_auto``), or else are
-    warned of. With the correction the joint fit is the start (``init_joint_fit``), from the nominal rig
-    when no single pose is within the nominal check (arms centimetres apart).
+    without it, the guesses' 2 mm: how far apart the arms are (``arm_disagreement_mm``,
+    ``arm_disagreement_chi2``). Uncorrected arms apart beyond chance or more than 10 mm turn the
+    correction on at 2 mm (``psm_correction_auto``); without that, arms more than 10 mm apart are warned
+    of. With the correction the joint fit is the start (``init_joint_fit``), from the nominal rig when no
+    single pose is within the nominal check (arms centimetres apart).
     """
     g = config.graph
     names = tuple(recording.keypoints)
@@ -377,15 +381,20 @@ def _initial_pose(
     confidence = np.concatenate([recording.keypoints[k].confidence for k in names])
     psms = tuple(dict.fromkeys(recording.keypoints[k].psm for k in names))
     arm = np.concatenate([np.full(recording.n_frames, psms.index(recording.keypoints[k].psm)) for k in names])
+    frame = np.tile(np.arange(recording.n_frames), len(names))
     use = usable_detections(points, pixels, confidence, g.min_confidence, FrameCounts())
     points, pixels, sigmas, arm = points[use], pixels[use], detection_sigmas(g, confidence[use]), arm[use]
+    frame = frame[use]
     if len(points) >= 3:
         require_spread(points, f"gtsam-batch on recording {recording.name!r}")
     T_nominal = nominal_transform(recording.scope_axis_ecm, config.nominal_roll_rad)
     init = pnp_initialisation(
         points, pixels, sigmas, recording.camera, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
     )
-    info: dict[str, Any] = {"init_joint_fit": False, "arm_disagreement_mm": None, "psm_correction_auto_on": False}
+    info: dict[str, Any] = {
+        "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
+        "psm_correction_auto_on": False,
+    }  # fmt: skip
     # with one arm its shift is a translation of the hand-eye: nothing to correct, as in the window
     sigma_m = config.psm_correction_sigma_m if len(psms) >= 2 else 0.0
     corrected = sigma_m > 0.0
@@ -402,13 +411,25 @@ def _initial_pose(
         )  # fmt: skip
     if fit is not None:
         difference_mm = info["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
-        if not corrected and difference_mm > DISAGREEMENT_WARNED_MM:
-            if auto:
-                corrected, sigma_m = True, UNCORRECTED_ARM_SIGMA_M
-                info["psm_correction_auto_on"] = True
-                logger.warning(auto_correction_warning("gtsam-batch", difference_mm, sigma_m))
-            else:
-                logger.warning(disagreement_warning("gtsam-batch", difference_mm))
+        test = None
+        if not corrected and auto and init is not None:
+            # beyond chance is judged on the first frames, as the window's start: over a whole recording
+            # one pose's fit takes a drift of the hand-eye for the arms' disagreement (falsely, on 4 of 5
+            # drifting synthetic recordings with exact kinematics)
+            start = start_sample(frame)
+            test = arms.joint_fit(
+                init.T_cam_ecm, np.diag(np.asarray(g.prior_sigmas) ** 2),
+                ArmDetections(points[start], arm[start], pixels[start], sigmas[start]), T_nominal=T_nominal,
+                max_deviation_rad=config.nominal_tolerance_rad,
+            )  # fmt: skip
+            info["arm_disagreement_chi2"] = None if test is None else round(test.disagreement_chi2, 1)
+        beyond_chance = test is not None and disagreement_significant(test)
+        if not corrected and auto and (difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance):
+            corrected, sigma_m = True, UNCORRECTED_ARM_SIGMA_M
+            info["psm_correction_auto_on"] = True
+            log_auto_correction(logger, "gtsam-batch", difference_mm, sigma_m)
+        elif not corrected and difference_mm > DISAGREEMENT_WARNED_MM:
+            logger.warning(disagreement_warning("gtsam-batch", difference_mm))
     if corrected and fit is not None:  # the graph's own model, where a PnP on disagreeing arms is biased
         info["init_joint_fit"] = True
         return fit.T_cam_ecm, dict(zip(psms, fit.shifts, strict=True)), sigma_m, info

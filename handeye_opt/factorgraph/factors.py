@@ -248,6 +248,14 @@ def random_walk_factor(key_prev: int, key: int, sigmas_per_step: NDArray[np.floa
     return gtsam.BetweenFactorPose3(key_prev, key, gtsam.Pose3(), gtsam.noiseModel.Diagonal.Sigmas(sigmas_per_step))
 
 
+_D_E1_D_V = np.concatenate([-0.5 * np.eye(6), np.zeros((6, 6))])
+"""The constant-velocity error's derivative ``(12, 6)`` in either velocity per second of ``dt``: ``e1`` holds
+``-dt (V_{t-1} + V_t) / 2``."""
+_D_E2_D_V0 = np.concatenate([np.zeros((6, 6)), -np.eye(6)])
+"""The rest of its derivative ``(12, 6)`` in ``V_{t-1}`` (``e2 = V_t - V_{t-1}``); in ``V_t`` it is the negative."""
+_ZEROS_6 = np.zeros((6, 6))
+
+
 def constant_velocity_factor(
     keys: tuple[int, int, int, int],
     dt: float,
@@ -275,10 +283,8 @@ def constant_velocity_factor(
     sigmas = np.sqrt(np.concatenate([dt**3 / 12.0 * accel_density + dt * jitter, dt * accel_density]))
     model = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
     kx0, kv0, kx1, kv1 = keys
-    half = 0.5 * dt * np.eye(6)
-    eye6, zeros6 = np.eye(6), np.zeros((6, 6))
-    H_v0 = np.vstack([-half, -eye6])
-    H_v1 = np.vstack([-half, eye6])
+    H_v0 = dt * _D_E1_D_V + _D_E2_D_V0
+    H_v1 = dt * _D_E1_D_V - _D_E2_D_V0
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> NDArray[np.float64]:
         counters.calls += 1
@@ -288,9 +294,9 @@ def constant_velocity_factor(
             H0, H1, HL = (np.empty((6, 6), order="F") for _ in range(3))
             xi = gtsam.Pose3.Logmap(X0.between(X1, H0, H1), HL)
             if H is not None:
-                H[0] = np.vstack([HL @ H0, zeros6])
+                H[0] = np.concatenate([HL @ H0, _ZEROS_6])
                 H[1] = H_v0
-                H[2] = np.vstack([HL @ H1, zeros6])
+                H[2] = np.concatenate([HL @ H1, _ZEROS_6])
                 H[3] = H_v1
             return np.concatenate([xi - 0.5 * dt * (V0 + V1), V1 - V0])
         except Exception:  # never raise from a callback

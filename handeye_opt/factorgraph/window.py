@@ -27,14 +27,16 @@ from ..geometry import rotation_error
 from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
 from .arm_correction import (
+    DISAGREEMENT_DETECTIONS,
     DISAGREEMENT_WARNED_MM,
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
     JointFit,
-    auto_correction_warning,
+    disagreement_significant,
     disagreement_warning,
     largest_difference_mm,
+    log_auto_correction,
     millimetres_by_psm,
 )
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
@@ -80,9 +82,6 @@ _GATE_PATIENCE = 15
 """Frames in a row whose every detection is gated after which one frame is let through ungated."""
 _INIT_RETRY_FRACTION = 5
 """After a failed PnP initialisation over ``n`` buffered frames, the next is tried ``n / 5`` frames later."""
-_DISAGREEMENT_DETECTIONS = 120
-"""The start's check of how far apart uncorrected arms are fits about this many detections (every k-th
-buffered frame): a few ms once, where all of a few hundred frames' cost 20 ms."""
 _START_INLIER_SIGMAS = 4.0
 """A joint-fit start counts the detections within this many sigmas as its inliers (as a PnP start's)."""
 _LINEARISE_FROM = 0.1
@@ -111,8 +110,9 @@ class WindowConfig:
     static_choice: StaticChoiceConfig | None = StaticChoiceConfig()
     arm_correction: ArmCorrectionConfig | None = None
     auto_arm_correction: ArmCorrectionConfig | None = None
-    """Without ``arm_correction``: the correction turned on at the start when the arms are more than
-    :data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_WARNED_MM` apart."""
+    """Without ``arm_correction``: the correction turned on at the start when the arms disagree beyond
+    chance (:data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_FALSE_ALARM`) or by more than
+    :data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_WARNED_MM`."""
 
 
 @dataclass(frozen=True)
@@ -194,7 +194,8 @@ class WindowSession:
             self._arms = self._arm_filter(config.arm_correction)
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
-            "init_joint_fit": False, "arm_disagreement_mm": None, "psm_correction_auto_on": False,
+            "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
+            "psm_correction_auto_on": False,
             "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
@@ -476,15 +477,16 @@ class WindowSession:
     def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
         """Without the arm correction, the joint fit it would start from (under the guesses' arm sigma),
         once at the start on every k-th buffered frame: how far apart the arms' kinematics are. Whether
-        the correction turns on (the arms too far apart, and ``auto_arm_correction``); else a warning."""
+        the correction turns on (``auto_arm_correction``, and the arms apart beyond chance or more than
+        10 mm); else a warning beyond 10 mm."""
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
-        stride = max(1, math.ceil(sum(len(f.sigmas) for f in frames) / _DISAGREEMENT_DETECTIONS))
+        stride = max(1, math.ceil(sum(len(f.sigmas) for f in frames) / DISAGREEMENT_DETECTIONS))
         fit = self._joint_fit(arms, _arm_detections(frames[::stride]), T_cam_ecm)
         if fit is None:
             return False
         self._report_disagreement(fit)
         if self.config.auto_arm_correction is not None:
-            return self._stats["arm_disagreement_mm"] > DISAGREEMENT_WARNED_MM
+            return self._stats["arm_disagreement_mm"] > DISAGREEMENT_WARNED_MM or disagreement_significant(fit)
         warning = disagreement_warning("gtsam-window", self._stats["arm_disagreement_mm"])
         if warning is not None:
             logger.warning(warning)
@@ -501,14 +503,13 @@ class WindowSession:
         if arms is not self._arms:
             self._arms = arms
             self._stats["psm_correction_auto_on"] = True
-            logger.warning(
-                auto_correction_warning("gtsam-window", self._stats["arm_disagreement_mm"], arms.config.sigma_m)
-            )
+            log_auto_correction(logger, "gtsam-window", self._stats["arm_disagreement_mm"], arms.config.sigma_m)
         arms.start_from_fit(fit)
 
     def _report_disagreement(self, fit: JointFit) -> None:
-        """``arm_disagreement_mm`` from the start's joint fit."""
+        """``arm_disagreement_mm`` and ``arm_disagreement_chi2`` from the start's joint fit."""
         self._stats["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
+        self._stats["arm_disagreement_chi2"] = round(fit.disagreement_chi2, 1)
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, at_predicted: Residuals | None) -> NDArray[np.float64] | None:
@@ -614,7 +615,8 @@ class WindowSession:
         residuals at ``T``, when already computed)."""
         self._step += 1
         key = pose_key(self._step)
-        values.insert(key, gtsam.Pose3(T))
+        pose = gtsam.Pose3(T)
+        values.insert(key, pose)
         frame_keys.append([key])
         linearization = None
         if self._g.motion.has_velocity:
@@ -626,7 +628,7 @@ class WindowSession:
             linearization = gtsam.Values()
             linearization.insert(pose_key(self._step - 1), gtsam.Pose3(self._T))
             linearization.insert(velocity_key(self._step - 1), np.asarray(self._V, dtype=np.float64))
-            linearization.insert(key, gtsam.Pose3(T))
+            linearization.insert(key, pose)
             linearization.insert(vkey, np.asarray(self._V, dtype=np.float64))
         for factor in self._g.motion.step_factors(self._step, frame.dt, self._callbacks, linearization):
             graph.add(factor)
