@@ -330,7 +330,7 @@ def bound_table(seeds: int, frames: int) -> None:
         "| seed | batch ref px | CRB px | batch/CRB | batch model | window causal px (N/4:) | bound px | window/bound |"
     )
     print("|---|---|---|---|---|---|---|---|")
-    batch_sq, crb_sq, window_sq, bound_sq = [], [], [], []
+    batch_sq, crb_sq, window_sq, bound_sq, corrected = [], [], [], [], 0
     for seed in range(seeds):
         constant, inliers_c = synthetic_recording(frames, seed)
         drift, inliers_d = synthetic_recording(frames, seed, drift=True)
@@ -341,6 +341,7 @@ def bound_table(seeds: int, frames: int) -> None:
         start = frames // 4
         window_err = rms(frame_errors(window, drift)["handeye"]["reference_px"][start:])
         bound = bounds.smooth_drift_bound(drift, SIGMA_PX, inliers=inliers_d).steady_state_px(start)
+        corrected += sum(e.diagnostics["psm_correction_auto_on"] for e in (batch, window))
         batch_sq.append(batch_err**2)
         crb_sq.append(crb**2)
         window_sq.append(window_err**2)
@@ -354,6 +355,7 @@ def bound_table(seeds: int, frames: int) -> None:
         f"{np.sqrt(np.mean(batch_sq) / np.mean(crb_sq)):.2f} | | {np.sqrt(np.mean(window_sq)):.3f} | "
         f"{np.sqrt(np.mean(bound_sq)):.3f} | {np.sqrt(np.mean(window_sq) / np.mean(bound_sq)):.2f} |"
     )
+    print(f"the arm correction turned itself on in {corrected} of {2 * seeds} solves (exact kinematics: none expected)")
 
 
 def coverage_table(seeds: int, frames: int) -> None:
@@ -380,11 +382,15 @@ def coverage_table(seeds: int, frames: int) -> None:
         ("gtsam-window smooth", "smooth ramp", {"drift": True}, SYNTHETIC_WINDOW, False, (frames, 5), "frames"),
         ("gtsam-batch", "smooth ramp", {"drift": True}, EXACT, False, (frames, 5), "frames"),
     )
+    corrected = solves = 0
     for label, truth, make, params, matched, (n_frames, n_seeds), samples in rows:
         d2 = []
         for seed in range(n_seeds):
             recording, _ = synthetic_recording(n_frames, seed, **make)
-            values = _nees(get_method(label.split()[0]).solve(recording, **params), recording)
+            estimate = get_method(label.split()[0]).solve(recording, **params)
+            corrected += estimate.diagnostics["psm_correction_auto_on"]
+            solves += 1
+            values = _nees(estimate, recording)
             d2.append(values[len(values) // 2 : len(values) // 2 + 1] if samples == "one" else values)
         d2 = np.concatenate(d2)
         low, high = (chi2.ppf(q, 6 * d2.size) / (6 * d2.size) for q in (0.025, 0.975))
@@ -392,6 +398,7 @@ def coverage_table(seeds: int, frames: int) -> None:
             f"| {label} | {truth} | {'yes' if matched else 'no'} | {n_frames} x {n_seeds} | "
             f"{np.mean(d2 <= CHI2_6_95):.3f} | {d2.mean() / 6:.2f} | {low:.2f}-{high:.2f} | {d2.size} ({samples}) |"
         )
+    print(f"the arm correction turned itself on in {corrected} of {solves} solves (exact kinematics: none expected)")
 
 
 def _nees(estimate, recording, skip: int = 100) -> np.ndarray:

@@ -326,7 +326,9 @@ class ArmCorrectionFilter:
         # 2M whitened rows instead of two (n, n) inversions
         JP = J @ self._covariance
         try:
-            gain_t = np.linalg.solve(JP @ J.T + np.eye(len(r)), JP)  # K^T, K = P J^T (J P J^T + I)^-1
+            innovation_cov = JP @ J.T
+            innovation_cov.flat[:: len(r) + 1] += 1.0  # + I: the rows are whitened
+            gain_t = np.linalg.solve(innovation_cov, JP)  # K^T, K = P J^T (J P J^T + I)^-1
         except np.linalg.LinAlgError:
             self.failed_updates += 1
             return
