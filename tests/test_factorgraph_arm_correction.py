@@ -14,6 +14,7 @@ from handeye_opt.factorgraph.arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
+    start_sample,
     zero_sum_basis,
 )
 from handeye_opt.factorgraph.factors import LeanCamera
@@ -268,15 +269,71 @@ def test_the_arms_disagreement_is_reported_at_the_start_and_acted_on_beyond_chan
     assert corrected.diagnostics["arm_disagreement_mm"] > 15.0 and not caplog.records
 
 
-@pytest.mark.parametrize("drift", [False, True])
-def test_exact_kinematics_leave_the_automatic_correction_off(drift: bool) -> None:
+@pytest.mark.parametrize(("frames", "drift"), [(1000, False), (1000, True), (300, True)])
+def test_exact_kinematics_leave_the_automatic_correction_off(frames: int, drift: bool) -> None:
     # arms that agree: the start's test finds their fitted disagreement within chance (measured chi-square
-    # 0.1-4.2 for the window, 0.1-4.9 for the batch, seeds 0-4 constant and drifting, against 16.3), so
-    # neither method corrects. The batch tests its first frames: its fit of one pose to the whole drifting
-    # recording took the drift for a disagreement (chi-square 312 on seed 1)
-    recording, _ = synthetic_recording(1000, seed=1, drift=drift)
+    # 0.0-0.8 for the window, 0.1-9.7 for the batch on seeds 0-5 of 300-2000 frames, constant and drifting,
+    # against 16.3), so neither method corrects. The 300-frame drift is the synthetic rig's fastest (its
+    # ramp spans the recording): a constant pose fitted to the batch's first 300 frames took it for a
+    # disagreement (chi-square 111 on seed 1), which the batch's drift-tolerant test does not
+    recording, _ = synthetic_recording(frames, seed=1, drift=drift)
     window = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX)
     batch = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False)
     for estimate in (window, batch):
         assert estimate.diagnostics["arm_disagreement_chi2"] < 16.3
         assert not estimate.diagnostics["psm_correction_auto_on"] and estimate.psm_correction_m is None
+
+
+def _start_test_inputs(recording):
+    """The batch's start test's inputs on ``recording``: its filter, the PnP pose, the sample and its times."""
+    names = list(recording.keypoints)
+    points = np.concatenate([recording.points_ecm(n) for n in names])
+    pixels = np.concatenate([recording.keypoints[n].pixels for n in names])
+    arm = np.concatenate([np.full(recording.n_frames, recording.keypoints[n].psm != "psm1") for n in names])
+    frame = np.tile(np.arange(recording.n_frames), len(names))
+    ok = np.isfinite(pixels).all(axis=1)
+    sample = start_sample(frame[ok])
+    detections = ArmDetections(
+        points[ok][sample], arm[ok][sample].astype(np.intp), pixels[ok][sample], np.full(len(sample), SIGMA_PX)
+    )
+    camera = LeanCamera.from_camera(recording.camera)
+    arms = ArmCorrectionFilter(2, ArmCorrectionConfig(2e-3, 0.0, 0.0), camera, "cauchy", None)
+    return arms, recording.truth.T_cam_ecm[0], detections, recording.time[frame[ok][sample]]
+
+
+@pytest.mark.parametrize("seed", [2, 6])
+def test_the_drift_tolerant_test_takes_a_drift_as_a_drift_and_an_arms_offset_as_a_disagreement(seed: int) -> None:
+    # on the first 300 frames of a 300-frame drifting recording (exact kinematics) a constant pose's fit
+    # reads the drift as a disagreement (chi-square 136 and 196 on seeds 2 and 6); with a velocity of the
+    # pose in the test it is within chance (measured 5.1 and 3.4, 1.4-14.7 on seeds 0-7, against 16.3). An
+    # arm offset by 3.7 mm stays far beyond it (measured 1119 and 728 on constant recordings of 600 frames)
+    pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
+    for recording, agree in (
+        (synthetic_recording(300, seed, drift=True)[0], True),
+        (with_arm_offset(synthetic_recording(600, seed)[0], "psm1", np.array([3.0, -2.0, 1.0]) * 1e-3), False),
+    ):
+        arms, T_start, detections, times_s = _start_test_inputs(recording)
+        fit = arms.joint_fit(T_start, pose_covariance, detections)
+        tolerant = arms.drift_tolerant_chi2(fit, T_start, pose_covariance, detections, times_s)
+        if agree:
+            assert fit.disagreement_chi2 > 50.0 and tolerant < 16.3
+        else:
+            assert tolerant > 200.0
+
+
+@pytest.mark.parametrize(
+    ("frames_with_detections", "keypoints"),
+    [(np.arange(0, 1200, 4), 2), (np.arange(1, 1200, 2), 3), (np.arange(0, 1200, 2), 3), (np.arange(350, 1200), 4)],
+)
+def test_the_start_sample_takes_about_120_detections_of_the_first_300_frames_with_any(
+    frames_with_detections: np.ndarray, keypoints: int
+) -> None:
+    # detections on every 4th frame, on odd or even frames only, or none before frame 350: the stride is
+    # counted over the frames that have detections, so it neither aliases with their cadence (an empty
+    # sample, or twice the size) nor misses a late start
+    frame = np.repeat(frames_with_detections, keypoints)
+    sample = start_sample(frame)
+    first = np.unique(frame)[:300]
+    assert 100 <= len(sample) <= 130
+    assert set(frame[sample]) <= set(first) and frame[sample].min() == first[0]
+    assert len(set(frame[sample])) * keypoints == len(sample)  # whole frames

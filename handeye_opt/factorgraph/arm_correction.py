@@ -80,8 +80,9 @@ class JointFit:
 
     @property
     def disagreement_chi2(self) -> float:
-        """Squared Mahalanobis distance of the contrasts from zero (arms that agree) in their posterior
-        covariance: chi-square with ``3 (A - 1)`` degrees of freedom, or less under the prior, if they agree."""
+        """How far beyond chance the arms are apart: the contrasts' squared Mahalanobis distance from zero
+        in their posterior covariance, chi-square with ``3 (A - 1)`` degrees of freedom (or less, under the
+        prior) where the arms agree and the hand-eye stood still over the detections; NaN if it fails."""
         try:
             return float(self.contrasts @ np.linalg.solve(self.covariance[6:, 6:], self.contrasts))
         except np.linalg.LinAlgError:
@@ -101,11 +102,14 @@ setup-joint errors of 15 mm per arm)."""
 
 
 DISAGREEMENT_FALSE_ALARM = 1e-3
-"""Arms whose start's joint fit puts them apart beyond this chance for kinematics that agree (the
-contrasts' :attr:`JointFit.disagreement_chi2` against chi-square) turn the automatic correction on, however
-few mm apart; the threshold for two arms is 16.3. Measured on fits of about 120 detections at the start
-(seeds 0-9): 0.0-4.2 (window) and 0.3-7.5 (batch) on the synthetic rig's exact kinematics, constant and
-drifting; beyond it on 11 of 20 preset recordings (the arms 3.5-9.9 mm apart), 0.6-8.4 on the rest."""
+"""Arms whose start's test puts them apart beyond this chance for kinematics that agree turn the
+automatic correction on, however few mm apart: :attr:`JointFit.disagreement_chi2` in the window,
+:meth:`ArmCorrectionFilter.drift_tolerant_chi2` in the batch; the threshold for two arms is chi-square
+16.3 on 3 degrees of freedom."""
+
+DRIFT_SIGMA = 1e-2
+"""The batch's test's zero-mean prior on the hand-eye's velocity over its sample (rad/s, m/s per axis):
+weak, ten times the smooth model's prior on the initial drift rate, so the data decide it."""
 
 
 DISAGREEMENT_DETECTIONS = 120
@@ -113,21 +117,26 @@ DISAGREEMENT_DETECTIONS = 120
 few ms once, where all of a few hundred frames' cost 20 ms."""
 
 DISAGREEMENT_FRAMES = 300
-"""``gtsam-batch`` tests its first this many frames, as the window its start buffer (at most 300 frames)."""
+"""``gtsam-batch`` tests its first this many frames with detections, as the window its start buffer
+(at most 300 frames)."""
 
 
 def start_sample(frame: NDArray[np.intp]) -> NDArray[np.intp]:
-    """Indices of the detections of frames ``(K,)`` (each detection's frame index) that the start's test of
-    the arms' disagreement fits: those of every k-th of the first :data:`DISAGREEMENT_FRAMES` frames,
-    about :data:`DISAGREEMENT_DETECTIONS` of them."""
-    early = np.flatnonzero(frame < DISAGREEMENT_FRAMES)
+    """Indices of the detections, given each one's frame index ``(K,)``, that the start's test of the arms'
+    disagreement fits: those of every k-th of the first :data:`DISAGREEMENT_FRAMES` frames with
+    detections, about :data:`DISAGREEMENT_DETECTIONS` of them."""
+    frames = np.unique(frame)[:DISAGREEMENT_FRAMES]  # sorted
+    if not len(frames):
+        return np.zeros(0, dtype=np.intp)
+    early = np.flatnonzero(frame <= frames[-1])
     stride = max(1, math.ceil(len(early) / DISAGREEMENT_DETECTIONS))
-    return early[frame[early] % stride == 0]
+    return early[np.searchsorted(frames, frame[early]) % stride == 0]
 
 
-def disagreement_significant(fit: JointFit) -> bool:
-    """Whether the joint fit's arms are apart beyond :data:`DISAGREEMENT_FALSE_ALARM` for kinematics that agree."""
-    return fit.disagreement_chi2 > float(chi2.isf(DISAGREEMENT_FALSE_ALARM, len(fit.contrasts)))
+def disagreement_significant(chi2_value: float, degrees_of_freedom: int) -> bool:
+    """Whether the test's ``chi2_value`` is beyond :data:`DISAGREEMENT_FALSE_ALARM` for arms that agree
+    (False for NaN, a test that could not be evaluated)."""
+    return chi2_value > float(chi2.isf(DISAGREEMENT_FALSE_ALARM, degrees_of_freedom))
 
 
 def largest_difference_mm(shifts_m: NDArray[np.float64]) -> float:
@@ -258,7 +267,7 @@ class ArmCorrectionFilter:
             rows = self._rows(T, contrasts, detections)
             if rows is None or not math.isfinite(current):
                 return None
-            J, r = rows
+            J, r, _ = rows
             information = prior_information + J.T @ J
             try:
                 step = -np.linalg.solve(information, prior_information @ deviation(T, contrasts) + J.T @ r)
@@ -282,6 +291,50 @@ class ArmCorrectionFilter:
         except np.linalg.LinAlgError:
             return None
         return JointFit(T, contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T))
+
+    def drift_tolerant_chi2(
+        self,
+        fit: JointFit,
+        T_start: NDArray[np.float64],
+        pose_covariance: NDArray[np.float64],
+        detections: ArmDetections,
+        times_s: NDArray[np.float64],
+    ) -> float:
+        """:attr:`JointFit.disagreement_chi2` of ``fit`` (a :meth:`joint_fit` from ``T_start (4, 4)`` under
+        ``pose_covariance (6, 6)`` to ``detections`` seen at ``times_s (K,)`` s) with the hand-eye allowed
+        to drift over the detections' span; NaN if it fails.
+
+        A constant pose's fit takes a drift for a disagreement: over the first 300 frames, chi-square
+        11-228 on 8 drifting synthetic recordings of 300 frames with exact kinematics, 0.7-9.7 with this.
+        The statistic is that of one Gauss-Newton step from ``fit`` with a constant velocity ``v`` of the
+        pose added (the pose at ``tau`` s from the detections' mean time ``T retract(xi + tau v)``, to first
+        order in ``v``) under the zero-mean prior :data:`DRIFT_SIGMA`. A velocity also takes up part of a
+        true disagreement, where the arms' kinematic errors make the apparent hand-eye wander: on the
+        window's start buffer of glove-suturing seed 0 (180 frames) chi-square 4.2 against 30.3 without
+        it, so the window, whose start buffer on the synthetic rig is 6-30 frames, keeps the constant test.
+        """
+        rows = self._rows(fit.T_cam_ecm, fit.contrasts, detections)
+        if rows is None:
+            return math.nan
+        J, r, valid = rows
+        tau = np.repeat(times_s[valid] - times_s[valid].mean(), 2)  # two rows per detection
+        J = np.concatenate([J, J[:, :6] * tau[:, None]], axis=1)
+        n = self._size
+        prior_information = np.zeros((n + 6, n + 6))
+        prior_information[6:n, 6:n] = np.eye(n - 6) / self.config.sigma_m**2
+        prior_information[n:, n:] = np.eye(6) / DRIFT_SIGMA**2
+        deviation = np.concatenate([
+            gtsam.Pose3(T_start).localCoordinates(gtsam.Pose3(fit.T_cam_ecm)), fit.contrasts, np.zeros(6)
+        ])  # fmt: skip
+        try:
+            prior_information[:6, :6] = np.linalg.inv(pose_covariance)
+            information = prior_information + J.T @ J
+            step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
+            contrasts = fit.contrasts + step[6:n]
+            covariance = np.linalg.inv(information)[6:n, 6:n]
+            return float(contrasts @ np.linalg.solve(covariance, contrasts))
+        except np.linalg.LinAlgError:
+            return math.nan
 
     def start_from_fit(self, fit: JointFit) -> None:
         """Start from a :meth:`joint_fit`: its pose, shifts and posterior covariance are the filter's state."""
@@ -321,7 +374,7 @@ class ArmCorrectionFilter:
         rows = self._rows(self.T_cam_ecm, self._contrasts, detections)
         if rows is None:
             return
-        J, r = rows
+        J, r, _ = rows
         # the information update (P^-1 + J^T J)^-1 in its Kalman form: one (2M, 2M) solve for the frame's
         # 2M whitened rows instead of two (n, n) inversions
         JP = J @ self._covariance
@@ -365,8 +418,9 @@ class ArmCorrectionFilter:
 
     def _rows(
         self, T_cam_ecm: NDArray[np.float64], contrasts: NDArray[np.float64], detections: ArmDetections
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the state, or None."""
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None:
+        """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the state and the mask ``(K,)``
+        of the detections they are of (those in front of the camera), or None."""
         if not len(detections.points_ecm):
             return None
         at = self._residuals(T_cam_ecm, contrasts, detections, with_jacobian=True)
@@ -378,4 +432,4 @@ class ArmCorrectionFilter:
         # basis rows of that arm it is the derivative in the contrasts
         J_contrasts = J_pose[:, :, 3:] @ self._arm_basis[detections.arm[valid]]
         J = np.concatenate([J_pose, J_contrasts], axis=2).reshape(-1, self._size)
-        return J, r.reshape(-1)
+        return J, r.reshape(-1), valid

@@ -359,6 +359,29 @@ def _solve(
     return levenberg_marquardt(graph, values, config.max_iterations)
 
 
+def _start_test(
+    arms: ArmCorrectionFilter,
+    T_start: NDArray[np.float64],
+    T_nominal: NDArray[np.float64],
+    config: BatchConfig,
+    detections: ArmDetections,
+    times_s: NDArray[np.float64],
+) -> float | None:
+    """The start's test of the arms' disagreement (``arm_disagreement_chi2``), tolerant of a drift, on
+    ``detections`` of the recording's first frames
+    (:func:`~handeye_opt.factorgraph.arm_correction.start_sample`) seen at ``times_s`` s: over a whole
+    recording its drift term, one velocity, would not follow a drift that turns. None when its joint fit
+    fails."""
+    pose_covariance = np.diag(np.asarray(config.graph.prior_sigmas) ** 2)
+    fit = arms.joint_fit(
+        T_start, pose_covariance, detections, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
+    )
+    if fit is None:
+        logger.debug("gtsam-batch: the start's test of the arms' disagreement found no joint fit")
+        return None
+    return arms.drift_tolerant_chi2(fit, T_start, pose_covariance, detections, times_s)
+
+
 def _initial_pose(
     recording: Recording, config: BatchConfig
 ) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]] | None, float, dict[str, Any]]:
@@ -411,19 +434,13 @@ def _initial_pose(
         )  # fmt: skip
     if fit is not None:
         difference_mm = info["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
-        test = None
-        if not corrected and auto and init is not None:
-            # beyond chance is judged on the first frames, as the window's start: over a whole recording
-            # one pose's fit takes a drift of the hand-eye for the arms' disagreement (falsely, on 4 of 5
-            # drifting synthetic recordings with exact kinematics)
+        beyond_chance = False
+        if not corrected and init is not None:
             start = start_sample(frame)
-            test = arms.joint_fit(
-                init.T_cam_ecm, np.diag(np.asarray(g.prior_sigmas) ** 2),
-                ArmDetections(points[start], arm[start], pixels[start], sigmas[start]), T_nominal=T_nominal,
-                max_deviation_rad=config.nominal_tolerance_rad,
-            )  # fmt: skip
-            info["arm_disagreement_chi2"] = None if test is None else round(test.disagreement_chi2, 1)
-        beyond_chance = test is not None and disagreement_significant(test)
+            sample = ArmDetections(points[start], arm[start], pixels[start], sigmas[start])
+            chi2_value = _start_test(arms, init.T_cam_ecm, T_nominal, config, sample, recording.time[frame[start]])
+            info["arm_disagreement_chi2"] = None if chi2_value is None else round(chi2_value, 1)
+            beyond_chance = chi2_value is not None and disagreement_significant(chi2_value, arms.degrees_of_freedom)
         if not corrected and auto and (difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance):
             corrected, sigma_m = True, UNCORRECTED_ARM_SIGMA_M
             info["psm_correction_auto_on"] = True

@@ -485,8 +485,10 @@ class WindowSession:
         if fit is None:
             return False
         self._report_disagreement(fit)
+        self._stats["arm_disagreement_chi2"] = round(fit.disagreement_chi2, 1)
         if self.config.auto_arm_correction is not None:
-            return self._stats["arm_disagreement_mm"] > DISAGREEMENT_WARNED_MM or disagreement_significant(fit)
+            beyond_chance = disagreement_significant(fit.disagreement_chi2, arms.degrees_of_freedom)
+            return self._stats["arm_disagreement_mm"] > DISAGREEMENT_WARNED_MM or beyond_chance
         warning = disagreement_warning("gtsam-window", self._stats["arm_disagreement_mm"])
         if warning is not None:
             logger.warning(warning)
@@ -507,9 +509,8 @@ class WindowSession:
         arms.start_from_fit(fit)
 
     def _report_disagreement(self, fit: JointFit) -> None:
-        """``arm_disagreement_mm`` and ``arm_disagreement_chi2`` from the start's joint fit."""
+        """``arm_disagreement_mm`` from the start's joint fit."""
         self._stats["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
-        self._stats["arm_disagreement_chi2"] = round(fit.disagreement_chi2, 1)
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(self, frame: _PendingFrame, at_predicted: Residuals | None) -> NDArray[np.float64] | None:
