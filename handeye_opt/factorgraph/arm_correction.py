@@ -305,7 +305,7 @@ class ArmCorrectionFilter:
         to drift over the detections' span; NaN if it fails.
 
         A constant pose's fit takes a drift for a disagreement: over the first 300 frames, chi-square
-        11-228 on 8 drifting synthetic recordings of 300 frames with exact kinematics, 0.7-9.7 with this.
+        11-228 on 8 drifting synthetic recordings of 300 frames with exact kinematics, 1.0-6.2 with this.
         The statistic is that of one Gauss-Newton step from ``fit`` with a constant velocity ``v`` of the
         pose added (the pose at ``tau`` s from the detections' mean time ``T retract(xi + tau v)``, to first
         order in ``v``) under the zero-mean prior :data:`DRIFT_SIGMA`. A velocity also takes up part of a
