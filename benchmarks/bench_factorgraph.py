@@ -239,7 +239,7 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
         uncorrected = {"psm_correction_auto": False}
         runs = [("pnp", {}), ("gtsam-window", window_params), ("gtsam-window", {**window_params, **uncorrected}),
                 ("gtsam-batch", batch_params), ("gtsam-batch", {**batch_params, **uncorrected})]  # fmt: skip
-        if name not in PRESETS:  # the synthetic rig's kinematics are exact: nothing for a correction to take
+        if name not in PRESETS:  # exact kinematics: the correction never turns on, uncorrected is the default
             runs = [runs[0], runs[1], None, runs[3], None]
         for seed in range(seeds):
             recording = make(seed)

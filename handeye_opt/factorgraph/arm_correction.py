@@ -241,12 +241,8 @@ class ArmCorrectionFilter:
         the fit fails or its rotation is more than ``max_deviation_rad`` from the nominal rig ``T_nominal
         (4, 4)``'s, as for a PnP start.
         """
-        prior = np.zeros((self._size, self._size))
-        prior[:6, :6] = pose_covariance
-        prior[6:, 6:] = np.eye(self._size - 6) * self.config.sigma_m**2
-        try:
-            prior_information = np.linalg.inv(prior)
-        except np.linalg.LinAlgError:
+        prior_information = self._prior_information(pose_covariance)
+        if prior_information is None:
             return None
         start = gtsam.Pose3(T_cam_ecm)
 
@@ -316,18 +312,20 @@ class ArmCorrectionFilter:
         rows = self._rows(fit.T_cam_ecm, fit.contrasts, detections)
         if rows is None:
             return math.nan
+        pose_and_shifts = self._prior_information(pose_covariance)
+        if pose_and_shifts is None:
+            return math.nan
         J, r, valid = rows
         tau = np.repeat(times_s[valid] - times_s[valid].mean(), 2)  # two rows per detection
         J = np.concatenate([J, J[:, :6] * tau[:, None]], axis=1)
         n = self._size
         prior_information = np.zeros((n + 6, n + 6))
-        prior_information[6:n, 6:n] = np.eye(n - 6) / self.config.sigma_m**2
+        prior_information[:n, :n] = pose_and_shifts
         prior_information[n:, n:] = np.eye(6) / DRIFT_SIGMA**2
         deviation = np.concatenate([
             gtsam.Pose3(T_start).localCoordinates(gtsam.Pose3(fit.T_cam_ecm)), fit.contrasts, np.zeros(6)
         ])  # fmt: skip
         try:
-            prior_information[:6, :6] = np.linalg.inv(pose_covariance)
             information = prior_information + J.T @ J
             step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
             contrasts = fit.contrasts + step[6:n]
@@ -335,6 +333,17 @@ class ArmCorrectionFilter:
             return float(contrasts @ np.linalg.solve(covariance, contrasts))
         except np.linalg.LinAlgError:
             return math.nan
+
+    def _prior_information(self, pose_covariance: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """Information ``(6 + 3 (A - 1),) * 2`` of the joint fit's priors: the pose's ``pose_covariance (6, 6)``
+        and the contrasts' ``sigma_m``; None if it cannot be inverted."""
+        prior = np.zeros((self._size, self._size))
+        prior[:6, :6] = pose_covariance
+        prior[6:, 6:] = np.eye(self._size - 6) * self.config.sigma_m**2
+        try:
+            return np.linalg.inv(prior)
+        except np.linalg.LinAlgError:
+            return None
 
     def start_from_fit(self, fit: JointFit) -> None:
         """Start from a :meth:`joint_fit`: its pose, shifts and posterior covariance are the filter's state."""

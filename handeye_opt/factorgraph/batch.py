@@ -362,6 +362,7 @@ def _solve(
 def _start_test(
     arms: ArmCorrectionFilter,
     T_start: NDArray[np.float64],
+    pose_covariance: NDArray[np.float64],
     T_nominal: NDArray[np.float64],
     config: BatchConfig,
     detections: ArmDetections,
@@ -369,10 +370,10 @@ def _start_test(
 ) -> float | None:
     """The start's test of the arms' disagreement (``arm_disagreement_chi2``), tolerant of a drift, on
     ``detections`` of the recording's first frames
-    (:func:`~handeye_opt.factorgraph.arm_correction.start_sample`) seen at ``times_s`` s: over a whole
+    (:func:`~handeye_opt.factorgraph.arm_correction.start_sample`) seen at ``times_s`` s, from ``T_start``
+    under the first pose's prior ``pose_covariance``: over a whole
     recording its drift term, one velocity, would not follow a drift that turns. None when its joint fit
     fails."""
-    pose_covariance = np.diag(np.asarray(config.graph.prior_sigmas) ** 2)
     fit = arms.joint_fit(
         T_start, pose_covariance, detections, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
     )
@@ -423,12 +424,13 @@ def _initial_pose(
     corrected = sigma_m > 0.0
     auto = not corrected and config.psm_correction_auto
     fit = None
+    pose_covariance = np.diag(np.asarray(g.prior_sigmas) ** 2)
     if len(psms) >= 2 and (init is not None or corrected or auto):
         lean = LeanCamera.from_camera(recording.camera)
         fit_sigma_m = sigma_m if corrected else UNCORRECTED_ARM_SIGMA_M
         arms = ArmCorrectionFilter(len(psms), ArmCorrectionConfig(fit_sigma_m, 0.0, 0.0), lean, g.robust, g.robust_k)
         fit = arms.joint_fit(
-            init.T_cam_ecm if init is not None else T_nominal, np.diag(np.asarray(g.prior_sigmas) ** 2),
+            init.T_cam_ecm if init is not None else T_nominal, pose_covariance,
             ArmDetections(points, arm, pixels, sigmas), T_nominal=T_nominal,
             max_deviation_rad=config.nominal_tolerance_rad,
         )  # fmt: skip
@@ -438,7 +440,9 @@ def _initial_pose(
         if not corrected and init is not None:
             start = start_sample(frame)
             sample = ArmDetections(points[start], arm[start], pixels[start], sigmas[start])
-            chi2_value = _start_test(arms, init.T_cam_ecm, T_nominal, config, sample, recording.time[frame[start]])
+            chi2_value = _start_test(
+                arms, init.T_cam_ecm, pose_covariance, T_nominal, config, sample, recording.time[frame[start]]
+            )
             info["arm_disagreement_chi2"] = None if chi2_value is None else round(chi2_value, 1)
             beyond_chance = chi2_value is not None and disagreement_significant(chi2_value, arms.degrees_of_freedom)
         if not corrected and auto and (difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance):

@@ -485,9 +485,10 @@ class WindowSession:
         if fit is None:
             return False
         self._report_disagreement(fit)
-        self._stats["arm_disagreement_chi2"] = round(fit.disagreement_chi2, 1)
+        chi2_value = fit.disagreement_chi2
+        self._stats["arm_disagreement_chi2"] = round(chi2_value, 1)
         if self.config.auto_arm_correction is not None:
-            beyond_chance = disagreement_significant(fit.disagreement_chi2, arms.degrees_of_freedom)
+            beyond_chance = disagreement_significant(chi2_value, arms.degrees_of_freedom)
             return self._stats["arm_disagreement_mm"] > DISAGREEMENT_WARNED_MM or beyond_chance
         warning = disagreement_warning("gtsam-window", self._stats["arm_disagreement_mm"])
         if warning is not None:
