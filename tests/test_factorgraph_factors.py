@@ -104,8 +104,8 @@ def test_linearised_factor_is_gtsams_linearisation_of_the_robust_factors() -> No
     confidence = np.array([0.9, 0.5, 0.7, 0.8])
     sigmas = 2.5 / np.sqrt(confidence)
     for robust in ("cauchy", "huber"):
-        J, r, valid = weighted_rows(residuals(T.matrix(), points, pixels, sigmas, lean, with_jacobian=True),
-                                    robust, None)  # fmt: skip
+        at = residuals(T.matrix(), points, pixels, sigmas, lean, with_jacobian=True, robust=robust)
+        J, r, valid = weighted_rows(at)
         assert valid.tolist() == [True, True, True, False]
         linear = linearised_factor(pose_key(0), J, r, values).linearize(values)
         graph = gtsam.GaussianFactorGraph()

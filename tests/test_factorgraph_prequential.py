@@ -9,7 +9,7 @@ from factorgraph_synthetic import synthetic_recording
 from scipy.stats import chi2
 
 from handeye_opt.factorgraph import bounds
-from handeye_opt.factorgraph.factors import LeanCamera, robust_covariance_scale, robust_kernel
+from handeye_opt.factorgraph.factors import DEFAULT_ROBUST_K, LeanCamera, robust_covariance_scale, robust_kernel
 from handeye_opt.factorgraph.graph import FrameCounts, detection_sigmas, usable_detections
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS, GtsamWindowMethod, graph_config
 from handeye_opt.factorgraph.prequential import (
@@ -19,7 +19,7 @@ from handeye_opt.factorgraph.prequential import (
     prediction_costs,
     residuals,
 )
-from handeye_opt.factorgraph.selection import robust_loss, robust_weight
+from handeye_opt.factorgraph.selection import robust_loss, robust_root_weight
 from handeye_opt.geometry import inverse, se3_exp, se3_log
 from handeye_opt.scoring import frame_errors
 
@@ -72,7 +72,7 @@ def test_the_static_filter_reaches_the_cramer_rao_bound_and_reports_it() -> None
     recording, inliers = synthetic_recording(600, seed=2)
     graph = _graph()
     camera = LeanCamera.from_camera(recording.camera)
-    static = StaticFilter(graph)
+    static = StaticFilter()
     T_true = recording.truth.T_cam_ecm[0]
     start_sigmas = np.array([np.radians(2.0)] * 3 + [5e-3] * 3)
     static.reset(T_true @ se3_exp(start_sigmas * np.array([1, -1, 1, 1, -1, 1])), np.diag(start_sigmas**2))
@@ -80,7 +80,7 @@ def test_the_static_filter_reaches_the_cramer_rao_bound_and_reports_it() -> None
         use = usable_detections(frame.points_ecm, frame.pixels, frame.confidence, graph.min_confidence, FrameCounts())
         sigmas = detection_sigmas(graph, frame.confidence[use])
         data = (frame.points_ecm[use], frame.pixels[use], sigmas, camera)
-        static.update(residuals(static.T_cam_ecm, *data, with_jacobian=True))
+        static.update(residuals(static.T_cam_ecm, *data, with_jacobian=True, robust=graph.robust))
     bound = bounds.constant_bound(recording, SIGMA_PX, inliers)
     error = se3_log(inverse(static.T_cam_ecm) @ T_true)
     assert error @ np.linalg.solve(bound.covariance, error) < chi2.ppf(0.999, 6)
@@ -162,7 +162,7 @@ def test_the_window_outputs_the_drift_model_once_the_hand_eye_drifts() -> None:
 
 def test_the_static_filter_keeps_its_state_on_a_singular_reset_or_a_frame_behind_the_camera() -> None:
     graph = _graph()
-    static = StaticFilter(graph)
+    static = StaticFilter()
     T = np.eye(4)
     T[2, 3] = 0.1
     static.reset(T, np.eye(6) * 1e-4)
@@ -175,6 +175,7 @@ def test_the_static_filter_keeps_its_state_on_a_singular_reset_or_a_frame_behind
         np.array([SIGMA_PX]),
         LeanCamera.from_camera(synthetic_recording(2, seed=0)[0].camera),
         with_jacobian=True,
+        robust=graph.robust,
     )
     assert np.isnan(behind.distance).all()
     static.update(behind)  # nothing to use: the state stays
@@ -187,4 +188,6 @@ def test_robust_loss_and_weight_are_gtsams(robust: str) -> None:
     kernel = robust_kernel(robust, None)
     u = np.array([0.0, 0.3, 1.0, 1.345, 2.0, 5.0, 40.0])
     np.testing.assert_allclose(robust_loss(u, robust, None), [kernel.loss(x) for x in u], rtol=1e-12)
-    np.testing.assert_allclose(robust_weight(u, robust, None), [kernel.weight(x) for x in u], rtol=1e-12)
+    width = DEFAULT_ROBUST_K[robust]
+    root_weights = np.array([robust_root_weight(x, robust, width) for x in u])
+    np.testing.assert_allclose(root_weights**2, [kernel.weight(x) for x in u], rtol=1e-12)

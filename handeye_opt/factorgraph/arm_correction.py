@@ -27,6 +27,7 @@ from ..geometry import rotation_error
 from .factors import LeanCamera
 from .prequential import Residuals, residuals, weighted_rows
 from .selection import robust_loss
+from .spd import solve_spd, whiten
 
 _MAX_HALVINGS = 10
 """A joint-fit step is halved at most this many times (to 1/1024) in search of a lower cost."""
@@ -366,7 +367,7 @@ class ArmCorrectionFilter:
         contrasts' covariance (chi-square with :attr:`degrees_of_freedom` if ``shifts`` were right)."""
         difference = self._contrasts - self._basis.T @ np.asarray(shifts, dtype=np.float64).reshape(-1)
         try:
-            return float(difference @ np.linalg.solve(self._covariance[6:, 6:], difference))
+            return float(difference @ solve_spd(self._covariance[6:, 6:], difference))
         except np.linalg.LinAlgError:
             return math.inf
 
@@ -384,24 +385,26 @@ class ArmCorrectionFilter:
         if rows is None:
             return
         J, r, _ = rows
-        # the information update (P^-1 + J^T J)^-1 in its Kalman form: one (2M, 2M) solve for the frame's
-        # 2M whitened rows instead of two (n, n) inversions
+        # the information update (P^-1 + J^T J)^-1 in its Kalman form, for the frame's 2M whitened rows: with
+        # S = J P J^T + I = L L^T and W = L^-1 J P, w = L^-1 r it is P - W^T W (exactly symmetric), the step
+        # -P J^T S^-1 r = -W^T w
         JP = J @ self._covariance
+        innovation_cov = JP @ J.T
+        innovation_cov.flat[:: len(r) + 1] += 1.0  # + I: the rows are whitened
         try:
-            innovation_cov = JP @ J.T
-            innovation_cov.flat[:: len(r) + 1] += 1.0  # + I: the rows are whitened
-            gain_t = np.linalg.solve(innovation_cov, JP)  # K^T, K = P J^T (J P J^T + I)^-1
+            whitened = whiten(innovation_cov, np.concatenate([JP, r[:, None]], axis=1))
         except np.linalg.LinAlgError:
             self.failed_updates += 1
             return
-        covariance = self._covariance - gain_t.T @ JP
-        step = -gain_t.T @ r
+        W, w = whitened[:, :-1], whitened[:, -1]
+        covariance = self._covariance - W.T @ W
+        step = -(W.T @ w)
         T = gtsam.Pose3(self.T_cam_ecm).retract(step[:6]).matrix()
         if not math.isfinite(T.sum() + covariance.sum()):  # a sum of finite values of this size is finite
             self.failed_updates += 1
             return
         self.T_cam_ecm = T
-        self._covariance = 0.5 * (covariance + covariance.T)
+        self._covariance = covariance
         self._set_contrasts(self._contrasts + step[6:])
 
     def _set_contrasts(self, contrasts: NDArray[np.float64]) -> None:
@@ -420,10 +423,14 @@ class ArmCorrectionFilter:
         *,
         with_jacobian: bool,
     ) -> Residuals:
-        """The detections' residuals at the pose with each point shifted by its arm's shift."""
+        """The detections' residuals at the pose with each point shifted by its arm's shift, weighted by the
+        kernel."""
         d = detections
         points = d.points_ecm + self._shifts_of(contrasts)[d.arm]
-        return residuals(T_cam_ecm, points, d.pixels, d.sigmas, self._camera, with_jacobian=with_jacobian)
+        return residuals(
+            T_cam_ecm, points, d.pixels, d.sigmas, self._camera,
+            with_jacobian=with_jacobian, robust=self._robust, robust_k=self._robust_k,
+        )  # fmt: skip
 
     def _rows(
         self, T_cam_ecm: NDArray[np.float64], contrasts: NDArray[np.float64], detections: ArmDetections
@@ -433,7 +440,7 @@ class ArmCorrectionFilter:
         if not len(detections.points_ecm):
             return None
         at = self._residuals(T_cam_ecm, contrasts, detections, with_jacobian=True)
-        rows = weighted_rows(at, self._robust, self._robust_k)
+        rows = weighted_rows(at)
         if rows is None:
             return None
         J_pose, r, valid = rows

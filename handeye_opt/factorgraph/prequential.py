@@ -18,9 +18,10 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from .factors import LeanCamera
+from .factors import DEFAULT_ROBUST_K, LeanCamera
 from .graph import GraphConfig
-from .selection import robust_loss, robust_weight
+from .selection import robust_loss, robust_root_weight
+from .spd import solve_spd
 
 _ZERO_ROWS = ((0.0,) * 6, (0.0,) * 6)
 
@@ -49,12 +50,15 @@ class Residuals:
 
     ``distance (K,)`` is ``|pi(X p) - z| / sigma``, NaN where the point is behind the camera;
     ``whitened (K, 2)`` the residual over sigma; ``jacobian (K, 2, 6)`` its derivative in the pose's
-    tangent (rotation, translation; GTSAM's ``Pose3`` convention), when asked for.
+    tangent (rotation, translation; GTSAM's ``Pose3`` convention), when asked for. ``weighted``: both
+    are scaled by the root of a robust kernel's IRLS weight at ``distance``, the rows GTSAM linearises
+    a robust factor to (:func:`weighted_rows`).
     """
 
     distance: NDArray[np.float64]
     whitened: NDArray[np.float64]
     jacobian: NDArray[np.float64] | None
+    weighted: bool = False
 
 
 def residuals(
@@ -65,14 +69,19 @@ def residuals(
     camera: LeanCamera,
     *,
     with_jacobian: bool,
+    robust: str | None = None,
+    robust_k: float | None = None,
 ) -> Residuals:
-    """The residuals of detections ``(K, 3)`` m, ``(K, 2)`` px with sigmas ``(K,)`` px at ``T_cam_ecm``.
+    """The residuals of detections ``(K, 3)`` m, ``(K, 2)`` px with sigmas ``(K,)`` px at ``T_cam_ecm``;
+    with a ``robust`` kernel (``"cauchy"`` or ``"huber"``, width ``robust_k`` sigmas) weighted by it.
 
     Point by point in scalar arithmetic with the factors' camera (:func:`.factors.reprojection_factor`'s
     model): for the few detections of one frame several times faster than array operations, and run on
     every frame. The pose Jacobian is ``J_pi [-R [p]_x, R] = [p x (J_pi R), J_pi R]`` row by row.
     """
     (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz) = T_cam_ecm[:3].tolist()
+    if robust is not None:
+        width = DEFAULT_ROBUST_K[robust] if robust_k is None else robust_k
     distance, whitened, jacobian = [], [], []
     for (px, py, pz), (u0, v0), sigma in zip(points_ecm.tolist(), pixels.tolist(), sigmas.tolist(), strict=True):
         Z = r20 * px + r21 * py + r22 * pz + tz
@@ -87,9 +96,14 @@ def residuals(
         wu, wv = (u - u0) / sigma, (v - v0) / sigma
         norm = math.hypot(wu, wv)
         distance.append(norm)
-        whitened.append((wu, wv) if math.isfinite(norm) else (0.0, 0.0))
+        if not math.isfinite(norm):
+            whitened.append((0.0, 0.0))
+            jacobian.append(_ZERO_ROWS)
+            continue
+        root_weight = 1.0 if robust is None else robust_root_weight(norm, robust, width)
+        whitened.append((wu * root_weight, wv * root_weight))
         if with_jacobian:
-            inv = 1.0 / sigma
+            inv = root_weight / sigma
             # translation block J_pi R / sigma, then the rotation block p x (that row)
             t0 = ((a * r00 + b * r10 + c * r20) * inv, (a * r01 + b * r11 + c * r21) * inv,
                   (a * r02 + b * r12 + c * r22) * inv)  # fmt: skip
@@ -104,24 +118,22 @@ def residuals(
         np.array(distance, dtype=np.float64),
         np.array(whitened, dtype=np.float64).reshape(k, 2),
         np.array(jacobian, dtype=np.float64).reshape(k, 2, 6) if with_jacobian else None,
+        robust is not None,
     )
 
 
-def weighted_rows(
-    at: Residuals, robust: str, robust_k: float | None
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None:
+def weighted_rows(at: Residuals) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None:
     """The Gauss-Newton rows of the detections in front of the camera, as GTSAM linearises a robust
-    factor: Jacobian ``(M, 2, 6)`` and residual ``(M, 2)`` scaled by the root of the kernel's IRLS weight,
-    and the mask ``(K,)`` of those detections; None when there are none. ``at`` needs its Jacobian."""
+    factor: Jacobian ``(M, 2, 6)`` and residual ``(M, 2)`` of :func:`residuals` evaluated with the kernel
+    and the Jacobian, and the mask ``(K,)`` of those detections; None when there are none."""
+    if not (at.weighted and at.jacobian is not None):
+        raise ValueError("weighted_rows needs residuals evaluated with a robust kernel and the Jacobian")
     valid = np.isfinite(at.distance)
     if valid.all():  # the usual case: no copies
-        jacobian, whitened, distance = at.jacobian, at.whitened, at.distance
-    elif valid.any():
-        jacobian, whitened, distance = at.jacobian[valid], at.whitened[valid], at.distance[valid]
-    else:
-        return None
-    root_weights = np.sqrt(robust_weight(distance, robust, robust_k))
-    return jacobian * root_weights[:, None, None], whitened * root_weights[:, None], valid
+        return at.jacobian, at.whitened, valid
+    if valid.any():
+        return at.jacobian[valid], at.whitened[valid], valid
+    return None
 
 
 class StaticFilter:
@@ -131,16 +143,11 @@ class StaticFilter:
     as GTSAM weights a robust factor) around a Gaussian summary of the frames so far: an information
     filter with no process noise, the recursive form of the batch's static model, at a cost that does
     not grow with the frames seen. A single pose has no graph to eliminate, so the step is solved
-    directly; GTSAM's Python factors would cost ~35 us per detection here, on every frame.
-
-    Parameters
-    ----------
-    graph : GraphConfig
-        The factors' settings (pixel sigma, kernel), shared with the window.
+    directly; GTSAM's Python factors would cost ~35 us per detection here, on every frame. The frames'
+    residuals come weighted by the graph's kernel (:func:`residuals`).
     """
 
-    def __init__(self, graph: GraphConfig) -> None:
-        self._robust, self._robust_k = graph.robust, graph.robust_k
+    def __init__(self) -> None:
         self.T_cam_ecm = np.eye(4)
         self.information = np.eye(6)
         self.failed_updates = 0
@@ -159,21 +166,21 @@ class StaticFilter:
         self.information = information
 
     def update(self, at_estimate: Residuals) -> None:
-        """One step with a frame's residuals at :attr:`T_cam_ecm` (with Jacobians); a failed step is
-        counted and the frame skipped."""
-        rows = weighted_rows(at_estimate, self._robust, self._robust_k)
+        """One step with a frame's residuals at :attr:`T_cam_ecm` (weighted by the graph's kernel, with
+        Jacobians); a failed step is counted and the frame skipped."""
+        rows = weighted_rows(at_estimate)
         if rows is None:
             return
         J, r = rows[0].reshape(-1, 6), rows[1].reshape(-1)
         information = self.information + J.T @ J
         gradient = J.T @ r
         try:
-            step = -np.linalg.solve(information, gradient)
+            step = -solve_spd(information, gradient)
         except np.linalg.LinAlgError:
             self.failed_updates += 1
             return
         T = gtsam.Pose3(self.T_cam_ecm).retract(step).matrix()
-        if not (np.isfinite(T).all() and np.isfinite(information).all()):
+        if not math.isfinite(T.sum() + information.sum()):  # a sum of finite values of this size is finite
             self.failed_updates += 1
             return
         self.T_cam_ecm = T

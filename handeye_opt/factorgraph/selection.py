@@ -12,6 +12,7 @@ not fit.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import gtsam
@@ -45,12 +46,12 @@ def robust_loss(u: NDArray[np.float64], robust: str, k: float | None) -> NDArray
     return np.where(u <= width, 0.5 * u**2, width * (u - 0.5 * width))
 
 
-def robust_weight(u: NDArray[np.float64], robust: str, k: float | None) -> NDArray[np.float64]:
-    """GTSAM's M-estimator IRLS weight ``rho'(u) / u`` of whitened residual norms ``u`` (as :func:`robust_loss`)."""
-    width = DEFAULT_ROBUST_K[robust] if k is None else k
+def robust_root_weight(u: float, robust: str, width: float) -> float:
+    """The root of GTSAM's M-estimator IRLS weight ``rho'(u) / u`` at one whitened residual norm ``u`` (Cauchy
+    or Huber of ``width`` sigmas): the factor by which GTSAM scales a robust factor's whitened rows."""
     if robust == "cauchy":
-        return width**2 / (width**2 + u**2)
-    return np.where(u <= width, 1.0, width / np.maximum(u, width))
+        return width / math.sqrt(width * width + u * u)
+    return 1.0 if u <= width else math.sqrt(width / u)
 
 
 def heldout_cost(

@@ -180,7 +180,7 @@ class WindowSession:
         # not with the time offset, which only the drift model's factors estimate
         choice = config.static_choice if not self._g.estimate_offset else None
         horizon_frames = choice.horizon_s / self._nominal_dt if choice else 0.0
-        self._static = StaticFilter(self._g) if choice else None
+        self._static = StaticFilter() if choice else None
         self._choice = ModelChoice(horizon_frames, choice.standard_errors) if choice else None
         self._static_reset_every = max(1, round(horizon_frames))
         self._since_static_reset = 0
@@ -668,7 +668,7 @@ class WindowSession:
         if not len(frame.points_ecm):
             return
         at = at_T if at_T is not None else self._residuals(frame, T)
-        rows = weighted_rows(at, self._g.robust, self._g.robust_k)
+        rows = weighted_rows(at)
         invalid = np.isnan(at.distance)
         if invalid.any():  # counted as the nonlinear factor's callback counts them
             in_front = frame.points_ecm[invalid] @ T[2, :3] + T[2, 3] > 1e-6
@@ -678,10 +678,14 @@ class WindowSession:
             graph.add(linearised_factor(key, rows[0], rows[1], values))
 
     def _residuals(self, frame: _PendingFrame, T: NDArray[np.float64]) -> Residuals | None:
-        """The frame's detections' residuals and Jacobians at ``T``; None without detections."""
+        """The frame's detections' residuals and Jacobians at ``T``, weighted by the factors' kernel; None
+        without detections."""
         if not len(frame.points_ecm):
             return None
-        return residuals(T, frame.points_ecm, frame.pixels, frame.sigmas, self._lean, with_jacobian=True)
+        return residuals(
+            T, frame.points_ecm, frame.pixels, frame.sigmas, self._lean,
+            with_jacobian=True, robust=self._g.robust, robust_k=self._g.robust_k,
+        )  # fmt: skip
 
     def _add(
         self, frame: _PendingFrame, predicted: NDArray[np.float64], dt: float, at_predicted: Residuals | None
