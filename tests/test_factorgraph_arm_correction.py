@@ -14,6 +14,7 @@ from handeye_opt.factorgraph.arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
+    StartSample,
     start_sample,
     zero_sum_basis,
 )
@@ -282,6 +283,56 @@ def test_exact_kinematics_leave_the_automatic_correction_off(frames: int, drift:
     for estimate in (window, batch):
         assert estimate.diagnostics["arm_disagreement_chi2"] < 16.3
         assert not estimate.diagnostics["psm_correction_auto_on"] and estimate.psm_correction_m is None
+    # the window's second test, once 300 frames with detections are in, is the batch's on the same frames
+    # (measured 0.2-9.7 on seeds 0-7 of 600 and 1500 frames, constant and drifting)
+    if frames >= 1000:
+        assert 300 <= window.diagnostics["arm_retest_frame"] < 320
+        assert window.diagnostics["arm_retest_chi2"] < 16.3
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_the_windows_second_test_turns_the_correction_on_where_its_start_could_not_tell(seed: int, caplog) -> None:
+    # psm1's kinematics 3.7 mm off: the window starts at frames 15-25 on this rig, and its start's few
+    # buffered frames leave the arms within chance (chi-square 0.3 and 1.6). Its second test, on the first
+    # 300 frames with detections, finds them apart (measured 914 and 834); the correction turns on there
+    # and the window restarts from the test's fit, so after frame 400 the placed tips are 0.17 and 0.15 mm
+    # off, against 6.8 and 5.2 mm with the automatic correction off
+    b = np.array([3.0, -2.0, 1.0]) * 1e-3
+    recording = with_arm_offset(synthetic_recording(600, seed=seed)[0], "psm1", b)
+    with caplog.at_level(logging.INFO, logger="handeye_opt.factorgraph.window"):
+        estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX)
+    d = estimate.diagnostics
+    assert d["arm_disagreement_chi2"] < 16.3 and d["init_frame"] < 50
+    assert 300 <= d["arm_retest_frame"] < 320 and d["arm_retest_chi2"] > 200.0 and d["psm_correction_auto_on"]
+    said = [r.getMessage() for r in caplog.records if "the arm correction is on" in r.getMessage()]
+    assert len(said) == 1 and "first 300 frames with detections" in said[0]
+    shifts = {psm: np.array(mm) * 1e-3 for psm, mm in d["psm_correction_mm"].items()}
+    sigmas = {psm: np.array(mm) * 1e-3 for psm, mm in d["psm_correction_sigma_mm"].items()}
+    assert np.all(np.abs(shifts["psm1"] + b / 2) < 4.0 * sigmas["psm1"])
+    # no shift is applied up to the test's frame, the test's from the next
+    applied = estimate.psm_correction_m["psm1"]
+    assert not applied[: d["arm_retest_frame"] + 1].any() and applied[d["arm_retest_frame"] + 1 :].any(axis=1).all()
+    uncorrected = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
+    assert uncorrected.diagnostics["arm_retest_frame"] is None
+    assert tip_rms_mm(estimate, recording, start=400) < 0.5 < 1.5 < tip_rms_mm(uncorrected, recording, start=400)
+
+
+def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
+    # frames with detections on every 3rd frame (two arms' tips), as a stream: full after 300 of them, its
+    # sample the batch's start_sample of the same detections, each at its frame's time on the stream's clock
+    sample = StartSample()
+    dt = 1.0 / 30.0
+    for index in range(1200):
+        k = 2 if index % 3 == 0 else 0
+        points = np.full((k, 3), float(index))
+        sample.add(index, dt, ArmDetections(points, np.arange(k), np.zeros((k, 2)), np.ones(k)))
+        assert sample.full == (index >= 897)
+    detections, times_s = sample.sample()
+    frame = np.repeat(np.arange(0, 900, 3), 2)
+    chosen = start_sample(frame)
+    np.testing.assert_array_equal(detections.points_ecm[:, 0], frame[chosen])
+    np.testing.assert_allclose(times_s, (frame[chosen] + 1) * dt)
+    assert sample.clock_s == pytest.approx(1200 * dt)
 
 
 def _start_test_inputs(recording):
@@ -314,11 +365,30 @@ def test_the_drift_tolerant_test_takes_a_drift_as_a_drift_and_an_arms_offset_as_
     ):
         arms, T_start, detections, times_s = _start_test_inputs(recording)
         fit = arms.joint_fit(T_start, pose_covariance, detections)
-        tolerant = arms.drift_tolerant_chi2(fit, T_start, pose_covariance, detections, times_s)
+        tolerant = arms.drift_tolerant_fit(fit, T_start, pose_covariance, detections, times_s).chi2
         if agree:
             assert fit.disagreement_chi2 > 50.0 and tolerant < 16.3
         else:
             assert tolerant > 200.0
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_the_drift_tolerant_fit_carries_the_pose_along_its_drift(seed: int) -> None:
+    # on the 300-frame drift (exact kinematics) the fit's pose carried to the last frame is 0.8 and 0.5 mm
+    # from the truth there, where the constant fit is 4.9 and 3.7 mm off (0.2-2.8 against 1.2-5.4 mm on
+    # seeds 0-5), and within its covariance (chi-square 10.3 and 5.3 on 6 degrees of freedom); at the
+    # detections' mean time it is the fit's own pose
+    pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
+    recording = synthetic_recording(300, seed, drift=True)[0]
+    arms, T_start, detections, times_s = _start_test_inputs(recording)
+    fit = arms.joint_fit(T_start, pose_covariance, detections)
+    drift = arms.drift_tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
+    np.testing.assert_allclose(drift.at(drift.mean_time_s).T_cam_ecm, drift.T_cam_ecm, atol=1e-12)
+    last = drift.at(recording.time[-1])
+    error = gtsam.Pose3(last.T_cam_ecm).localCoordinates(gtsam.Pose3(recording.truth.T_cam_ecm[-1]))
+    constant = gtsam.Pose3(fit.T_cam_ecm).localCoordinates(gtsam.Pose3(recording.truth.T_cam_ecm[-1]))
+    assert np.linalg.norm(error[3:]) < 0.5 * np.linalg.norm(constant[3:])
+    assert error @ np.linalg.solve(last.pose_covariance, error) < 22.5  # chi-square 6 dof at 0.999
 
 
 @pytest.mark.parametrize(

@@ -62,6 +62,10 @@ class ArmDetections:
         """Several frames' detections as one set."""
         return cls(*(np.concatenate([getattr(part, f.name) for part in parts]) for f in fields(cls)))
 
+    def take(self, indices: NDArray[np.intp]) -> ArmDetections:
+        """The detections at ``indices``."""
+        return ArmDetections(*(getattr(self, f.name)[indices] for f in fields(self)))
+
 
 @dataclass(frozen=True)
 class JointFit:
@@ -90,6 +94,33 @@ class JointFit:
             return math.nan
 
 
+@dataclass(frozen=True)
+class DriftTolerantFit:
+    """A joint fit of the hand-eye, drifting at a constant ``velocity (6,)`` (rad/s, m/s in its tangent), and
+    the arms' shifts to several frames' detections: the pose ``T_cam_ecm (4, 4)`` at their mean time
+    ``mean_time_s``, the ``contrasts (3 (A - 1),)`` and ``shifts (A, 3)`` m, and the posterior ``covariance``
+    of ``[xi, contrasts, v]``. ``chi2`` is :attr:`JointFit.disagreement_chi2` with the drift allowed for."""
+
+    chi2: float
+    T_cam_ecm: NDArray[np.float64]
+    contrasts: NDArray[np.float64]
+    shifts: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    mean_time_s: float
+
+    def at(self, time_s: float) -> JointFit:
+        """The fit carried to ``time_s`` s along its drift: pose ``T retract(tau v)`` and the covariance of its
+        tangent and the contrasts, ``tau = time_s - mean_time_s``."""
+        tau = time_s - self.mean_time_s
+        n = len(self.covariance) - 6
+        to_time = np.eye(n, n + 6)
+        to_time[:6, n:] = tau * np.eye(6)  # xi(t) = xi + tau v
+        T = gtsam.Pose3(self.T_cam_ecm).retract(tau * self.velocity).matrix()
+        covariance = to_time @ self.covariance @ to_time.T
+        return JointFit(T, self.contrasts, self.shifts, 0.5 * (covariance + covariance.T))
+
+
 def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, list[float]]:
     """Per-arm 3-vectors (m) as the diagnostics report them, ``{psm: [x, y, z]}`` in mm to the micrometre."""
     return {psm: np.round(1e3 * np.asarray(v), 3).tolist() for psm, v in vectors_m.items()}
@@ -105,8 +136,8 @@ setup-joint errors of 15 mm per arm)."""
 DISAGREEMENT_FALSE_ALARM = 1e-3
 """Arms whose start's test puts them apart beyond this chance for kinematics that agree turn the
 automatic correction on, however few mm apart: :attr:`JointFit.disagreement_chi2` in the window,
-:meth:`ArmCorrectionFilter.drift_tolerant_chi2` in the batch; the threshold for two arms is chi-square
-16.3 on 3 degrees of freedom."""
+:attr:`DriftTolerantFit.chi2` in the batch and the window's second test; the threshold for two arms is
+chi-square 16.3 on 3 degrees of freedom."""
 
 DRIFT_SIGMA = 1e-2
 """The batch's test's zero-mean prior on the hand-eye's velocity over its sample (rad/s, m/s per axis):
@@ -140,6 +171,42 @@ def disagreement_significant(chi2_value: float, degrees_of_freedom: int) -> bool
     return chi2_value > float(chi2.isf(DISAGREEMENT_FALSE_ALARM, degrees_of_freedom))
 
 
+class StartSample:
+    """A stream's detections over its first :data:`DISAGREEMENT_FRAMES` frames with detections (uncorrected
+    kinematic points), for the window's second test of the arms' disagreement, the batch's
+    (:func:`start_sample` of them, tolerant of a drift)."""
+
+    def __init__(self) -> None:
+        self._parts: list[ArmDetections] = []
+        self._frames: list[NDArray[np.intp]] = []
+        self._times: list[NDArray[np.float64]] = []
+        self._clock_s = 0.0
+
+    @property
+    def full(self) -> bool:
+        return len(self._parts) >= DISAGREEMENT_FRAMES
+
+    @property
+    def clock_s(self) -> float:
+        """Time of the last frame added (s from the stream's first)."""
+        return self._clock_s
+
+    def add(self, index: int, dt: float, detections: ArmDetections) -> None:
+        """Frame ``index``'s used detections, ``dt`` s after the last frame (a frame without any, or once
+        full, only advances the clock)."""
+        self._clock_s += dt
+        k = len(detections.sigmas)
+        if k and not self.full:
+            self._parts.append(detections)
+            self._frames.append(np.full(k, index, dtype=np.intp))
+            self._times.append(np.full(k, self._clock_s))
+
+    def sample(self) -> tuple[ArmDetections, NDArray[np.float64]]:
+        """The test's sample (:func:`start_sample`) and each of its detections' time ``(K,)`` s."""
+        chosen = start_sample(np.concatenate(self._frames))
+        return ArmDetections.concatenate(self._parts).take(chosen), np.concatenate(self._times)[chosen]
+
+
 def largest_difference_mm(shifts_m: NDArray[np.float64]) -> float:
     """The largest distance between two arms' shifts ``(A, 3)`` m, in mm: how far apart their kinematics are."""
     differences = shifts_m[:, None, :] - shifts_m[None, :, :]
@@ -157,14 +224,16 @@ def disagreement_warning(method: str, difference_mm: float) -> str | None:
     )
 
 
-def log_auto_correction(logger: logging.Logger, method: str, difference_mm: float, sigma_m: float) -> None:
+def log_auto_correction(
+    logger: logging.Logger, method: str, difference_mm: float, sigma_m: float, when: str = "at the start"
+) -> None:
     """Say that the correction turned itself on (prior ``sigma_m`` m per arm) for arms ``difference_mm`` apart
-    (``psm_correction_auto``): a warning beyond :data:`DISAGREEMENT_WARNED_MM`, where one hand-eye would be
-    centimetres off, else information (the kinematics of real arms never agree exactly)."""
+    (``psm_correction_auto``) as tested ``when``: a warning beyond :data:`DISAGREEMENT_WARNED_MM`, where one
+    hand-eye would be centimetres off, else information (the kinematics of real arms never agree exactly)."""
     level = logging.WARNING if difference_mm > DISAGREEMENT_WARNED_MM else logging.INFO
     logger.log(
         level,
-        f"{method}: at the start the arms' kinematics disagree by {difference_mm:.1f} mm; the arm correction is "
+        f"{method}: {when} the arms' kinematics disagree by {difference_mm:.1f} mm; the arm correction is "
         f"on ({1e3 * sigma_m:.0f} mm per arm; psm_correction_mm sets another, psm_correction_auto=false keeps it off)",
     )
 
@@ -289,35 +358,36 @@ class ArmCorrectionFilter:
             return None
         return JointFit(T, contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T))
 
-    def drift_tolerant_chi2(
+    def drift_tolerant_fit(
         self,
         fit: JointFit,
         T_start: NDArray[np.float64],
         pose_covariance: NDArray[np.float64],
         detections: ArmDetections,
         times_s: NDArray[np.float64],
-    ) -> float:
-        """:attr:`JointFit.disagreement_chi2` of ``fit`` (a :meth:`joint_fit` from ``T_start (4, 4)`` under
-        ``pose_covariance (6, 6)`` to ``detections`` seen at ``times_s (K,)`` s) with the hand-eye allowed
-        to drift over the detections' span; NaN if it fails.
+    ) -> DriftTolerantFit | None:
+        """``fit`` (a :meth:`joint_fit` from ``T_start (4, 4)`` under ``pose_covariance (6, 6)`` to
+        ``detections`` seen at ``times_s (K,)`` s) with the hand-eye allowed to drift over the detections'
+        span, and its :attr:`~DriftTolerantFit.chi2`; None if it fails.
 
         A constant pose's fit takes a drift for a disagreement: over the first 300 frames, chi-square
         11-228 on 8 drifting synthetic recordings of 300 frames with exact kinematics, 1.0-6.2 with this.
-        The statistic is that of one Gauss-Newton step from ``fit`` with a constant velocity ``v`` of the
-        pose added (the pose at ``tau`` s from the detections' mean time ``T retract(xi + tau v)``, to first
-        order in ``v``) under the zero-mean prior :data:`DRIFT_SIGMA`. A velocity also takes up part of a
-        true disagreement, where the arms' kinematic errors make the apparent hand-eye wander: on the
-        window's start buffer of glove-suturing seed 0 (180 frames) chi-square 4.2 against 30.3 without
-        it, so the window, whose start buffer on the synthetic rig is 6-30 frames, keeps the constant test.
+        It is one Gauss-Newton step from ``fit`` with a constant velocity ``v`` of the pose added (the pose
+        at ``tau`` s from the detections' mean time ``T retract(xi + tau v)``, to first order in ``v``) under
+        the zero-mean prior :data:`DRIFT_SIGMA`. A velocity also takes up part of a true disagreement, where
+        the arms' kinematic errors make the apparent hand-eye wander: on the window's start buffer of
+        glove-suturing seed 0 (180 frames) chi-square 4.2 against 30.3 without it, so the window's start,
+        whose buffer on the synthetic rig is 6-30 frames, keeps the constant test.
         """
         rows = self._rows(fit.T_cam_ecm, fit.contrasts, detections)
         if rows is None:
-            return math.nan
+            return None
         pose_and_shifts = self._prior_information(pose_covariance)
         if pose_and_shifts is None:
-            return math.nan
+            return None
         J, r, valid = rows
-        tau = np.repeat(times_s[valid] - times_s[valid].mean(), 2)  # two rows per detection
+        mean_time_s = float(times_s[valid].mean())
+        tau = np.repeat(times_s[valid] - mean_time_s, 2)  # two rows per detection
         J = np.concatenate([J, J[:, :6] * tau[:, None]], axis=1)
         n = self._size
         prior_information = np.zeros((n + 6, n + 6))
@@ -329,11 +399,14 @@ class ArmCorrectionFilter:
         try:
             information = prior_information + J.T @ J
             step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
+            covariance = np.linalg.inv(information)
             contrasts = fit.contrasts + step[6:n]
-            covariance = np.linalg.inv(information)[6:n, 6:n]
-            return float(contrasts @ np.linalg.solve(covariance, contrasts))
+            chi2_value = float(contrasts @ np.linalg.solve(covariance[6:n, 6:n], contrasts))
         except np.linalg.LinAlgError:
-            return math.nan
+            return None
+        T = gtsam.Pose3(fit.T_cam_ecm).retract(step[:6]).matrix()
+        covariance = 0.5 * (covariance + covariance.T)
+        return DriftTolerantFit(chi2_value, T, contrasts, self._shifts_of(contrasts), step[n:], covariance, mean_time_s)
 
     def _prior_information(self, pose_covariance: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Information ``(6 + 3 (A - 1),) * 2`` of the joint fit's priors: the pose's ``pose_covariance (6, 6)``

@@ -372,15 +372,15 @@ def _start_test(
     ``detections`` of the recording's first frames
     (:func:`~handeye_opt.factorgraph.arm_correction.start_sample`) seen at ``times_s`` s, from ``T_start``
     under the first pose's prior ``pose_covariance``: over a whole
-    recording its drift term, one velocity, would not follow a drift that turns. None when its joint fit
-    fails."""
+    recording its drift term, one velocity, would not follow a drift that turns. None when a fit fails."""
     fit = arms.joint_fit(
         T_start, pose_covariance, detections, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
     )
     if fit is None:
         logger.debug("gtsam-batch: the start's test of the arms' disagreement found no joint fit")
         return None
-    return arms.drift_tolerant_chi2(fit, T_start, pose_covariance, detections, times_s)
+    drift = arms.drift_tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
+    return None if drift is None else drift.chi2
 
 
 def _initial_pose(

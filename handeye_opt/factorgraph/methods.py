@@ -52,8 +52,8 @@ COMMON_PARAMS: dict[str, Param] = {
     "time_offset": Param(False, "estimate a constant video-to-kinematics time offset", parse_bool),
     "offset_sigma_ms": Param(100.0, "prior sigma of the time offset, ms", float, minimum=1e-3),
     "psm_correction_auto": Param(True, "with psm_correction_mm=0: turn the arm correction on (2 mm) when the start's "
-                                 "joint fit puts the arms apart beyond chance (false alarm 1e-3) or more than 10 mm",
-                                 parse_bool),
+                                 "joint fit (the window's again after 300 frames with detections) puts the arms "
+                                 "apart beyond chance (false alarm 1e-3) or more than 10 mm", parse_bool),
 }  # fmt: skip
 
 WINDOW_PARAMS: dict[str, Param] = {

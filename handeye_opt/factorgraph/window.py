@@ -28,11 +28,13 @@ from ..methods.base import FrameEstimate, StreamSpec
 from ..recording import Frame
 from .arm_correction import (
     DISAGREEMENT_DETECTIONS,
+    DISAGREEMENT_FRAMES,
     DISAGREEMENT_WARNED_MM,
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
     JointFit,
+    StartSample,
     disagreement_significant,
     disagreement_warning,
     largest_difference_mm,
@@ -192,10 +194,15 @@ class WindowSession:
         self._shift_refreshes = 0
         if config.arm_correction is not None and len(self._arm_psms) >= 2:
             self._arms = self._arm_filter(config.arm_correction)
+        # the automatic correction's second look, once the first 300 frames with detections are in; not with
+        # the time offset, which its test does not model (a 40 ms lag read as arms apart, chi-square 24-74 on
+        # the synthetic rig) and whose estimate the restart would drop
+        retest = config.auto_arm_correction is not None and not self._g.estimate_offset
+        self._retest = StartSample() if retest and self._arms is None and len(self._arm_psms) >= 2 else None
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
-            "psm_correction_auto_on": False,
+            "psm_correction_auto_on": False, "arm_retest_frame": None, "arm_retest_mm": None, "arm_retest_chi2": None,
             "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
@@ -242,6 +249,9 @@ class WindowSession:
         )  # fmt: skip
         self._counts.used += int(use.sum())
         self._count_blackout(int(use.sum()))
+        if self._retest is not None:
+            detections = ArmDetections(pending.points_ecm, pending.arm, pending.pixels, pending.sigmas)
+            self._retest.add(frame.index, dt, detections)
         static_predicted = None
         if initialised:
             # the frame's residuals at the prediction: the static choice's score and the graph's factors
@@ -254,6 +264,8 @@ class WindowSession:
                 detections = ArmDetections(kinematic_points[use], pending.arm, pending.pixels, pending.sigmas)
                 self._arms.update(detections, dt)
                 self._refresh_shifts()
+            elif self._retest is not None and self._retest.full:
+                self._second_test(pending)
         else:
             self._buffer.append(pending)
             if not self._try_initialise():
@@ -499,10 +511,50 @@ class WindowSession:
         """A fresh arm-correction filter over the session's arms, camera and robust kernel."""
         return ArmCorrectionFilter(len(self._arm_psms), config, self._lean, self._g.robust, self._g.robust_k)
 
+    def _second_test(self, frame: _PendingFrame) -> None:
+        """The automatic correction's second test, at ``frame``, once the first 300 frames with detections
+        are in: ``gtsam-batch``'s (a joint fit to every k-th of them, tolerant of a drift). The start's test
+        sees only the frames buffered before the start (6-30 on the synthetic rig), where arms 3.7 mm apart
+        were within chance on 4 of 4 recordings.
+
+        Arms apart beyond chance, or more than 10 mm, turn the correction on, and the window restarts as at
+        the start from the fit (carried to this frame along its drift): the uncorrected window's pose is the
+        compromise between the arms, hundreds of frames of its random walk from the corrected one. This
+        frame costs 15-25 ms (the fit), once.
+        """
+        sample, times_s = self._retest.sample()
+        now_s = self._retest.clock_s
+        self._retest = None
+        self._stats["arm_retest_frame"] = frame.index
+        arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
+        fit = self._joint_fit(arms, sample, self._T)
+        drift = None if fit is None else arms.drift_tolerant_fit(fit, self._T, self._prior_cov, sample, times_s)
+        if drift is None:
+            return
+        difference_mm = largest_difference_mm(drift.shifts)
+        self._stats.update(arm_retest_mm=difference_mm, arm_retest_chi2=round(drift.chi2, 1))
+        beyond_chance = disagreement_significant(drift.chi2, arms.degrees_of_freedom)
+        if not (difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance):
+            return
+        now = drift.at(now_s)
+        self._arms = self._arm_filter(self.config.auto_arm_correction)
+        self._arms.start_from_fit(now)
+        self._applied_shifts = self._arms.shifts.copy()
+        self._stats["psm_correction_auto_on"] = True
+        when = f"over the first {DISAGREEMENT_FRAMES} frames with detections (at frame {frame.index})"
+        log_auto_correction(logger, "gtsam-window", difference_mm, self._arms.config.sigma_m, when)
+        self._T, self._cov = now.T_cam_ecm, 4.0 * now.pose_covariance  # inflated as at the start
+        if self._V is not None:
+            self._V = np.zeros(6)
+        self._start([_without_detections(frame)], self._T, self._cov, axis_prior_allowed=False)
+        self._change.reset()
+        self._reset_static()
+
     def _start_arms(self, arms: ArmCorrectionFilter, fit: JointFit) -> None:
         """Start the arm correction ``arms`` from the start's joint fit; an automatic one (not yet the
         session's) becomes the session's, and a warning says so."""
         self._report_disagreement(fit)
+        self._retest = None
         if arms is not self._arms:
             self._arms = arms
             self._stats["psm_correction_auto_on"] = True
