@@ -8,6 +8,7 @@ import gtsam
 import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording, with_arm_offset
+from test_factorgraph_change import with_jump
 
 from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph.arm_correction import (
@@ -20,7 +21,7 @@ from handeye_opt.factorgraph.arm_correction import (
 )
 from handeye_opt.factorgraph.factors import LeanCamera
 from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
-from handeye_opt.geometry import make_transform, so3_exp
+from handeye_opt.geometry import inverse, make_transform, se3_log, so3_exp
 from handeye_opt.scoring import frame_errors
 from handeye_opt.sim import simulate
 
@@ -290,22 +291,25 @@ def test_exact_kinematics_leave_the_automatic_correction_off(frames: int, drift:
         assert window.diagnostics["arm_retest_chi2"] < 16.3
 
 
-@pytest.mark.parametrize("seed", [0, 2])
-def test_the_windows_second_test_turns_the_correction_on_where_its_start_could_not_tell(seed: int, caplog) -> None:
+@pytest.mark.parametrize(("seed", "tested"), [(0, "before the change declared at frame 201"), (2, "over 300 frames")])
+def test_the_windows_second_test_turns_the_correction_on_where_its_start_could_not_tell(
+    seed: int, tested: str, caplog
+) -> None:
     # psm1's kinematics 3.7 mm off: the window starts at frames 15-25 on this rig, and its start's few
-    # buffered frames leave the arms within chance (chi-square 0.3 and 1.6). Its second test, on the first
-    # 300 frames with detections, finds them apart (measured 914 and 834); the correction turns on there
-    # and the window restarts from the test's fit, so after frame 400 the placed tips are 0.17 and 0.15 mm
-    # off, against 6.8 and 5.2 mm with the automatic correction off
+    # buffered frames leave the arms within chance (chi-square 0.3 and 1.6). Its second test finds them
+    # apart: on seed 2 once 300 frames with detections are in (chi-square 834), on seed 0 at the change
+    # the disagreement sets off at frame 201, on the frames before its onset (458). The correction turns
+    # on there and the window restarts with the fitted shifts, so after frame 400 the placed tips are 0.08
+    # and 0.17 mm off, against 6.8 and 5.2 mm with the automatic correction off
     b = np.array([3.0, -2.0, 1.0]) * 1e-3
     recording = with_arm_offset(synthetic_recording(600, seed=seed)[0], "psm1", b)
     with caplog.at_level(logging.INFO, logger="handeye_opt.factorgraph.window"):
         estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX)
     d = estimate.diagnostics
     assert d["arm_disagreement_chi2"] < 16.3 and d["init_frame"] < 50
-    assert 300 <= d["arm_retest_frame"] < 320 and d["arm_retest_chi2"] > 200.0 and d["psm_correction_auto_on"]
+    assert d["arm_retest_chi2"] > 200.0 and d["psm_correction_auto_on"]
     said = [r.getMessage() for r in caplog.records if "the arm correction is on" in r.getMessage()]
-    assert len(said) == 1 and "first 300 frames with detections" in said[0]
+    assert len(said) == 1 and tested in said[0]
     shifts = {psm: np.array(mm) * 1e-3 for psm, mm in d["psm_correction_mm"].items()}
     sigmas = {psm: np.array(mm) * 1e-3 for psm, mm in d["psm_correction_sigma_mm"].items()}
     assert np.all(np.abs(shifts["psm1"] + b / 2) < 4.0 * sigmas["psm1"])
@@ -315,6 +319,24 @@ def test_the_windows_second_test_turns_the_correction_on_where_its_start_could_n
     uncorrected = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
     assert uncorrected.diagnostics["arm_retest_frame"] is None
     assert tip_rms_mm(estimate, recording, start=400) < 0.5 < 1.5 < tip_rms_mm(uncorrected, recording, start=400)
+
+
+@pytest.mark.parametrize(("seed", "jump_frame"), [(5, 150), (5, 200)])
+def test_a_change_before_the_second_test_restarts_its_sample(seed: int, jump_frame: int) -> None:
+    # exact kinematics, the camera knocked at frame 150 or 200: one pose fitted across the jump read it as
+    # arms 5.5 and 8.4 mm apart (chi-square 52 and 296) and turned the correction on, which left the
+    # hand-eye 2.5 and 5.1 mm off after frame 400. At the declared change the frames before its onset are
+    # tested (the arms agree), the sample restarts, and the test 300 frames with detections later finds
+    # the arms together too (measured chi-square 1.3-2.1); the hand-eye is 0.07-0.09 mm off
+    recording = with_jump(synthetic_recording(700, seed=seed)[0], jump_frame)
+    estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX)
+    d = estimate.diagnostics
+    assert d["changes_detected"] >= 1 and d["change_frames"][0] > jump_frame
+    assert d["arm_retest_frame"] > d["change_frames"][0] + 300 and d["arm_retest_chi2"] < 16.3
+    assert not d["psm_correction_auto_on"]
+    late = range(400, recording.n_frames)
+    error = [np.linalg.norm(se3_log(inverse(estimate.T_cam_ecm[i]) @ recording.truth.T_cam_ecm[i])[3:]) for i in late]
+    assert np.mean(error) < 0.5e-3
 
 
 def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
@@ -333,6 +355,12 @@ def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
     np.testing.assert_array_equal(detections.points_ecm[:, 0], frame[chosen])
     np.testing.assert_allclose(times_s, (frame[chosen] + 1) * dt)
     assert sample.clock_s == pytest.approx(1200 * dt)
+    # a change from frame 600 on: the frames after it come out, those before stay
+    after = sample.split_at(600)
+    np.testing.assert_array_equal(after.points_ecm[:, 0], np.repeat(np.arange(600, 900, 3), 2))
+    assert sample.frames == 200 and not sample.full
+    sample.restart()
+    assert sample.frames == 0 and sample.split_at(0) is None and sample.clock_s == pytest.approx(1200 * dt)
 
 
 def _start_test_inputs(recording):
@@ -370,25 +398,6 @@ def test_the_drift_tolerant_test_takes_a_drift_as_a_drift_and_an_arms_offset_as_
             assert fit.disagreement_chi2 > 50.0 and tolerant < 16.3
         else:
             assert tolerant > 200.0
-
-
-@pytest.mark.parametrize("seed", [2, 3])
-def test_the_drift_tolerant_fit_carries_the_pose_along_its_drift(seed: int) -> None:
-    # on the 300-frame drift (exact kinematics) the fit's pose carried to the last frame is 0.8 and 0.5 mm
-    # from the truth there, where the constant fit is 4.9 and 3.7 mm off (0.2-2.8 against 1.2-5.4 mm on
-    # seeds 0-5), and within its covariance (chi-square 10.3 and 5.3 on 6 degrees of freedom); at the
-    # detections' mean time it is the fit's own pose
-    pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
-    recording = synthetic_recording(300, seed, drift=True)[0]
-    arms, T_start, detections, times_s = _start_test_inputs(recording)
-    fit = arms.joint_fit(T_start, pose_covariance, detections)
-    drift = arms.drift_tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
-    np.testing.assert_allclose(drift.at(drift.mean_time_s).T_cam_ecm, drift.T_cam_ecm, atol=1e-12)
-    last = drift.at(recording.time[-1])
-    error = gtsam.Pose3(last.T_cam_ecm).localCoordinates(gtsam.Pose3(recording.truth.T_cam_ecm[-1]))
-    constant = gtsam.Pose3(fit.T_cam_ecm).localCoordinates(gtsam.Pose3(recording.truth.T_cam_ecm[-1]))
-    assert np.linalg.norm(error[3:]) < 0.5 * np.linalg.norm(constant[3:])
-    assert error @ np.linalg.solve(last.pose_covariance, error) < 22.5  # chi-square 6 dof at 0.999
 
 
 @pytest.mark.parametrize(

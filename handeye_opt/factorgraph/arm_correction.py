@@ -96,29 +96,14 @@ class JointFit:
 
 @dataclass(frozen=True)
 class DriftTolerantFit:
-    """A joint fit of the hand-eye, drifting at a constant ``velocity (6,)`` (rad/s, m/s in its tangent), and
-    the arms' shifts to several frames' detections: the pose ``T_cam_ecm (4, 4)`` at their mean time
-    ``mean_time_s``, the ``contrasts (3 (A - 1),)`` and ``shifts (A, 3)`` m, and the posterior ``covariance``
-    of ``[xi, contrasts, v]``. ``chi2`` is :attr:`JointFit.disagreement_chi2` with the drift allowed for."""
+    """A joint fit of the hand-eye and the arms' shifts to several frames' detections with the hand-eye
+    drifting at a constant velocity: ``fit``, the pose and shifts at the detections' mean time
+    ``mean_time_s`` (its covariance the marginal of pose and contrasts), and ``chi2``,
+    :attr:`JointFit.disagreement_chi2` with the drift allowed for."""
 
     chi2: float
-    T_cam_ecm: NDArray[np.float64]
-    contrasts: NDArray[np.float64]
-    shifts: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    covariance: NDArray[np.float64]
+    fit: JointFit
     mean_time_s: float
-
-    def at(self, time_s: float) -> JointFit:
-        """The fit carried to ``time_s`` s along its drift: pose ``T retract(tau v)`` and the covariance of its
-        tangent and the contrasts, ``tau = time_s - mean_time_s``."""
-        tau = time_s - self.mean_time_s
-        n = len(self.covariance) - 6
-        to_time = np.eye(n, n + 6)
-        to_time[:6, n:] = tau * np.eye(6)  # xi(t) = xi + tau v
-        T = gtsam.Pose3(self.T_cam_ecm).retract(tau * self.velocity).matrix()
-        covariance = to_time @ self.covariance @ to_time.T
-        return JointFit(T, self.contrasts, self.shifts, 0.5 * (covariance + covariance.T))
 
 
 def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, list[float]]:
@@ -140,8 +125,9 @@ automatic correction on, however few mm apart: :attr:`JointFit.disagreement_chi2
 chi-square 16.3 on 3 degrees of freedom."""
 
 DRIFT_SIGMA = 1e-2
-"""The batch's test's zero-mean prior on the hand-eye's velocity over its sample (rad/s, m/s per axis):
-weak, ten times the smooth model's prior on the initial drift rate, so the data decide it."""
+"""The drift-tolerant test's zero-mean prior on the hand-eye's velocity over its sample (the batch's and the
+window's second; rad/s, m/s per axis): weak, ten times the smooth model's prior on the initial drift rate,
+so the data decide it."""
 
 
 DISAGREEMENT_DETECTIONS = 120
@@ -149,8 +135,14 @@ DISAGREEMENT_DETECTIONS = 120
 few ms once, where all of a few hundred frames' cost 20 ms."""
 
 DISAGREEMENT_FRAMES = 300
-"""``gtsam-batch`` tests its first this many frames with detections, as the window its start buffer
-(at most 300 frames)."""
+"""``gtsam-batch`` tests its first this many frames with detections, and the window again once it has seen
+them (since its start, or its last declared change); the window's start tests its start buffer (at most
+300 frames)."""
+
+DISAGREEMENT_MIN_FRAMES = 100
+"""A change of the hand-eye declared before the window's second test has its frames before the change
+tested when there are at least this many with detections (arms whose kinematics disagree set off changes
+every ~200 frames, so the test would otherwise wait for 300 frames without one)."""
 
 
 def start_sample(frame: NDArray[np.intp]) -> NDArray[np.intp]:
@@ -178,33 +170,51 @@ class StartSample:
 
     def __init__(self) -> None:
         self._parts: list[ArmDetections] = []
-        self._frames: list[NDArray[np.intp]] = []
-        self._times: list[NDArray[np.float64]] = []
+        self._frames: list[int] = []
+        self._times: list[float] = []
         self._clock_s = 0.0
 
     @property
+    def frames(self) -> int:
+        """Frames with detections held."""
+        return len(self._parts)
+
+    @property
     def full(self) -> bool:
-        return len(self._parts) >= DISAGREEMENT_FRAMES
+        return self.frames >= DISAGREEMENT_FRAMES
 
     @property
     def clock_s(self) -> float:
         """Time of the last frame added (s from the stream's first)."""
         return self._clock_s
 
+    def split_at(self, index: int) -> ArmDetections | None:
+        """Take out the frames from ``index`` on, those after the onset of a declared change of the hand-eye
+        (one pose cannot fit them with those before: the test would read the jump as arms apart); their
+        detections, None if there are none."""
+        kept = sum(1 for frame in self._frames if frame < index)  # in time order
+        after = self._parts[kept:]
+        del self._parts[kept:], self._frames[kept:], self._times[kept:]
+        return ArmDetections.concatenate(after) if after else None
+
+    def restart(self) -> None:
+        """Drop every frame held (a new sample after a declared change), keeping the clock."""
+        self.split_at(-1)
+
     def add(self, index: int, dt: float, detections: ArmDetections) -> None:
         """Frame ``index``'s used detections, ``dt`` s after the last frame (a frame without any, or once
         full, only advances the clock)."""
         self._clock_s += dt
-        k = len(detections.sigmas)
-        if k and not self.full:
+        if len(detections.sigmas) and not self.full:
             self._parts.append(detections)
-            self._frames.append(np.full(k, index, dtype=np.intp))
-            self._times.append(np.full(k, self._clock_s))
+            self._frames.append(index)
+            self._times.append(self._clock_s)
 
     def sample(self) -> tuple[ArmDetections, NDArray[np.float64]]:
         """The test's sample (:func:`start_sample`) and each of its detections' time ``(K,)`` s."""
-        chosen = start_sample(np.concatenate(self._frames))
-        return ArmDetections.concatenate(self._parts).take(chosen), np.concatenate(self._times)[chosen]
+        counts = [len(part.sigmas) for part in self._parts]
+        chosen = start_sample(np.repeat(self._frames, counts))
+        return ArmDetections.concatenate(self._parts).take(chosen), np.repeat(self._times, counts)[chosen]
 
 
 def largest_difference_mm(shifts_m: NDArray[np.float64]) -> float:
@@ -405,8 +415,8 @@ class ArmCorrectionFilter:
         except np.linalg.LinAlgError:
             return None
         T = gtsam.Pose3(fit.T_cam_ecm).retract(step[:6]).matrix()
-        covariance = 0.5 * (covariance + covariance.T)
-        return DriftTolerantFit(chi2_value, T, contrasts, self._shifts_of(contrasts), step[n:], covariance, mean_time_s)
+        marginal = 0.5 * (covariance[:n, :n] + covariance[:n, :n].T)
+        return DriftTolerantFit(chi2_value, JointFit(T, contrasts, self._shifts_of(contrasts), marginal), mean_time_s)
 
     def _prior_information(self, pose_covariance: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Information ``(6 + 3 (A - 1),) * 2`` of the joint fit's priors: the pose's ``pose_covariance (6, 6)``

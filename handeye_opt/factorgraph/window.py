@@ -29,10 +29,12 @@ from ..recording import Frame
 from .arm_correction import (
     DISAGREEMENT_DETECTIONS,
     DISAGREEMENT_FRAMES,
+    DISAGREEMENT_MIN_FRAMES,
     DISAGREEMENT_WARNED_MM,
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
+    DriftTolerantFit,
     JointFit,
     StartSample,
     disagreement_significant,
@@ -112,9 +114,10 @@ class WindowConfig:
     static_choice: StaticChoiceConfig | None = StaticChoiceConfig()
     arm_correction: ArmCorrectionConfig | None = None
     auto_arm_correction: ArmCorrectionConfig | None = None
-    """Without ``arm_correction``: the correction turned on at the start when the arms disagree beyond
-    chance (:data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_FALSE_ALARM`) or by more than
-    :data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_WARNED_MM`."""
+    """Without ``arm_correction``: the correction turned on when the arms disagree beyond chance
+    (:data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_FALSE_ALARM`) or by more than
+    :data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_WARNED_MM`, at the start or in the second
+    test once the first 300 frames with detections are in."""
 
 
 @dataclass(frozen=True)
@@ -441,6 +444,7 @@ class WindowSession:
         initialisation (:meth:`ChangeDetector.restart_pose`); the optical-axis prior, already spent on the
         stream's first frame, is not added again. The drift rate restarts from zero under its prior.
         """
+        T_before = self._T
         T_restart, cov, onset = self._change.restart_pose(self._T, check, self._g.motion)
         self._stats["changes_detected"] += 1
         self._stats["last_change_frame"] = frame.index
@@ -461,6 +465,8 @@ class WindowSession:
         self._reset_static()
         if self._arms is not None:
             self._arms.start(T_restart, cov)  # a knocked camera: the arms' shifts are still what they were
+        if self._retest is not None:
+            self._test_before_change(frame, onset, T_before)
 
     # ------------------------------------------------------------------ arm correction
     def _refresh_shifts(self) -> None:
@@ -512,43 +518,86 @@ class WindowSession:
         return ArmCorrectionFilter(len(self._arm_psms), config, self._lean, self._g.robust, self._g.robust_k)
 
     def _second_test(self, frame: _PendingFrame) -> None:
-        """The automatic correction's second test, at ``frame``, once the first 300 frames with detections
-        are in: ``gtsam-batch``'s (a joint fit to every k-th of them, tolerant of a drift). The start's test
-        sees only the frames buffered before the start (6-30 on the synthetic rig), where arms 3.7 mm apart
-        were within chance on 4 of 4 recordings.
+        """The automatic correction's second test, at ``frame``, once 300 frames with detections are in
+        (since the stream's first, or the last declared change): ``gtsam-batch``'s, a joint fit to every
+        k-th of them, tolerant of a drift. The start's test sees only the frames buffered before the start
+        (6-30 on the synthetic rig), where arms 3.7 mm apart were within chance on 4 of 4 recordings.
 
         Arms apart beyond chance, or more than 10 mm, turn the correction on, and the window restarts as at
-        the start from the fit (carried to this frame along its drift): the uncorrected window's pose is the
-        compromise between the arms, hundreds of frames of its random walk from the corrected one. This
-        frame costs 15-25 ms (the fit), once.
+        the start from the fit: the uncorrected window's pose is the compromise between the arms, hundreds
+        of frames of its random walk from the corrected one. The fit's pose is that of the sample's mean
+        time, its covariance inflated 4x as at the start and grown by the motion model's process noise
+        from then to this frame (carrying it along the fitted velocity was worse on 6 of 9 recordings
+        with an arm offset: the velocity takes up part of the disagreement). This frame costs 15-25 ms (the
+        fit), once.
         """
-        sample, times_s = self._retest.sample()
+        drift = self._test_arms_again(frame.index, self._T)
         now_s = self._retest.clock_s
         self._retest = None
-        self._stats["arm_retest_frame"] = frame.index
-        arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
-        fit = self._joint_fit(arms, sample, self._T)
-        drift = None if fit is None else arms.drift_tolerant_fit(fit, self._T, self._prior_cov, sample, times_s)
         if drift is None:
             return
-        difference_mm = largest_difference_mm(drift.shifts)
-        self._stats.update(arm_retest_mm=difference_mm, arm_retest_chi2=round(drift.chi2, 1))
-        beyond_chance = disagreement_significant(drift.chi2, arms.degrees_of_freedom)
-        if not (difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance):
-            return
-        now = drift.at(now_s)
-        self._arms = self._arm_filter(self.config.auto_arm_correction)
-        self._arms.start_from_fit(now)
-        self._applied_shifts = self._arms.shifts.copy()
-        self._stats["psm_correction_auto_on"] = True
-        when = f"over the first {DISAGREEMENT_FRAMES} frames with detections (at frame {frame.index})"
-        log_auto_correction(logger, "gtsam-window", difference_mm, self._arms.config.sigma_m, when)
-        self._T, self._cov = now.T_cam_ecm, 4.0 * now.pose_covariance  # inflated as at the start
+        _, Q = self._g.motion.state_transition(max(now_s - drift.mean_time_s, 0.0))
+        self._T, self._cov = drift.fit.T_cam_ecm, 4.0 * drift.fit.pose_covariance + Q[:6, :6]
+        self._turn_correction_on(drift, f"over {DISAGREEMENT_FRAMES} frames with detections (at frame {frame.index})")
         if self._V is not None:
             self._V = np.zeros(6)
         self._start([_without_detections(frame)], self._T, self._cov, axis_prior_allowed=False)
         self._change.reset()
         self._reset_static()
+
+    def _test_before_change(self, frame: _PendingFrame, onset: int, T_before: NDArray[np.float64]) -> None:
+        """On a change declared at ``frame`` (from frame ``onset``; the window's pose was ``T_before``) before
+        the second test: the test on the frames before the onset, if at least 100 have detections, else a
+        fresh sample. Arms apart
+        (whose disagreement is what sets off such early changes) turn the correction on, and the window
+        restarts from a PnP on the frames since the onset with the fitted shifts applied; the change's
+        restart fitted them uncorrected, and the correction's filter took the difference for shifts (8
+        sigma off on one synthetic recording)."""
+        recent = self._retest.split_at(onset)
+        enough = self._retest.frames >= DISAGREEMENT_MIN_FRAMES
+        drift = self._test_arms_again(frame.index, T_before) if enough else None
+        if drift is None:
+            self._retest.restart()
+            return
+        self._retest = None
+        if recent is not None:
+            init = pnp_initialisation(
+                recent.points_ecm + drift.fit.shifts[recent.arm], recent.pixels, recent.sigmas, self.spec.camera,
+                T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
+            )  # fmt: skip
+            if init is not None and init.accepted:
+                self._T, self._cov = init.T_cam_ecm, 4.0 * init.covariance
+                self._start([_without_detections(frame)], self._T, self._cov, axis_prior_allowed=False)
+                self._reset_static()
+        self._turn_correction_on(drift, f"before the change declared at frame {frame.index}")
+
+    def _test_arms_again(self, index: int, T_start: NDArray[np.float64]) -> DriftTolerantFit | None:
+        """The drift-tolerant test of the arms' disagreement on the sample, from ``T_start (4, 4)`` at frame
+        ``index`` (recorded in the diagnostics); its fit when the arms are apart beyond chance or more than
+        10 mm, else None."""
+        sample, times_s = self._retest.sample()
+        self._stats["arm_retest_frame"] = index
+        arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
+        fit = self._joint_fit(arms, sample, T_start)
+        drift = None if fit is None else arms.drift_tolerant_fit(fit, T_start, self._prior_cov, sample, times_s)
+        if drift is None:
+            self._stats.update(arm_retest_mm=None, arm_retest_chi2=None)
+            return None
+        difference_mm = largest_difference_mm(drift.fit.shifts)
+        self._stats.update(arm_retest_mm=difference_mm, arm_retest_chi2=round(drift.chi2, 1))
+        beyond_chance = disagreement_significant(drift.chi2, arms.degrees_of_freedom)
+        return drift if difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance else None
+
+    def _turn_correction_on(self, drift: DriftTolerantFit, when: str) -> None:
+        """The automatic correction from the second test's fit: its shifts, applied from the next frame, the
+        window's pose and covariance; said in the log as tested ``when``."""
+        self._arms = self._arm_filter(self.config.auto_arm_correction)
+        self._arms.start_from_fit(drift.fit)
+        self._arms.start(self._T, self._cov)  # the shifts as fitted, the pose as the window's
+        self._applied_shifts = self._arms.shifts.copy()
+        self._stats["psm_correction_auto_on"] = True
+        difference_mm = self._stats["arm_retest_mm"]
+        log_auto_correction(logger, "gtsam-window", difference_mm, self._arms.config.sigma_m, when)
 
     def _start_arms(self, arms: ArmCorrectionFilter, fit: JointFit) -> None:
         """Start the arm correction ``arms`` from the start's joint fit; an automatic one (not yet the
