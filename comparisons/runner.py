@@ -27,7 +27,8 @@ import multiprocessing
 import sys
 import time
 import traceback
-from collections.abc import Iterator, Mapping, Sequence
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -646,16 +647,33 @@ def run_all(
     if todo or bound_todo or rescore:
         with make_executor(config.workers, config.dask) as executor:
             pending: dict[Future, Any] = {}
+            # the in-process executor gets one task at a time: a run that shared the interpreter with the
+            # saving and scoring of the one before had its per-frame latency inflated (gtsam-window's median
+            # 1.07-1.09 ms a frame in `compare` against 0.62-0.70 ms alone on glove-suturing)
+            one_at_a_time = config.workers <= 1 and not config.dask
+            queued: deque[tuple[Callable[..., Any], tuple[Any, ...], Any]] = deque()
+
+            def submit_queued() -> None:
+                while queued and not (one_at_a_time and pending):
+                    function, args, item = queued.popleft()
+                    pending[executor.submit(function, *args)] = item
+
+            def submit(function: Callable[..., Any], args: tuple[Any, ...], item: Any) -> None:
+                queued.append((function, args, item))
+                submit_queued()
 
             def submit_runs(batch: list[RunTask]) -> None:
                 for task in batch:
-                    pending[executor.submit(execute, task)] = task
+                    submit(execute, (task,), task)
 
             # trainings first: they are the long pole, and their runs wait for them
-            pending.update({executor.submit(execute_training, train): train for train in train_todo.values()})
+            for train in train_todo.values():
+                submit(execute_training, (train,), train)
             submit_runs(ready)
-            pending.update({executor.submit(execute_rescore, *item): item[0] for item in rescore})
-            pending.update({executor.submit(execute_bound, case, key): (case, key) for case, key in bound_todo})
+            for item in rescore:
+                submit(execute_rescore, item, item[0])
+            for case, key in bound_todo:
+                submit(execute_bound, (case, key), (case, key))
             total = len(todo) + len(rescore) + len(bound_todo) + len(train_todo)
             bar = tqdm(total=total, desc="compare", unit="run", file=sys.stderr, disable=not progress)
             try:
@@ -693,6 +711,7 @@ def run_all(
                         bar.update()
                     if interrupts:
                         raise KeyboardInterrupt
+                    submit_queued()
             except BaseException:
                 for future in pending:
                     future.cancel()

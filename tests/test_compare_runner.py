@@ -239,3 +239,32 @@ def test_process_pool_gives_the_same_results_as_in_process(files, tmp_path):
         T_a = load_estimate(run_dir(tmp_path / "inline", a["case"], "pnp") / "estimate.h5").T_cam_ecm
         T_b = load_estimate(run_dir(tmp_path / "pool", b["case"], "pnp") / "estimate.h5").T_cam_ecm
         np.testing.assert_array_equal(T_a, T_b)
+
+
+def test_in_process_runs_do_not_overlap_the_saving_of_the_one_before(files, tmp_path, monkeypatch):
+    # with one worker the runs execute in a thread of this process: a run that overlapped the saving and
+    # scoring of the one before shared the interpreter with it, which inflated its per-frame latency
+    # (gtsam-window 1.07-1.09 against 0.62-0.70 ms a frame alone); one task is in flight at a time
+    import time
+
+    from comparisons import runner
+
+    intervals: dict[str, list[tuple[float, float]]] = {"run": [], "save": []}
+
+    def timed(kind, function):
+        def wrapper(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                time.sleep(0.02)  # a save slow enough for a queued run to start within it
+                intervals[kind].append((start, time.perf_counter()))
+
+        return wrapper
+
+    monkeypatch.setattr(runner, "execute", timed("run", runner.execute))
+    monkeypatch.setattr(runner, "save_outcome", timed("save", runner.save_outcome))
+    compare(_config(files, ["pnp", "counting-pnp"]), tmp_path, registry=REGISTRY, progress=False)
+    assert len(intervals["run"]) == 4 and len(intervals["save"]) == 4
+    for run_start, run_end in intervals["run"]:
+        assert not any(start < run_end and run_start < end for start, end in intervals["save"])
