@@ -321,6 +321,21 @@ def test_the_windows_second_test_turns_the_correction_on_where_its_start_could_n
     assert tip_rms_mm(estimate, recording, start=400) < 0.5 < 1.5 < tip_rms_mm(uncorrected, recording, start=400)
 
 
+def test_a_window_started_from_the_nominal_rig_is_corrected_by_the_second_test() -> None:
+    # init=nominal starts at frame 0 with no start test (no buffer to fit); psm1's kinematics 3.7 mm off
+    # are found by the second test once 300 frames with detections are in (chi-square 519 on seed 2, 682
+    # on seed 0 after a change at frame 70), and after frame 600 the placed tips are 0.49 mm off (0.28 on
+    # seed 0), against 5.7 mm (7.6) with the automatic correction off
+    b = np.array([3.0, -2.0, 1.0]) * 1e-3
+    recording = with_arm_offset(synthetic_recording(800, seed=2)[0], "psm1", b)
+    estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, init="nominal")
+    d = estimate.diagnostics
+    assert d["init_frame"] == 0 and d["arm_disagreement_chi2"] is None
+    assert 290 <= d["arm_retest_frame"] < 320 and d["arm_retest_chi2"] > 200.0 and d["psm_correction_auto_on"]
+    uncorrected = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, init="nominal", psm_correction_auto=False)
+    assert tip_rms_mm(estimate, recording, start=600) < 1.0 < 3.0 < tip_rms_mm(uncorrected, recording, start=600)
+
+
 @pytest.mark.parametrize(("seed", "jump_frame"), [(5, 150), (5, 200)])
 def test_a_change_before_the_second_test_restarts_its_sample(seed: int, jump_frame: int) -> None:
     # exact kinematics, the camera knocked at frame 150 or 200: one pose fitted across the jump read it as
