@@ -63,7 +63,7 @@ def latency_table(frames: int) -> None:
     """Wall time as ``Estimate.latency_s`` records it, and the thread's CPU time (unaffected by other load)."""
     print(f"\n## 1. gtsam-window per-frame latency (synthetic drifting rig, {frames} frames at 30 Hz)")
     print(f"load average at start: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores")
-    print("arm correction: on where the start finds the arms apart beyond chance (the presets), never on this")
+    print("arm correction: on where its tests find the arms apart beyond chance (the presets), never on this")
     print("rig's exact kinematics; its rows force it (psm_correction_mm=2) to time what it adds")
     print(
         "| motion model | arm correction | L | wall median / p95 / max ms | CPU median / p95 / max ms | "
@@ -217,9 +217,10 @@ def accuracy_table(seeds: int, frames: int, preset_frames: int, only: list[str] 
     print("includes the first frames, before the window has initialised). CRB: the constant hand-eye's reference-px")
     print("bound, static (all frames: pnp's and the batch's yardstick) / causal from frame 100 (frames < t: the")
     print("window's); on the presets it takes the kinematics as exact, so their errors are far above it")
-    print("default: a cell marked + had the arm correction turn itself on (2 mm; the start found the arms apart")
-    print("beyond chance): the window filters the arms' relative shift online, the batch estimates a constant shift")
-    print("per arm; uncorrected: psm_correction_auto=false (presets only; on the synthetic rig it never turns on)")
+    print("default: a cell marked + had the arm correction turn itself on (2 mm; the start, or the window's second")
+    print("test, found the arms apart beyond chance): the window filters the arms' relative shift online, the batch")
+    print("estimates a constant shift per arm; uncorrected: psm_correction_auto=false (presets only; on the synthetic")
+    print("rig it never turns on)")
     print("true hand-eye: clean px / tip mm of the simulator's T_cam_ecm (on the presets, the kinematic errors' own)")
     print(CORRECTED_CELLS)
     print(

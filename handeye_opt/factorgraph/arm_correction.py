@@ -98,12 +98,15 @@ class JointFit:
 class DriftTolerantFit:
     """A joint fit of the hand-eye and the arms' shifts to several frames' detections with the hand-eye
     drifting at a constant velocity: ``fit``, the pose and shifts at the detections' mean time
-    ``mean_time_s`` (its covariance the marginal of pose and contrasts), and ``chi2``,
-    :attr:`JointFit.disagreement_chi2` with the drift allowed for."""
+    ``mean_time_s`` (its covariance the marginal of pose and contrasts, the velocity integrated out)."""
 
-    chi2: float
     fit: JointFit
     mean_time_s: float
+
+    @property
+    def chi2(self) -> float:
+        """:attr:`JointFit.disagreement_chi2` with the drift allowed for."""
+        return self.fit.disagreement_chi2
 
 
 def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, list[float]]:
@@ -157,10 +160,12 @@ def start_sample(frame: NDArray[np.intp]) -> NDArray[np.intp]:
     return early[np.searchsorted(frames, frame[early]) % stride == 0]
 
 
-def disagreement_significant(chi2_value: float, degrees_of_freedom: int) -> bool:
-    """Whether the test's ``chi2_value`` is beyond :data:`DISAGREEMENT_FALSE_ALARM` for arms that agree
-    (False for NaN, a test that could not be evaluated)."""
-    return chi2_value > float(chi2.isf(DISAGREEMENT_FALSE_ALARM, degrees_of_freedom))
+def disagreement_calls_for_correction(difference_mm: float, chi2_value: float, degrees_of_freedom: int) -> bool:
+    """Whether arms ``difference_mm`` apart in a test's joint fit turn the automatic correction on: more than
+    :data:`DISAGREEMENT_WARNED_MM` apart, or the test's ``chi2_value`` beyond :data:`DISAGREEMENT_FALSE_ALARM`
+    for arms that agree (NaN, a test that could not be evaluated, is not)."""
+    beyond_chance = chi2_value > float(chi2.isf(DISAGREEMENT_FALSE_ALARM, degrees_of_freedom))
+    return difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance
 
 
 class StartSample:
@@ -330,7 +335,7 @@ class ArmCorrectionFilter:
             return np.concatenate([start.localCoordinates(gtsam.Pose3(T)), contrasts])
 
         def cost(T: NDArray[np.float64], contrasts: NDArray[np.float64]) -> float:
-            u = self._residuals(T, contrasts, detections, with_jacobian=False).distance
+            u = self._residuals(T, self._shifts_of(contrasts), detections, with_jacobian=False).distance
             if not np.isfinite(u).all():  # a point behind the camera: not a start
                 return math.inf
             d = deviation(T, contrasts)
@@ -340,7 +345,7 @@ class ArmCorrectionFilter:
         current = cost(T, contrasts)
         information = prior_information
         for _ in range(iterations):
-            rows = self._rows(T, contrasts, detections)
+            rows = self._rows(T, self._shifts_of(contrasts), detections)
             if rows is None or not math.isfinite(current):
                 return None
             J, r, _ = rows
@@ -389,7 +394,7 @@ class ArmCorrectionFilter:
         glove-suturing seed 0 (180 frames) chi-square 4.2 against 30.3 without it, so the window's start,
         whose buffer on the synthetic rig is 6-30 frames, keeps the constant test.
         """
-        rows = self._rows(fit.T_cam_ecm, fit.contrasts, detections)
+        rows = self._rows(fit.T_cam_ecm, fit.shifts, detections)
         if rows is None:
             return None
         pose_and_shifts = self._prior_information(pose_covariance)
@@ -409,14 +414,33 @@ class ArmCorrectionFilter:
         try:
             information = prior_information + J.T @ J
             step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
-            covariance = np.linalg.inv(information)
-            contrasts = fit.contrasts + step[6:n]
-            chi2_value = float(contrasts @ np.linalg.solve(covariance[6:n, 6:n], contrasts))
+            covariance = np.linalg.inv(information)[:n, :n]
         except np.linalg.LinAlgError:
             return None
         T = gtsam.Pose3(fit.T_cam_ecm).retract(step[:6]).matrix()
-        marginal = 0.5 * (covariance[:n, :n] + covariance[:n, :n].T)
-        return DriftTolerantFit(chi2_value, JointFit(T, contrasts, self._shifts_of(contrasts), marginal), mean_time_s)
+        contrasts = fit.contrasts + step[6:n]
+        drift = DriftTolerantFit(
+            JointFit(T, contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T)), mean_time_s
+        )
+        return drift if math.isfinite(drift.chi2) else None
+
+    def drift_tolerant_test(
+        self,
+        T_start: NDArray[np.float64],
+        pose_covariance: NDArray[np.float64],
+        detections: ArmDetections,
+        times_s: NDArray[np.float64],
+        *,
+        T_nominal: NDArray[np.float64] | None = None,
+        max_deviation_rad: float = math.pi,
+    ) -> DriftTolerantFit | None:
+        """The drift-tolerant test of the arms' disagreement on ``detections`` seen at ``times_s (K,)`` s:
+        the :meth:`joint_fit` from ``T_start (4, 4)`` under ``pose_covariance (6, 6)`` (and the nominal
+        check), then :meth:`drift_tolerant_fit`; None if either fails."""
+        fit = self.joint_fit(
+            T_start, pose_covariance, detections, T_nominal=T_nominal, max_deviation_rad=max_deviation_rad
+        )
+        return None if fit is None else self.drift_tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
 
     def _prior_information(self, pose_covariance: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Information ``(6 + 3 (A - 1),) * 2`` of the joint fit's priors: the pose's ``pose_covariance (6, 6)``
@@ -464,7 +488,7 @@ class ArmCorrectionFilter:
         if self.T_cam_ecm is None:
             return
         self._covariance[_POSE_DIAGONAL] += self._walk_density * dt
-        rows = self._rows(self.T_cam_ecm, self._contrasts, detections)
+        rows = self._rows(self.T_cam_ecm, self.shifts, detections)
         if rows is None:
             return
         J, r, _ = rows
@@ -501,28 +525,28 @@ class ArmCorrectionFilter:
     def _residuals(
         self,
         T_cam_ecm: NDArray[np.float64],
-        contrasts: NDArray[np.float64],
+        shifts: NDArray[np.float64],
         detections: ArmDetections,
         *,
         with_jacobian: bool,
     ) -> Residuals:
-        """The detections' residuals at the pose with each point shifted by its arm's shift, weighted by the
-        kernel."""
+        """The detections' residuals at the pose with each point shifted by its arm's shift (``shifts (A, 3)``
+        m), weighted by the kernel."""
         d = detections
-        points = d.points_ecm + self._shifts_of(contrasts)[d.arm]
+        points = d.points_ecm + shifts[d.arm]
         return residuals(
             T_cam_ecm, points, d.pixels, d.sigmas, self._camera,
             with_jacobian=with_jacobian, robust=self._robust, robust_k=self._robust_k,
         )  # fmt: skip
 
     def _rows(
-        self, T_cam_ecm: NDArray[np.float64], contrasts: NDArray[np.float64], detections: ArmDetections
+        self, T_cam_ecm: NDArray[np.float64], shifts: NDArray[np.float64], detections: ArmDetections
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None:
-        """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the state and the mask ``(K,)``
-        of the detections they are of (those in front of the camera), or None."""
+        """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the pose and the arms' ``shifts
+        (A, 3)``, and the mask ``(K,)`` of the detections they are of (those in front of the camera), or None."""
         if not len(detections.points_ecm):
             return None
-        at = self._residuals(T_cam_ecm, contrasts, detections, with_jacobian=True)
+        at = self._residuals(T_cam_ecm, shifts, detections, with_jacobian=True)
         rows = weighted_rows(at)
         if rows is None:
             return None

@@ -30,7 +30,7 @@ from .arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
-    disagreement_significant,
+    disagreement_calls_for_correction,
     disagreement_warning,
     largest_difference_mm,
     log_auto_correction,
@@ -73,7 +73,7 @@ class BatchConfig:
     ``psm_correction_sigma_m``: when positive, each arm's kinematic points are shifted by a constant
     3-vector in the ECM frame, estimated with this zero-mean prior (m); 0 leaves the kinematics as given,
     unless ``psm_correction_auto`` turns the correction on (2 mm) for arms apart beyond chance or more
-    than 10 mm (:func:`~handeye_opt.factorgraph.arm_correction.disagreement_significant`).
+    than 10 mm (:func:`~handeye_opt.factorgraph.arm_correction.disagreement_calls_for_correction`).
     """
 
     graph: GraphConfig
@@ -359,30 +359,6 @@ def _solve(
     return levenberg_marquardt(graph, values, config.max_iterations)
 
 
-def _start_test(
-    arms: ArmCorrectionFilter,
-    T_start: NDArray[np.float64],
-    pose_covariance: NDArray[np.float64],
-    T_nominal: NDArray[np.float64],
-    config: BatchConfig,
-    detections: ArmDetections,
-    times_s: NDArray[np.float64],
-) -> float | None:
-    """The start's test of the arms' disagreement (``arm_disagreement_chi2``), tolerant of a drift, on
-    ``detections`` of the recording's first frames
-    (:func:`~handeye_opt.factorgraph.arm_correction.start_sample`) seen at ``times_s`` s, from ``T_start``
-    under the first pose's prior ``pose_covariance``: over a whole
-    recording its drift term, one velocity, would not follow a drift that turns. None when a fit fails."""
-    fit = arms.joint_fit(
-        T_start, pose_covariance, detections, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
-    )
-    if fit is None:
-        logger.debug("gtsam-batch: the start's test of the arms' disagreement found no joint fit")
-        return None
-    drift = arms.drift_tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
-    return None if drift is None else drift.chi2
-
-
 def _initial_pose(
     recording: Recording, config: BatchConfig
 ) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]] | None, float, dict[str, Any]]:
@@ -436,16 +412,25 @@ def _initial_pose(
         )  # fmt: skip
     if fit is not None:
         difference_mm = info["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
-        beyond_chance = False
+        chi2_value = math.nan  # not tested
         if not corrected and init is not None:
+            # on the first frames only (start_sample): over a whole recording the test's drift term, one
+            # velocity, would not follow a drift that turns
             start = start_sample(frame)
-            sample = ArmDetections(points[start], arm[start], pixels[start], sigmas[start])
-            chi2_value = _start_test(
-                arms, init.T_cam_ecm, pose_covariance, T_nominal, config, sample, recording.time[frame[start]]
-            )
-            info["arm_disagreement_chi2"] = None if chi2_value is None else round(chi2_value, 1)
-            beyond_chance = chi2_value is not None and disagreement_significant(chi2_value, arms.degrees_of_freedom)
-        if not corrected and auto and (difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance):
+            drift = arms.drift_tolerant_test(
+                init.T_cam_ecm, pose_covariance, ArmDetections(points[start], arm[start], pixels[start], sigmas[start]),
+                recording.time[frame[start]], T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad,
+            )  # fmt: skip
+            if drift is None:
+                logger.debug("gtsam-batch: the start's test of the arms' disagreement found no fit")
+            else:
+                chi2_value = drift.chi2
+                info["arm_disagreement_chi2"] = round(chi2_value, 1)
+        if (
+            not corrected
+            and auto
+            and disagreement_calls_for_correction(difference_mm, chi2_value, arms.degrees_of_freedom)
+        ):
             corrected, sigma_m = True, UNCORRECTED_ARM_SIGMA_M
             info["psm_correction_auto_on"] = True
             log_auto_correction(logger, "gtsam-batch", difference_mm, sigma_m)

@@ -37,7 +37,7 @@ from .arm_correction import (
     DriftTolerantFit,
     JointFit,
     StartSample,
-    disagreement_significant,
+    disagreement_calls_for_correction,
     disagreement_warning,
     largest_difference_mm,
     log_auto_correction,
@@ -455,18 +455,24 @@ class WindowSession:
             "the window's estimate, %.0f %% of the recent pose): restarting the smoother", frame.index, onset,
             check.distance2, 100 * check.window_inlier_fraction, 100 * check.recent_inlier_fraction,
         )  # fmt: skip
-        self._T, self._cov = T_restart, cov  # a failed start rebuilds from here on the next frame
-        if self._V is not None:
-            self._V = np.zeros(6)
-        self._start([_without_detections(frame)], T_restart, cov, axis_prior_allowed=False)
+        self._restart_smoother(frame, T_restart, cov)
         if self._smoother is None:
             self._stats["change_restart_failures"] += 1
-        self._change.reset()
-        self._reset_static()
         if self._arms is not None:
             self._arms.start(T_restart, cov)  # a knocked camera: the arms' shifts are still what they were
         if self._retest is not None:
             self._test_before_change(frame, onset, T_before)
+
+    def _restart_smoother(self, frame: _PendingFrame, T: NDArray[np.float64], cov: NDArray[np.float64]) -> None:
+        """A fresh smoother at ``frame`` from ``(T, cov)`` (a failed start rebuilds from there on the next
+        frame), without the optical-axis prior, the drift rate back to zero, the change detector's and the
+        static alternative's past dropped."""
+        self._T, self._cov = T, cov
+        if self._V is not None:
+            self._V = np.zeros(6)
+        self._start([_without_detections(frame)], T, cov, axis_prior_allowed=False)
+        self._change.reset()
+        self._reset_static()
 
     # ------------------------------------------------------------------ arm correction
     def _refresh_shifts(self) -> None:
@@ -506,8 +512,9 @@ class WindowSession:
         chi2_value = fit.disagreement_chi2
         self._stats["arm_disagreement_chi2"] = round(chi2_value, 1)
         if self.config.auto_arm_correction is not None:
-            beyond_chance = disagreement_significant(chi2_value, arms.degrees_of_freedom)
-            return self._stats["arm_disagreement_mm"] > DISAGREEMENT_WARNED_MM or beyond_chance
+            return disagreement_calls_for_correction(
+                self._stats["arm_disagreement_mm"], chi2_value, arms.degrees_of_freedom
+            )
         warning = disagreement_warning("gtsam-window", self._stats["arm_disagreement_mm"])
         if warning is not None:
             logger.warning(warning)
@@ -537,22 +544,16 @@ class WindowSession:
         if drift is None:
             return
         _, Q = self._g.motion.state_transition(max(now_s - drift.mean_time_s, 0.0))
-        self._T, self._cov = drift.fit.T_cam_ecm, 4.0 * drift.fit.pose_covariance + Q[:6, :6]
+        self._restart_smoother(frame, drift.fit.T_cam_ecm, 4.0 * drift.fit.pose_covariance + Q[:6, :6])
         self._turn_correction_on(drift, f"over {DISAGREEMENT_FRAMES} frames with detections (at frame {frame.index})")
-        if self._V is not None:
-            self._V = np.zeros(6)
-        self._start([_without_detections(frame)], self._T, self._cov, axis_prior_allowed=False)
-        self._change.reset()
-        self._reset_static()
 
     def _test_before_change(self, frame: _PendingFrame, onset: int, T_before: NDArray[np.float64]) -> None:
         """On a change declared at ``frame`` (from frame ``onset``; the window's pose was ``T_before``) before
         the second test: the test on the frames before the onset, if at least 100 have detections, else a
-        fresh sample. Arms apart
-        (whose disagreement is what sets off such early changes) turn the correction on, and the window
-        restarts from a PnP on the frames since the onset with the fitted shifts applied; the change's
-        restart fitted them uncorrected, and the correction's filter took the difference for shifts (8
-        sigma off on one synthetic recording)."""
+        fresh sample. Arms apart (whose disagreement is what sets off such early changes) turn the
+        correction on, and the window restarts from a PnP on the frames since the onset with the fitted
+        shifts applied; the change's restart fitted them uncorrected, and the correction's filter took the
+        difference for shifts (8 sigma off on one synthetic recording)."""
         recent = self._retest.split_at(onset)
         enough = self._retest.frames >= DISAGREEMENT_MIN_FRAMES
         drift = self._test_arms_again(frame.index, T_before) if enough else None
@@ -566,9 +567,7 @@ class WindowSession:
                 T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
             )  # fmt: skip
             if init is not None and init.accepted:
-                self._T, self._cov = init.T_cam_ecm, 4.0 * init.covariance
-                self._start([_without_detections(frame)], self._T, self._cov, axis_prior_allowed=False)
-                self._reset_static()
+                self._restart_smoother(frame, init.T_cam_ecm, 4.0 * init.covariance)
         self._turn_correction_on(drift, f"before the change declared at frame {frame.index}")
 
     def _test_arms_again(self, index: int, T_start: NDArray[np.float64]) -> DriftTolerantFit | None:
@@ -578,15 +577,16 @@ class WindowSession:
         sample, times_s = self._retest.sample()
         self._stats["arm_retest_frame"] = index
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
-        fit = self._joint_fit(arms, sample, T_start)
-        drift = None if fit is None else arms.drift_tolerant_fit(fit, T_start, self._prior_cov, sample, times_s)
+        drift = arms.drift_tolerant_test(
+            T_start, self._prior_cov, sample, times_s,
+            T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
+        )  # fmt: skip
         if drift is None:
             self._stats.update(arm_retest_mm=None, arm_retest_chi2=None)
             return None
         difference_mm = largest_difference_mm(drift.fit.shifts)
         self._stats.update(arm_retest_mm=difference_mm, arm_retest_chi2=round(drift.chi2, 1))
-        beyond_chance = disagreement_significant(drift.chi2, arms.degrees_of_freedom)
-        return drift if difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance else None
+        return drift if disagreement_calls_for_correction(difference_mm, drift.chi2, arms.degrees_of_freedom) else None
 
     def _turn_correction_on(self, drift: DriftTolerantFit, when: str) -> None:
         """The automatic correction from the second test's fit: its shifts, applied from the next frame, the
@@ -596,7 +596,7 @@ class WindowSession:
         self._arms.start(self._T, self._cov)  # the shifts as fitted, the pose as the window's
         self._applied_shifts = self._arms.shifts.copy()
         self._stats["psm_correction_auto_on"] = True
-        difference_mm = self._stats["arm_retest_mm"]
+        difference_mm = largest_difference_mm(drift.fit.shifts)
         log_auto_correction(logger, "gtsam-window", difference_mm, self._arms.config.sigma_m, when)
 
     def _start_arms(self, arms: ArmCorrectionFilter, fit: JointFit) -> None:
