@@ -332,6 +332,10 @@ def test_a_window_started_from_the_nominal_rig_is_corrected_by_the_second_test()
     d = estimate.diagnostics
     assert d["init_frame"] == 0 and d["arm_disagreement_chi2"] is None
     assert 290 <= d["arm_retest_frame"] < 320 and d["arm_retest_chi2"] > 200.0 and d["psm_correction_auto_on"]
+    assert d["arm_retests"] == [
+        {"frame": d["arm_retest_frame"], "frames": 300, "chi2": d["arm_retest_chi2"], "mm": d["arm_retest_mm"],
+         "correction_on": True}
+    ]  # fmt: skip
     uncorrected = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, init="nominal", psm_correction_auto=False)
     assert tip_rms_mm(estimate, recording, start=600) < 1.0 < 3.0 < tip_rms_mm(uncorrected, recording, start=600)
 
@@ -348,6 +352,11 @@ def test_a_change_before_the_second_test_restarts_its_sample(seed: int, jump_fra
     d = estimate.diagnostics
     assert d["changes_detected"] >= 1 and d["change_frames"][0] > jump_frame
     assert d["arm_retest_frame"] > d["change_frames"][0] + 300 and d["arm_retest_chi2"] < 16.3
+    # two tests: at the change, on the frames before its onset, then on 300 frames after it
+    at_change, later = d["arm_retests"]
+    assert at_change["frame"] == d["change_frames"][0] and 100 <= at_change["frames"] <= jump_frame
+    assert later["frame"] == d["arm_retest_frame"] and later["frames"] == 300
+    assert not (at_change["correction_on"] or later["correction_on"]) and at_change["chi2"] < 16.3
     assert not d["psm_correction_auto_on"]
     late = range(400, recording.n_frames)
     error = [np.linalg.norm(se3_log(inverse(estimate.T_cam_ecm[i]) @ recording.truth.T_cam_ecm[i])[3:]) for i in late]

@@ -206,6 +206,7 @@ class WindowSession:
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
             "psm_correction_auto_on": False, "arm_retest_frame": None, "arm_retest_mm": None, "arm_retest_chi2": None,
+            "arm_retests": [],
             "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
@@ -283,6 +284,7 @@ class WindowSession:
     def diagnostics(self) -> dict[str, Any]:
         """Counts of everything the session dropped, down-weighted, gated or recovered from."""
         out = dict(self._stats)
+        out["arm_retests"] = [dict(test) for test in self._stats["arm_retests"]]
         out.update(self._counts.as_dict())
         out.update(self._callbacks.as_dict())
         out["forced_reeliminations"] = self._reeliminations + (getattr(self._smoother, "forced_reeliminations", 0))
@@ -572,8 +574,8 @@ class WindowSession:
 
     def _test_arms_again(self, index: int, T_start: NDArray[np.float64]) -> DriftTolerantFit | None:
         """The drift-tolerant test of the arms' disagreement on the sample, from ``T_start (4, 4)`` at frame
-        ``index`` (recorded in the diagnostics); its fit when the arms are apart beyond chance or more than
-        10 mm, else None."""
+        ``index`` (recorded in the diagnostics: the latest test's ``arm_retest_*``, and every test in
+        ``arm_retests``); its fit when the arms are apart beyond chance or more than 10 mm, else None."""
         sample, times_s = self._retest.sample()
         self._stats["arm_retest_frame"] = index
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
@@ -581,12 +583,16 @@ class WindowSession:
             T_start, self._prior_cov, sample, times_s,
             T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
         )  # fmt: skip
-        if drift is None:
-            self._stats.update(arm_retest_mm=None, arm_retest_chi2=None)
-            return None
-        difference_mm = largest_difference_mm(drift.fit.shifts)
-        self._stats.update(arm_retest_mm=difference_mm, arm_retest_chi2=round(drift.chi2, 1))
-        return drift if disagreement_calls_for_correction(difference_mm, drift.chi2, arms.degrees_of_freedom) else None
+        difference_mm = chi2 = None
+        calls = False
+        if drift is not None:
+            difference_mm, chi2 = largest_difference_mm(drift.fit.shifts), round(drift.chi2, 1)
+            calls = disagreement_calls_for_correction(difference_mm, drift.chi2, arms.degrees_of_freedom)
+        self._stats.update(arm_retest_mm=difference_mm, arm_retest_chi2=chi2)
+        self._stats["arm_retests"].append(
+            {"frame": index, "frames": self._retest.frames, "chi2": chi2, "mm": difference_mm, "correction_on": calls}
+        )
+        return drift if calls else None
 
     def _turn_correction_on(self, drift: DriftTolerantFit, when: str) -> None:
         """The automatic correction from the second test's fit: its shifts, applied from the next frame, the
