@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import tempfile
-from collections.abc import Iterator
+import threading
+import types
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from .errors import OutputError
@@ -22,7 +25,10 @@ def atomic_write(path: str | os.PathLike, *, suffix: str = "") -> Iterator[Path]
     """
     target, tmp = _temporary(path, suffix)
     try:
-        yield tmp
+        with _interrupts_noted() as interrupted:
+            yield tmp
+        if interrupted:  # a Ctrl-C that a library swallowed while writing: the write is not finished
+            raise KeyboardInterrupt
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         try:
@@ -35,10 +41,48 @@ def atomic_write(path: str | os.PathLike, *, suffix: str = "") -> Iterator[Path]
         raise
 
 
-def check_writable(path: str | os.PathLike) -> None:
-    """Raise :class:`OutputError` now if :func:`atomic_write` could not write ``path`` (before long work)."""
+@contextlib.contextmanager
+def _interrupts_noted() -> Iterator[list[int]]:
+    """Note every SIGINT during the block (and raise it as usual). h5py's cleanup callbacks swallow a
+    KeyboardInterrupt raised inside them: a write interrupted there went on, replaced the target and the
+    command exited 0. Only the main thread handles signals; elsewhere nothing is noted."""
+    noted: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield noted
+        return
+    previous = signal.getsignal(signal.SIGINT)
+
+    def note(signum: int, frame: types.FrameType | None) -> None:
+        if previous == signal.SIG_IGN:
+            return
+        noted.append(signum)
+        (previous if callable(previous) else signal.default_int_handler)(signum, frame)
+
+    signal.signal(signal.SIGINT, note)
+    try:
+        yield noted
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def check_writable(path: str | os.PathLike, *, inputs: Iterable[str | os.PathLike | None] = ()) -> None:
+    """Raise :class:`OutputError` now if :func:`atomic_write` could not write ``path`` (before long work), or
+    if ``path`` is one of the files ``inputs`` the command reads (writing would replace it)."""
+    for source in inputs:
+        if source is not None and _same_file(path, source):
+            raise OutputError(
+                f"output {str(path)!r} is the input {str(source)!r}: writing it would replace what is read; "
+                "choose another output path"
+            )
     _, tmp = _temporary(path, "")
     tmp.unlink()
+
+
+def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # either is missing: not the same file
+        return False
 
 
 def _temporary(path: str | os.PathLike, suffix: str) -> tuple[Path, Path]:

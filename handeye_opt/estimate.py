@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import RecordingFormatError, ValidationError
 from .geometry import check_transforms
 from .h5file import check_header, group, open_h5, put, read_array, reading, write_h5
+from .recording import check_metres
 
 if TYPE_CHECKING:
     from .recording import Recording
@@ -26,6 +27,18 @@ FORMAT = "handeye-opt estimate"
 SCHEMA_VERSION = 1
 MAX_CORRECTION_M = 0.5
 """An arm correction beyond this (m) is refused: a unit mistake, not a kinematic error."""
+PLAUSIBLE_HAND_EYE_M = 10.0
+"""A hand-eye translation with a median beyond this (m) is refused: millimetres. The bound is the
+recordings' for ``T_base_ecm``, since an eye-to-hand solve gives ``T_cam_base``; so a hand-eye of more
+than 10 mm written in millimetres is caught, a smaller one is not."""
+
+
+def _flag(value: Any, name: str) -> bool:
+    """A boolean attribute as written (``bool``, numpy's, or the integers 0 and 1); anything else is refused
+    (``bool("false")`` is True)."""
+    if isinstance(value, bool | np.bool_) or (isinstance(value, int | np.integer) and value in (0, 1)):
+        return bool(value)
+    raise RecordingFormatError(f"{name} is {value!r}, expected a boolean (true or false)")
 
 
 def _frozen(a: ArrayLike | None) -> NDArray | None:
@@ -127,12 +140,26 @@ class Estimate:
     def __len__(self) -> int:
         return self.n_frames
 
+    @property
+    def start_frame(self) -> int:
+        """The first frame whose estimate comes from the data: an online method that waits for enough frames
+        to start (``diagnostics["init_frame"]``, as ``gtsam-window``) outputs its starting guess before it;
+        0 otherwise."""
+        start = self.diagnostics.get("init_frame") if self.online else None
+        return start if isinstance(start, int) and 0 <= start < self.n_frames else 0
+
     def validate(self) -> Estimate:
         """Check shapes and values; raise ValidationError naming the field."""
         n = self.T_cam_ecm.shape[0] if self.T_cam_ecm.ndim == 3 else -1
         check_transforms(self.T_cam_ecm, f"estimate {self.method}: T_cam_ecm")
-        if self.latency_s.shape != (n,) or not np.isfinite(self.latency_s).all() or (self.latency_s < 0).any():
-            raise ValidationError(f"estimate {self.method}: latency_s must be ({n},) finite, >= 0 s")
+        check_metres(self.T_cam_ecm[:, :3, 3], f"estimate {self.method}: T_cam_ecm", PLAUSIBLE_HAND_EYE_M)
+        if self.latency_s.shape != (n,):
+            raise ValidationError(
+                f"estimate {self.method}: latency_s has shape {self.latency_s.shape}, T_cam_ecm {n} frames; "
+                "give one latency per frame"
+            )
+        if not np.isfinite(self.latency_s).all() or (self.latency_s < 0).any():
+            raise ValidationError(f"estimate {self.method}: latency_s must be finite and >= 0 s")
         for name in ("T_cam_ecm_predicted", "T_cam_ecm_smoothed"):
             value = getattr(self, name)
             if value is not None:
@@ -147,6 +174,7 @@ class Estimate:
                     )
                 if rows.any():
                     check_transforms(value[rows], f"estimate {self.method}: {name}")
+                    check_metres(value[rows, :3, 3], f"estimate {self.method}: {name}", PLAUSIBLE_HAND_EYE_M)
         if self.covariance is not None:
             _check_covariance(self.covariance, f"estimate {self.method}: covariance", n)
         for psm, shifts in (self.psm_correction_m or {}).items():
@@ -258,7 +286,7 @@ def load_estimate(path: str | os.PathLike) -> Estimate:
                 method=str(attr("method")),
                 T_cam_ecm=read_array(fh, "T_cam_ecm", p),
                 latency_s=read_array(fh, "latency_s", p),
-                online=bool(attr("online")),
+                online=_flag(attr("online"), f"{p}: attribute 'online'"),
                 recording=str(attr("recording")),
                 params=params if isinstance(params, dict) else {},
                 diagnostics=diagnostics if isinstance(diagnostics, dict) else {},

@@ -185,7 +185,8 @@ def read_array(fh: h5py.File, name: str, path: Path, *, kinds: str = "fiub") -> 
     if not isinstance(node, h5py.Dataset):
         raise RecordingFormatError(f"{path}: {name!r} is a group, expected a dataset")
     if node.dtype.kind not in kinds:
-        raise RecordingFormatError(f"{path}: dataset {name!r} has dtype {node.dtype}, expected numbers")
+        expected = "integers" if set(kinds) <= set("iu") else "numbers"
+        raise RecordingFormatError(f"{path}: dataset {name!r} has dtype {node.dtype}, expected {expected}")
     stored = node.id.get_storage_size()
     nbytes = node.size * node.dtype.itemsize
     limit = max(1 << 20, _MAX_EXPANSION * stored) if node.compression else max(1 << 20, 2 * os.path.getsize(path))

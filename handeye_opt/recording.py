@@ -324,10 +324,10 @@ class Recording:
             raise ValidationError("camera: expected a handeye_opt.Camera")
         for psm, T in self.T_ecm_psm.items():
             _check_per_frame(T, f"kinematics/T_ecm_psm/{psm}", n)
-            _check_metres(T[:, :3, 3], f"kinematics/T_ecm_psm/{psm}", _PLAUSIBLE_REACH_M["T_ecm_psm"])
+            check_metres(T[:, :3, 3], f"kinematics/T_ecm_psm/{psm}", _PLAUSIBLE_REACH_M["T_ecm_psm"])
         if self.T_base_ecm is not None:
             _check_per_frame(self.T_base_ecm, "kinematics/T_base_ecm", n)
-            _check_metres(self.T_base_ecm[:, :3, 3], "kinematics/T_base_ecm", _PLAUSIBLE_REACH_M["T_base_ecm"])
+            check_metres(self.T_base_ecm[:, :3, 3], "kinematics/T_base_ecm", _PLAUSIBLE_REACH_M["T_base_ecm"])
         for name, kp in self.keypoints.items():
             _check_keypoint(name, kp, n, self.T_ecm_psm)
             _check_pixel_scale(f"keypoints/{name}/pixels", kp.pixels, self.camera.image_size)
@@ -345,13 +345,13 @@ class Recording:
             if T.shape != (n, 4, 4):
                 raise ValidationError(f"target/T_cam_target: shape {T.shape}, expected ({n}, 4, 4)")
             _check_valid_rows(T, valid, "target/T_cam_target")
-            _check_metres(T[valid, :3, 3], "target/T_cam_target", _PLAUSIBLE_REACH_M["T_cam_target"])
+            check_metres(T[valid, :3, 3], "target/T_cam_target", _PLAUSIBLE_REACH_M["T_cam_target"])
         if self.truth is not None:
             if self.truth.T_cam_ecm is not None:
                 _check_per_frame(self.truth.T_cam_ecm, "truth/T_cam_ecm", n)
             for psm, T in self.truth.T_ecm_psm.items():
                 _check_per_frame(T, f"truth/T_ecm_psm/{psm}", n)
-                _check_metres(T[:, :3, 3], f"truth/T_ecm_psm/{psm}", _PLAUSIBLE_REACH_M["T_ecm_psm"])
+                check_metres(T[:, :3, 3], f"truth/T_ecm_psm/{psm}", _PLAUSIBLE_REACH_M["T_ecm_psm"])
             for name, px in self.truth.keypoints.items():
                 if px.shape != (n, 2):
                     raise ValidationError(f"truth/keypoints/{name}: shape {px.shape}, expected ({n}, 2)")
@@ -403,11 +403,13 @@ class Recording:
 
 def _check_per_frame(T: NDArray, name: str, n: int) -> None:
     if T.shape != (n, 4, 4):
-        raise ValidationError(f"{name}: shape {T.shape}, expected ({n}, 4, 4) (one transform per frame)")
+        raise ValidationError(
+            f"{name}: shape {T.shape}, expected ({n}, 4, 4) (one transform per frame; `time` has {n} frames)"
+        )
     check_transforms(T, name, tol=ORTHONORMAL_TOL)
 
 
-def _check_metres(translations_m: NDArray, name: str, reach_m: float) -> None:
+def check_metres(translations_m: NDArray, name: str, reach_m: float) -> None:
     """Raise when the median length of ``translations_m (M, 3)`` is beyond ``reach_m``: millimetres."""
     lengths = np.linalg.norm(translations_m, axis=1)
     lengths = lengths[np.isfinite(lengths)]
@@ -462,7 +464,7 @@ def _check_keypoint(name: str, kp: Keypoint, n: int, T_ecm_psm: Mapping[str, NDA
         raise ValidationError(f"{field_}/confidence: shape {kp.confidence.shape}, expected ({n},)")
     if kp.offset.shape != (3,) or not np.isfinite(kp.offset).all():
         raise ValidationError(f"{field_}/offset: {kp.offset.tolist()}, expected 3 finite numbers (m, PSM frame)")
-    _check_metres(kp.offset[None], f"{field_}/offset", _PLAUSIBLE_REACH_M["offset"])
+    check_metres(kp.offset[None], f"{field_}/offset", _PLAUSIBLE_REACH_M["offset"])
     if np.isinf(kp.pixels).any():
         i = int(np.flatnonzero(np.isinf(kp.pixels).any(axis=1))[0])
         raise ValidationError(f"{field_}/pixels at frame {i}: inf; mark a missed detection with NaN")

@@ -208,7 +208,10 @@ def _read(fh: h5py.File, p: Path, lazy_images: bool) -> Recording:
     size = read_array(fh, "camera/image_size", p, kinds="iu")
     if size.shape != (2,):
         raise RecordingFormatError(f"{p}: camera/image_size has shape {size.shape}, expected (2,)")
-    camera = Camera(read_array(fh, "camera/K", p), read_array(fh, "camera/dist", p), tuple(int(v) for v in size))
+    try:
+        camera = Camera(read_array(fh, "camera/K", p), read_array(fh, "camera/dist", p), tuple(int(v) for v in size))
+    except ValidationError as exc:
+        raise ValidationError(f"{p}: {exc}") from None
     T_ecm_psm: dict[str, NDArray] = {}
     for psm in group(fh, "kinematics/T_ecm_psm", p) or {}:
         T_ecm_psm[psm] = read_array(fh, f"kinematics/T_ecm_psm/{psm}", p)

@@ -34,3 +34,27 @@ def test_new_files_get_the_umask_mode_not_the_temporary_files(tmp_path):
         os.umask(old)
     assert (tmp_path / "deep" / "r.json").stat().st_mode & 0o777 == 0o640
     assert output_folder(tmp_path / "new" / "folder").is_dir()
+
+
+def test_an_interrupt_a_library_swallowed_during_the_write_still_stops_it(tmp_path):
+    # h5py's cleanup callbacks swallow a KeyboardInterrupt raised inside them ("Exception ignored in ..."):
+    # the save went on, replaced the file and the command exited 0
+    import signal
+
+    (tmp_path / "a.h5").write_text("old")
+    # Python's own handler, as in a terminal (a shell starts background jobs with SIGINT ignored)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt), atomic_write(tmp_path / "a.h5") as tmp:
+            tmp.write_text("half")
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except KeyboardInterrupt:
+                pass  # as the library's callback does
+            tmp.write_text("new")
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert (tmp_path / "a.h5").read_text() == "old" and os.listdir(tmp_path) == ["a.h5"]
+    write(tmp_path / "a.h5", "new")  # an uninterrupted write is unaffected
+    assert (tmp_path / "a.h5").read_text() == "new"

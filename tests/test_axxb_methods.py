@@ -62,6 +62,8 @@ def test_params_parse_from_strings(scene):
         get_method("park").solve(scene.recording(), pairs="some")
     with pytest.raises(ParameterError, match="unknown parameter 'sigma'"):
         get_method("park").solve(scene.recording(), sigma=1.0)
+    with pytest.raises(ParameterError, match="seed=-1: must be >= 0"):  # numpy's generator raised, deep inside
+        get_method("tsai").solve(scene.recording(), ransac="true", seed="-1")
 
 
 def test_missing_streams_are_named(scene):

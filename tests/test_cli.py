@@ -127,3 +127,44 @@ def test_solve_on_recording_without_truth(capsys, tmp_path):
     score = json.loads(out)["score"]
     assert code == 0 and set(score["overall"]) == {"reproj_px"}
     assert np.isfinite(score["overall"]["reproj_px"]["mean"])
+
+
+def test_an_output_naming_an_input_is_refused_and_the_input_kept(capsys, rec_path, tmp_path):
+    # `-o` pointing at what the command reads replaced it: a recording became an estimate, an estimate a CSV
+    before = rec_path.read_bytes()
+    code, _, err = run(capsys, "solve", str(rec_path), "-m", "pnp", "-o", str(rec_path))
+    assert code == 2 and f"output '{rec_path}' is the input '{rec_path}'" in err and rec_path.read_bytes() == before
+    est_path = tmp_path / "est.h5"
+    assert run(capsys, "solve", str(rec_path), "-m", "pnp", "-o", str(est_path))[0] == 0
+    estimate = est_path.read_bytes()
+    code, _, err = run(capsys, "export", str(est_path), "-f", "csv", "-o", str(est_path))
+    assert code == 2 and "is the input" in err and est_path.read_bytes() == estimate
+    code, _, err = run(capsys, "export", str(est_path), "-f", "csv", "--recording", str(rec_path), "-o", str(rec_path))
+    assert code == 2 and "is the input" in err and rec_path.read_bytes() == before
+
+
+def test_an_output_that_cannot_be_written_is_refused_before_the_work(capsys, rec_path, tmp_path, monkeypatch):
+    import handeye_opt.sim.cli
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the work ran before the output was checked")
+
+    (tmp_path / "afile").write_text("")
+    monkeypatch.setattr(handeye_opt.sim.cli, "simulate", no_work)
+    code, _, err = run(capsys, "simulate", "--preset", "glove-suturing", "-o", str(tmp_path / "afile" / "r.h5"))
+    assert code == 2 and "'afile' is a file, not a folder" in err.replace(str(tmp_path) + "/", "")
+    monkeypatch.setattr("handeye_opt.cli.main.load_recording", no_work)
+    code, _, err = run(capsys, "solve", str(rec_path), "-m", "pnp", "-o", str(tmp_path / "afile" / "e.h5"))
+    assert code == 2 and "is a file, not a folder" in err
+
+
+def test_solve_scores_a_calibration_recording_against_its_truth(capsys, tmp_path):
+    # no keypoints: solve used to print no score, where `score` gives the hand-eye error from the truth
+    from baselines.rcm import synthetic_rcm_scene
+
+    recording = synthetic_rcm_scene(15, seed=7, range_deg=15.0).recording()
+    assert recording.has("truth") and not recording.has("keypoints")
+    path = save_recording(recording, tmp_path / "calibration.h5")
+    code, out, _ = run(capsys, "solve", str(path), "-m", "tsai", "--json")
+    handeye = json.loads(out)["score"]["handeye"]
+    assert code == 0 and handeye["rotation_deg"]["mean"] < 1e-6 and handeye["translation_mm"]["mean"] < 1e-6

@@ -85,12 +85,28 @@ def test_estimate_validation(tmp_path):
         Estimate("m", T, np.zeros(5), psm_correction_m={"psm1": np.full((5, 3), 3.0)})  # 3 mm written as 3
     with pytest.raises(ValidationError, match="must be a dict"):
         Estimate("m", T, np.zeros(5), psm_correction_m=np.zeros((5, 3)))
+    in_mm = np.array(T)
+    in_mm[:, :3, 3] = [12.0, -3.5, -2.8]  # a 12.8 mm hand-eye written in millimetres
+    with pytest.raises(ValidationError, match="T_cam_ecm: median translation 12.81 m.*look like millimetres"):
+        Estimate("m", in_mm, np.zeros(5))
+    with pytest.raises(ValidationError, match="T_cam_ecm_predicted: median translation 12.81 m"):
+        Estimate("m", T, np.zeros(5), online=True, T_cam_ecm_predicted=in_mm)
+    eye_to_hand = np.array(T)
+    eye_to_hand[:, :3, 3] = [1.5, 0.4, 2.0]  # T_cam_base of a fixed camera 2.5 m from the robot's base
+    Estimate("m", eye_to_hand, np.zeros(5))
     path = save_estimate(Estimate("m", T, np.zeros(5)), tmp_path / "e.h5")
     with open(path, "r+b") as fh:  # drop the seal, as an editing tool would
         fh.write(b"\0" * 512)
     with h5py.File(path, "a") as fh:
         fh.attrs["format"] = "handeye-opt recording"
     with pytest.raises(RecordingFormatError, match="expected 'handeye-opt estimate'"):
+        load_estimate(path)
+    path = save_estimate(Estimate("m", T, np.zeros(5)), tmp_path / "f.h5")
+    with open(path, "r+b") as fh:
+        fh.write(b"\0" * 512)
+    with h5py.File(path, "a") as fh:
+        fh.attrs["online"] = "false"  # bool("false") is True: read so it would score a batch estimate causally
+    with pytest.raises(RecordingFormatError, match="attribute 'online' is 'false', expected a boolean"):
         load_estimate(path)
 
 

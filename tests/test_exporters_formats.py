@@ -21,6 +21,7 @@ from handeye_opt.exporters import (
     static_transform,
 )
 from handeye_opt.exporters.cli import register
+from handeye_opt.exporters.formats import write_ros_static_yaml
 from handeye_opt.geometry import T_CAM_ISI, inverse, make_transform, rotation_error, so3_exp, translation_error
 from handeye_opt.importers.poses import xyz_quat_from_transforms
 
@@ -188,6 +189,36 @@ def test_predicted_series_skips_undefined_frames(tmp_path):
     np.testing.assert_array_equal(read_opencv_yaml(tmp_path / "p.yaml"), static_transform(predicted[1:], "mean"))
     with pytest.raises(ParameterError, match="no smoothed series"):
         export_estimate(est, tmp_path / "s.csv", "csv", which="smoothed")
+
+
+def test_static_statistics_leave_out_the_starting_guess_before_an_online_method_started(tmp_path):
+    # gtsam-window outputs the nominal rig until it starts (diagnostics' init_frame): a median over every
+    # frame was pulled to it (a translation component exactly 0); from the start on it is the estimate's
+    base = estimate()
+    T = base.T_cam_ecm.copy()
+    T[:8] = make_transform(np.eye(3), [0.0, 0.0, 0.0])  # the starting guess
+    est = dataclasses.replace(base, T_cam_ecm=T, diagnostics={"init_frame": 8})
+    assert est.start_frame == 8 and dataclasses.replace(est, online=False).start_frame == 0
+    for statistic in ("median", "mean"):
+        export_estimate(est, tmp_path / f"{statistic}.yaml", "opencv-yaml", statistic=statistic)
+        expected = static_transform(T[8:], statistic)
+        np.testing.assert_allclose(read_opencv_yaml(tmp_path / f"{statistic}.yaml"), expected, atol=1e-15)
+    assert translation_error(static_transform(T, "mean"), static_transform(T[8:], "mean")) > 5e-3  # the defect here
+    export_estimate(est, tmp_path / "all.csv", "csv")
+    np.testing.assert_array_equal(read_csv(tmp_path / "all.csv")[0], np.arange(N))  # the CSV keeps every row
+
+
+def test_ros_yaml_refuses_frame_ids_tf2_would_not_take(tmp_path):
+    T = estimate().T_cam_ecm[0]
+    for parent, child, message in (
+        ("", "camera_optical", "parent frame ''"),
+        ("ECM", " camera", "child frame ' camera'"),
+        ("/ECM", "camera", "leading '/'"),
+        ("ECM", "ECM", "both 'ECM'"),
+    ):
+        with pytest.raises(ParameterError, match=message):
+            write_ros_static_yaml(T, tmp_path / "t.yaml", parent_frame=parent, child_frame=child)
+    assert not (tmp_path / "t.yaml").exists()
 
 
 def test_statistics():

@@ -226,3 +226,29 @@ def test_frozen_instruments_are_degenerate_not_the_prior() -> None:
     for method in ("gtsam-batch", "pnp"):
         with pytest.raises(DegenerateMotionError, match="keypoints barely move .* record instrument motion"):
             get_method(method).solve(frozen)
+
+
+@pytest.mark.parametrize("solver", ["lm", "gtsam-lm"])
+def test_a_solve_stopped_by_its_iteration_limit_says_so(solver: str, caplog: pytest.LogCaptureFixture) -> None:
+    recording, _ = synthetic_recording(150, seed=1)
+    converged = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, solver=solver).diagnostics
+    assert converged["converged"] and converged["iterations"] < 100
+    with caplog.at_level("WARNING", logger="handeye_opt.factorgraph.batch"):
+        stopped = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, solver=solver, max_iterations=1)
+    assert not stopped.diagnostics["converged"] and stopped.diagnostics["iterations"] == 1
+    assert "stopped at max_iterations=1 before converging" in caplog.text
+
+
+@pytest.mark.parametrize(
+    ("method", "message"),
+    [("gtsam-window", "has no detections of its keypoints"), ("gtsam-batch", r"has no usable detections \(0 detected")],
+)
+def test_a_recording_without_detections_is_named_as_such(method: str, message: str) -> None:
+    # it was sent after the nominal rig's roll ("0 of them beyond 30 deg", "fits its 0 usable detections")
+    recording, _ = synthetic_recording(60, seed=0)
+    blind = {
+        name: dataclasses.replace(kp, pixels=np.full_like(kp.pixels, np.nan), confidence=np.zeros_like(kp.confidence))
+        for name, kp in recording.keypoints.items()
+    }
+    with pytest.raises(DegenerateMotionError, match=message):
+        get_method(method).solve(dataclasses.replace(recording, keypoints=blind))

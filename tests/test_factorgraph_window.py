@@ -255,6 +255,15 @@ def test_bad_parameters_raise_parameter_errors_naming_them() -> None:
     with pytest.raises(ParameterError, match=r"window=2.7: must be a whole number"):
         method.resolve_params({"window": 2.7})
     assert method.resolve_params({"window": 40.0})["window"] == 40
+    assert method.resolve_params({"window": "40.0"})["window"] == 40  # as --param window=40.0 gives it
+    with pytest.raises(ParameterError, match=r"window=None: give a value \(default 30\)"):
+        method.resolve_params({"window": None})
+    with pytest.raises(ParameterError, match=r"sigma_px=None: give a value"):
+        method.resolve_params({"sigma_px": None})
+    with pytest.raises(ParameterError, match="window=1180591620717411303424: too large"):
+        method.resolve_params({"window": "1180591620717411303424"})
+    with pytest.raises(ParameterError, match=r"psm_correction_mm=1000000.0: must be <= 100"):
+        method.resolve_params({"psm_correction_mm": 1e6})
 
 
 def test_methods_are_registered_under_their_names() -> None:

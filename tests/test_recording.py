@@ -333,3 +333,13 @@ def test_solve_validates_an_in_memory_recording_first(rec, method):
         solve(in_mm, method)
     with pytest.raises(ValidationError, match="expected a Recording, got str; load a file with"):
         get_method(method).solve("recording.h5")
+
+
+def test_a_bad_camera_in_a_file_is_named_with_the_file(tmp_path):
+    path = save_recording(synthetic_recording(20, seed=0), tmp_path / "r.h5")
+    with open(path, "r+b") as fh:  # drop the seal, as an editing tool would
+        fh.write(b"\0" * 512)
+    with h5py.File(path, "a") as fh:
+        fh["camera/K"][0, 0] = -1.0
+    with pytest.raises(ValidationError, match=rf"^{path}: camera"):
+        load_recording(path)

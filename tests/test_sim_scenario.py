@@ -141,3 +141,11 @@ def test_camera_section_builds_models_resized_or_from_a_file(tmp_path):
         CameraConfig(file=str(tmp_path / "absent.yaml")).build()
     with pytest.raises(ValidationError, match=r"camera\.image_size: \[10, 10\], expected \[width, height\]"):
         CameraConfig(image_size=[10, 10])
+
+
+def test_overrides_may_be_a_mapping_or_one_string_and_frames_errors_name_the_argument():
+    # a dict was read as its keys (`--set 'detector.sigma_px': expected key=value`), a string letter by letter
+    assert resolve_scenario("glove-suturing", overrides={"detector.sigma_px": 2.0}).detector.sigma_px == 2.0
+    assert resolve_scenario("glove-suturing", overrides="detector.sigma_px=3.5").detector.sigma_px == 3.5
+    with pytest.raises(ValidationError, match=r"^the frames argument: frames: 0 must be an integer >= 1"):
+        resolve_scenario("glove-suturing", frames=0)

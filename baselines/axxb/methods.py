@@ -69,7 +69,7 @@ class _AxxbMethod(Method):
         "ransac_threshold_deg": Param(1.0, "RANSAC rotation inlier threshold (deg)", float, minimum=1e-6),
         "ransac_threshold_mm": Param(5.0, "RANSAC translation inlier threshold (mm)", float, minimum=1e-6),
         "ransac_iterations": Param(200, "RANSAC samples", int, minimum=1),
-        "seed": Param(0, "RANSAC seed", int),
+        "seed": Param(0, "RANSAC seed", int, minimum=0),
     }
 
     def fit(self, recording: Recording, params: dict[str, Any]) -> Estimate:

@@ -15,6 +15,7 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from .. import __version__
+from ..atomic import check_writable
 from ..errors import HandEyeError, ParameterError
 from ..estimate import load_estimate, save_estimate
 from ..methods.registry import available_methods, broken_methods, get_method
@@ -72,13 +73,15 @@ def cmd_methods(args: argparse.Namespace) -> int:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
+    if args.output:
+        check_writable(args.output, inputs=[args.recording])
     rec = load_recording(args.recording)
     method = get_method(args.method)
     estimate = method.solve(rec, **parse_params(args.param))
     if args.output:
         save_estimate(estimate, args.output)
     result: dict[str, Any] = {"estimate": estimate.summary(), "output": args.output}
-    if rec.has("keypoints") and rec.has("kinematics"):
+    if rec.has("truth") or (rec.has("keypoints") and rec.has("kinematics")):  # something to score against
         result["score"] = score(estimate, rec, min_confidence=args.min_confidence).to_dict()
     if args.json:
         print(json.dumps(jsonable(result), indent=2))

@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
+from ..atomic import check_writable
 from ..errors import ValidationError
 from ..estimate import load_estimate
 from ..recording_io import load_recording
 from .formats import CONVENTIONS, FORMATS, STATISTICS, export_estimate
 from .readers import read_dvrk_json
+
+logger = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -46,6 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_writable(args.output, inputs=[args.estimate, args.recording, args.psm_base])
     estimate = load_estimate(args.estimate)
     time = None
     if args.recording:
@@ -55,6 +60,11 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.recording}: {recording.n_frames} frames but estimate {args.estimate} has {estimate.n_frames}; "
                 "pass the recording the estimate was computed on"
             )
+        if estimate.recording and recording.name != estimate.recording:
+            logger.warning(
+                "%s is recording %r, but the estimate was made on %r; its time column comes from %s",
+                args.recording, recording.name, estimate.recording, args.recording,
+            )  # fmt: skip
         time = recording.time
     T_ecm_base = read_dvrk_json(args.psm_base)[0] if args.psm_base else None
     path = export_estimate(

@@ -24,8 +24,6 @@ from ..estimate import Estimate
 from ..geometry import T_CAM_ISI, check_transforms, inverse, make_transform, project_to_so3, so3_exp, so3_log
 from ..importers.poses import xyz_quat_from_transforms
 
-"""ISI camera frame (x left, y up, z forward) <- OpenCV optical frame (x right, y down, z forward)."""
-
 FORMATS = ("dvrk-json", "ros-yaml", "opencv-yaml", "csv")
 STATISTICS = ("last", "median", "mean")
 CONVENTIONS = ("isi", "opencv")
@@ -132,6 +130,14 @@ def write_ros_static_yaml(
     ``convention="isi"`` writes the ISI camera frame instead. A comment gives the equivalent
     ``static_transform_publisher`` command line.
     """
+    for flag, frame in (("parent", parent_frame), ("child", child_frame)):
+        if not frame.strip() or frame != frame.strip() or frame.startswith("/"):
+            raise ParameterError(
+                f"ros-yaml {flag} frame {frame!r}: a tf2 frame id is a non-empty name without spaces around it "
+                "or a leading '/'"
+            )
+    if parent_frame == child_frame:
+        raise ParameterError(f"ros-yaml: parent and child frame are both {parent_frame!r}; name the camera's frame")
     T = camera_convention(check_transforms(np.asarray(T_cam_ecm, dtype=np.float64)[None], "T_cam_ecm")[0], convention)
     xyz, q = xyz_quat_from_transforms(inverse(T)[None])
     x, y, z = (float(v) for v in xyz[0])
@@ -266,7 +272,9 @@ def export_estimate(
     method's one-step-ahead ``T_cam_ecm_predicted``) or ``smoothed`` (``T_cam_ecm_smoothed``); frames
     where that series is undefined (NaN, e.g. the first prediction) are left out, and the covariance
     is written with ``estimate`` only. Static formats (all but ``csv``) hold one transform, chosen by
-    ``statistic`` over the frames.
+    ``statistic`` over the frames from :attr:`~handeye_opt.estimate.Estimate.start_frame` on (an online
+    method's output before it started is its starting guess; the CSV keeps those rows, with its prior
+    covariance).
     ``convention`` defaults to each format's own (``isi`` for ``dvrk-json``, ``opencv`` otherwise).
     ``time (N,)`` s (from the recording) fills the CSV's time column; ``T_ecm_base`` composes the
     ``dvrk-json`` transform with an arm's base in the ECM frame (see :func:`write_dvrk_json`).
@@ -306,7 +314,8 @@ def export_estimate(
                 else {psm: b[rows] for psm, b in estimate.psm_correction_m.items()}
             ),
         )
-    T = static_transform(T_all[rows], statistic)
+    started = rows[rows >= estimate.start_frame]  # not the starting guess an online method output before it started
+    T = static_transform(T_all[started if started.size else rows], statistic)
     if fmt == "dvrk-json":
         return write_dvrk_json(
             T, path, reference_frame=reference_frame, convention=convention or "isi", T_ecm_base=T_ecm_base

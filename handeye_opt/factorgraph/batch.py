@@ -189,11 +189,12 @@ def levenberg_marquardt(
 ) -> tuple[gtsam.Values, dict[str, Any]]:
     """LM with GTSAM's linearisation and elimination; damping ``lambda I`` as gtsam's LM (diagonal off).
 
-    Returns the solution and ``{"iterations", "initial_error", "final_error", "lambda"}``.
+    Returns the solution and ``{"iterations", "initial_error", "final_error", "lambda", "converged"}``
+    (``converged``: stopped by the relative-decrease tolerance or at a minimum, not by ``max_iterations``).
     """
     lam, lam_max = 1e-5, 1e10
     error = graph.error(values)
-    info = {"initial_error": float(error), "iterations": 0}
+    info = {"initial_error": float(error), "iterations": 0, "converged": False}
     zero = values.zeroVectors()
     dims = {key: zero.at(key).size for key in values.keys()}
     units = {dim: gtsam.noiseModel.Unit.Create(dim) for dim in set(dims.values())}
@@ -223,6 +224,7 @@ def levenberg_marquardt(
             lam *= 10.0
         info["iterations"] = iteration + 1
         if not improved or decrease <= rel_tol * max(error, 1e-300):
+            info["converged"] = True
             break
     info.update(final_error=float(error), **{"lambda": float(lam)})
     return values, info
@@ -355,8 +357,18 @@ def _solve(
         params.setAbsoluteErrorTol(0.0)
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
         solution = optimizer.optimize()
-        return solution, {"iterations": int(optimizer.iterations()), "final_error": float(optimizer.error())}
-    return levenberg_marquardt(graph, values, config.max_iterations)
+        iterations = int(optimizer.iterations())
+        info = {"iterations": iterations, "final_error": float(optimizer.error())}
+        info["converged"] = iterations < config.max_iterations
+    else:
+        solution, info = levenberg_marquardt(graph, values, config.max_iterations)
+    if not info["converged"]:
+        logger.warning(
+            "gtsam-batch: Levenberg-Marquardt stopped at max_iterations=%d before converging (error %.6g); "
+            "raise max_iterations",
+            config.max_iterations, info["final_error"],
+        )  # fmt: skip
+    return solution, info
 
 
 def _initial_pose(
@@ -383,8 +395,16 @@ def _initial_pose(
     arm = np.concatenate([np.full(recording.n_frames, psms.index(recording.keypoints[k].psm)) for k in names])
     frame = np.tile(np.arange(recording.n_frames), len(names))
     use = usable_detections(points, pixels, confidence, g.min_confidence, FrameCounts())
+    detected = int(np.isfinite(pixels).all(axis=1).sum())
     points, pixels, sigmas, arm = points[use], pixels[use], detection_sigmas(g, confidence[use]), arm[use]
     frame = frame[use]
+    if not len(points):
+        raise DegenerateMotionError(
+            f"gtsam-batch: recording {recording.name!r} ({recording.n_frames} frames) has no usable detections "
+            f"({detected} detected, none with confidence >= min_confidence {g.min_confidence:g} and finite "
+            "kinematics); nothing to fit the hand-eye to: add the detector's output (handeye-opt import dlc) or "
+            "lower min_confidence"
+        )
     if len(points) >= 3:
         require_spread(points, f"gtsam-batch on recording {recording.name!r}")
     T_nominal = nominal_transform(recording.scope_axis_ecm, config.nominal_roll_rad)

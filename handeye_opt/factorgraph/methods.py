@@ -22,6 +22,10 @@ from .motion_model import MOTION_MODELS, RandomWalk, SmoothDrift
 from .prequential import StaticChoiceConfig
 from .window import FACTORIZATIONS, INITIALISERS, SMOOTHERS, WindowConfig, WindowSession
 
+MAX_PSM_CORRECTION_SIGMA_MM = 100.0
+"""The largest prior sigma of the arm correction (mm): setup-joint errors are centimetres; beyond this the
+prior no longer holds the shifts to a kinematic error (1e6 mm gave shifts of 45 mm and a hand-eye 52 mm off)."""
+
 COMMON_PARAMS: dict[str, Param] = {
     "sigma_px": Param(20.0, "residual scale at confidence 1, px (sigma_px / sqrt(confidence) per detection): "
                       "detector noise plus kinematic errors at the tips; 2.5 for exact kinematics", float,
@@ -84,7 +88,7 @@ WINDOW_PARAMS: dict[str, Param] = {
                                "0 = off; needs two arms (see the docs: the keypoints, placed with the shifts, and "
                                "the hand-eye come closer; needed when the arms' poses come through the setup "
                                "joints, 2-15 all work there)",
-                               float, minimum=0.0),
+                               float, minimum=0.0, maximum=MAX_PSM_CORRECTION_SIGMA_MM),
     "relinearize": Param(0.1, "iSAM2 relinearisation threshold (tangent units: rad, m); from 0.1 up the "
                          "reprojection factors enter linearised at the prediction (iSAM2 never relinearised them "
                          "there), below it they stay nonlinear", float, minimum=0.0),
@@ -106,7 +110,7 @@ BATCH_PARAMS: dict[str, Param] = {
     "psm_correction_mm": Param(0.0, "estimate a constant 3-D shift of each arm's kinematic points (ECM frame) "
                                "under a zero-mean prior of this sigma, mm; 0 = off; needs two arms (see the docs: "
                                "the keypoints, placed with the shifts, and the hand-eye come closer)", float,
-                               minimum=0.0),
+                               minimum=0.0, maximum=MAX_PSM_CORRECTION_SIGMA_MM),
     "select_drift": Param(True, "choose the smooth model's acceleration noise among 0.2, 1, 5 times a_rot/a_trans "
                           "by held-out (odd frames) robust reprojection cost", parse_bool),
     **COMMON_PARAMS,
@@ -237,6 +241,11 @@ class GtsamBatchMethod(Method):
 def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params: Mapping[str, Any]) -> str:
     """Why ``gtsam-window`` has no estimate of ``recording`` but its start guess, and what to try."""
     used, low = diagnostics["detections_used"], diagnostics["dropped_low_confidence"]
+    if diagnostics["detections"] == 0:
+        return (
+            f"gtsam-window: recording {recording.name!r} ({recording.n_frames} frames) has no detections of its "
+            "keypoints, so nothing to fit the hand-eye to; add the detector's output (handeye-opt import dlc)"
+        )
     reasons = [
         f"{used} of its {diagnostics['detections']} detections usable ({low} below min_confidence "
         f"{params['min_confidence']:g})",

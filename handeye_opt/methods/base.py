@@ -7,6 +7,8 @@ registered under the entry-point group ``handeye_opt.methods``. Parameters are d
 
 from __future__ import annotations
 
+import contextlib
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -33,6 +35,27 @@ def parse_bool(text: str | bool) -> bool:
     raise ValueError(f"{text!r} is not a boolean (true/false)")
 
 
+_INT64_LIMIT = 2**63
+"""Integer parameters reach numpy and GTSAM, whose integers are 64-bit."""
+
+
+def _whole_number(name: str, value: Any) -> Any:
+    """An integer parameter's value as given, or as an int where it is a whole number written as a float
+    (``30.0``, ``"30.0"``, ``"1e3"``); a fraction is an error."""
+    if isinstance(value, bool | int | np.integer):
+        return value
+    if isinstance(value, str):
+        with contextlib.suppress(ValueError):
+            return int(value)
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return value  # int() says why
+    if not number.is_integer():
+        raise ParameterError(f"parameter {name}={value!r}: must be a whole number")
+    return int(number)
+
+
 @dataclass(frozen=True)
 class Param:
     """A method parameter: default, help text, the parser from a string, optional choices/bounds."""
@@ -46,17 +69,21 @@ class Param:
 
     def parse(self, name: str, value: Any) -> Any:
         if value is None:
-            return None
-        if self.type is int and isinstance(value, float | np.floating) and not float(value).is_integer():
-            raise ParameterError(f"parameter {name}={value!r}: must be a whole number")
+            if self.default is None:
+                return None
+            raise ParameterError(f"parameter {name}=None: give a value (default {self.default!r})")
+        if self.type is int:
+            value = _whole_number(name, value)
         try:
             parsed = self.type(value)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ParameterError(f"parameter {name}={value!r}: {exc}") from None
         if self.choices is not None and parsed not in self.choices:
             raise ParameterError(f"parameter {name}={value!r}: choose one of {', '.join(map(str, self.choices))}")
         if isinstance(parsed, (int, float)) and not isinstance(parsed, bool):
-            if not np.isfinite(parsed):
+            if isinstance(parsed, int) and abs(parsed) >= _INT64_LIMIT:
+                raise ParameterError(f"parameter {name}={value!r}: too large (at most {_INT64_LIMIT - 1})")
+            if not math.isfinite(parsed):
                 raise ParameterError(f"parameter {name}={value!r}: must be finite")
             if self.minimum is not None and parsed < self.minimum:
                 raise ParameterError(f"parameter {name}={value!r}: must be >= {self.minimum}")
@@ -138,7 +165,10 @@ class Method:
         if unknown:
             known = ", ".join(self.params) or "none"
             raise ParameterError(f"method {self.name}: unknown parameter {unknown[0]!r} (parameters: {known})")
-        return {key: p.parse(key, overrides.get(key, p.default)) for key, p in self.params.items()}
+        try:
+            return {key: p.parse(key, overrides.get(key, p.default)) for key, p in self.params.items()}
+        except ParameterError as exc:
+            raise ParameterError(f"method {self.name}: {exc}") from None
 
     def check(self, recording: Recording, params: Mapping[str, Any]) -> None:
         """Raise if the recording cannot be used (missing streams by default); extend for more."""

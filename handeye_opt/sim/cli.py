@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
+from ..atomic import check_writable
 from ..recording_io import save_recording
 from .scenario import DEFAULT_PRESET, preset_names
 from .simulate import simulate
@@ -12,6 +13,7 @@ from .simulate import simulate
 
 def run(args: argparse.Namespace) -> int:
     """Simulate, save, and print a one-line summary."""
+    check_writable(args.output, inputs=[args.scenario])
     start = time.perf_counter()
     recording = simulate(
         args.preset,

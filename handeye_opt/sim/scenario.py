@@ -87,13 +87,14 @@ class Scenario:
         """Build from nested mappings; unknown sections or keys are an error naming the valid ones."""
         return _build(cls, data, "", source)
 
-    def with_overrides(self, overrides: Iterable[str]) -> Scenario:
-        """A copy with ``key.sub=value`` assignments applied (values parsed as TOML, else taken as text)."""
+    def with_overrides(self, overrides: Iterable[str | tuple[str, Any]], *, source: str = "--set") -> Scenario:
+        """A copy with ``key.sub=value`` assignments applied (values parsed as TOML, else taken as text), or
+        ``(key.sub, value)`` pairs; errors name ``source``."""
         data = self.to_dict()
         for item in overrides:
-            key, value = parse_override(item)
+            key, value = item if isinstance(item, tuple) else parse_override(item)
             _assign(data, key, value)
-        return Scenario.from_dict(data, source="--set")
+        return Scenario.from_dict(data, source=source)
 
     def merged(self, data: Mapping[str, Any], *, source: str) -> Scenario:
         """A copy with the values of nested mappings ``data`` (e.g. a TOML file) replacing its own."""
@@ -243,10 +244,11 @@ def resolve_scenario(
     scenario: Scenario | str | None = None,
     *,
     file: str | Path | None = None,
-    overrides: Iterable[str] = (),
+    overrides: Iterable[str] | Mapping[str, Any] = (),
     frames: int | None = None,
 ) -> Scenario:
-    """The scenario a run uses: a preset name or Scenario, then a file's values, overrides, and ``frames``."""
+    """The scenario a run uses: a preset name or Scenario, then a file's values, overrides (``key.sub=value``
+    strings, or a mapping of ``key.sub`` to values), and ``frames``."""
     if isinstance(scenario, str):
         base: Scenario | None = load_preset(scenario)
     elif scenario is None or isinstance(scenario, Scenario):
@@ -255,8 +257,12 @@ def resolve_scenario(
         raise ValidationError(f"scenario: {type(scenario).__name__}, expected a Scenario or a preset name")
     if file is not None:
         base = load_scenario_file(file, base)
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    elif isinstance(overrides, Mapping):
+        overrides = [(str(key), value) for key, value in overrides.items()]
     overrides = list(overrides)
-    if frames is not None:
-        overrides.append(f"frames={frames}")
     base = base if base is not None else Scenario()
-    return base.with_overrides(overrides) if overrides else base
+    if overrides:
+        base = base.with_overrides(overrides)
+    return base.with_overrides([("frames", frames)], source="the frames argument") if frames is not None else base

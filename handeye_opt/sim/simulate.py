@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -313,7 +315,7 @@ def simulate(
     frames: int | None = None,
     seed: int = 0,
     images: bool = False,
-    overrides: tuple[str, ...] | list[str] = (),
+    overrides: Iterable[str] | Mapping[str, Any] = (),
     progress: bool = False,
     *,
     scenario_file: str | None = None,
@@ -332,8 +334,9 @@ def simulate(
         Seed; the same seed gives identical arrays.
     images : bool
         Render the video frames (``render`` section) into the recording's ``images``.
-    overrides : sequence of str
-        ``key.sub=value`` assignments applied after the preset and ``scenario_file``.
+    overrides : sequence of str, or mapping
+        ``key.sub=value`` assignments (or ``{"key.sub": value}``) applied after the preset and
+        ``scenario_file``.
     progress : bool
         Progress bars on stderr.
     scenario_file : str, optional
@@ -349,9 +352,8 @@ def simulate(
         scenario_or_preset = (scenario_file and scenario_file_preset(scenario_file)) or DEFAULT_PRESET
     scenario = resolve_scenario(scenario_or_preset, file=scenario_file, overrides=overrides)
     if frames is not None:  # a calibration session's frames are its views
-        scenario = scenario.with_overrides(
-            [f"{'calibration.n_views' if scenario.kind == 'calibration' else 'frames'}={frames}"]
-        )
+        key = "calibration.n_views" if scenario.kind == "calibration" else "frames"
+        scenario = scenario.with_overrides([(key, frames)], source="the frames argument")
     seed = _check_seed(seed)
     if scenario.kind == "calibration":
         return simulate_calibration(scenario, seed, progress, images=images)
@@ -373,7 +375,7 @@ def calibration_of_scene(
     calibration: Scenario | str = "calibration-rcm",
     frames: int | None = None,
     images: bool = False,
-    overrides: tuple[str, ...] | list[str] = (),
+    overrides: Iterable[str] | Mapping[str, Any] = (),
     progress: bool = False,
 ) -> Recording:
     """The conventional calibration session of a scene's rig: the board procedure before the surgery.
@@ -391,7 +393,7 @@ def calibration_of_scene(
     if session.kind != "calibration":
         raise ValidationError(f"calibration_of_scene: {session.name!r} is not a calibration preset")
     if frames is not None:
-        session = session.with_overrides([f"calibration.n_views={frames}"])
+        session = session.with_overrides([("calibration.n_views", frames)], source="the frames argument")
     # the mounting is drawn before anything that depends on the scene's length: two frames suffice
     T_cam_ecm = simulate_scene(dataclasses.replace(scene_scenario, frames=2), seed).T_cam_ecm[0]
     recording = simulate_calibration(
