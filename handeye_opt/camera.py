@@ -196,29 +196,42 @@ class Camera:
 # --------------------------------------------------------------------------- calibration files
 
 
+UTF8_BOM = "\ufeff"
+OPENCV_HEADERS = ("%YAML", "<?xml", "<opencv_storage>")
+"""How an OpenCV FileStorage file (YAML or XML) begins."""
+
+
 def _read_text(path: str | os.PathLike) -> str:
     try:
-        return Path(path).read_text()
+        return Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise RecordingFormatError(f"{path}: no such camera file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError:
+        raise RecordingFormatError(f"{path}: not UTF-8 text (expected a camera file); re-save it as UTF-8") from None
+    except OSError as exc:
         raise RecordingFormatError(f"{path}: cannot read camera file ({exc})") from None
 
 
 def load_camera(path: str | os.PathLike) -> Camera:
-    """Load a camera from an OpenCV FileStorage YAML or a ROS CameraInfo YAML (detected by content)."""
+    """Load a camera from an OpenCV FileStorage YAML or XML, or a ROS CameraInfo YAML (detected by content)."""
     text = _read_text(path)
-    if text.lstrip().startswith("%YAML"):
+    if Path(path).suffix.lower() == ".xml" or text.lstrip(UTF8_BOM).lstrip().startswith(OPENCV_HEADERS):
         return load_opencv_yaml(path)
     return load_ros_yaml(path)
 
 
 def load_opencv_yaml(path: str | os.PathLike) -> Camera:
-    """Read ``camera_matrix``, ``distortion_coefficients``, ``image_width``/``image_height`` (FileStorage)."""
-    _read_text(path)
+    """Read ``camera_matrix``, ``distortion_coefficients``, ``image_width``/``image_height`` (FileStorage
+    YAML or XML)."""
+    text = _read_text(path)
     try:
         K, dist, size = _read_opencv_yaml(path)
     except (cv2.error, SystemError, ValueError, TypeError, OverflowError) as exc:
+        if text.startswith(UTF8_BOM):
+            raise RecordingFormatError(
+                f"{path}: starts with a UTF-8 byte-order mark, which OpenCV cannot read; remove it "
+                "(re-save as UTF-8 without BOM)"
+            ) from None
         detail = getattr(exc, "err", None) or (str(exc).splitlines() or [type(exc).__name__])[0]
         raise RecordingFormatError(f"{path}: not a readable OpenCV FileStorage camera file ({detail})") from None
     return camera_from_file(path, K, dist, size)
@@ -306,18 +319,31 @@ def load_ros_yaml(path: str | os.PathLike) -> Camera:
 
     K = matrix("camera_matrix", "K", "k")
     dist = matrix("distortion_coefficients", "D", "d")
-    width = doc.get("image_width", doc.get("width"))
-    height = doc.get("image_height", doc.get("height"))
-    if K is None or K.size != 9:
-        raise RecordingFormatError(f"{path}: camera_matrix (or K) with 9 numbers is missing")
-    if not isinstance(width, int) or not isinstance(height, int):
-        raise RecordingFormatError(f"{path}: image_width and image_height (integers) are missing")
+    if K is None:
+        raise RecordingFormatError(f"{path}: camera_matrix (or K) is missing")
+    if K.size != 9:
+        raise RecordingFormatError(f"{path}: camera_matrix (or K) has {K.size} numbers, expected 9 (3 x 3)")
+    width = _whole_pixels(doc, ("image_width", "width"), path)
+    height = _whole_pixels(doc, ("image_height", "height"), path)
     model = doc.get("distortion_model", "plumb_bob")
     if model not in ("plumb_bob", "rational_polynomial"):
         raise RecordingFormatError(
             f"{path}: distortion_model {model!r} is not an OpenCV pinhole model (plumb_bob, rational_polynomial)"
         )
     return camera_from_file(path, K, dist, (width, height))
+
+
+def _whole_pixels(doc: dict, names: tuple[str, ...], path: str | os.PathLike) -> int:
+    """The first of ``names`` in ``doc`` as a whole number of pixels (``1920`` or ``1920.0``)."""
+    name = next((n for n in names if n in doc), None)
+    if name is None:
+        raise RecordingFormatError(f"{path}: {names[0]} is missing")
+    value = doc[name]
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    if not isinstance(value, int) or isinstance(value, bool):
+        raise RecordingFormatError(f"{path}: {name} is {value!r}, expected a whole number of pixels")
+    return value
 
 
 def save_ros_yaml(camera: Camera, path: str | os.PathLike, camera_name: str = "camera") -> None:

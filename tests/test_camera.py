@@ -112,7 +112,7 @@ def test_bad_camera_files(tmp_path):
     with pytest.raises(RecordingFormatError, match="camera_matrix"):
         load_ros_yaml(tmp_path / "a.yaml")
     (tmp_path / "b.yaml").write_text("camera_matrix: {data: [1, 2, 3]}\nimage_width: 640\nimage_height: 480\n")
-    with pytest.raises(RecordingFormatError, match="9 numbers"):
+    with pytest.raises(RecordingFormatError, match=r"camera_matrix \(or K\) has 3 numbers, expected 9"):
         load_ros_yaml(tmp_path / "b.yaml")
     (tmp_path / "c.yaml").write_text("a: [1, 2\n")
     with pytest.raises(RecordingFormatError, match="not valid YAML"):
@@ -133,3 +133,34 @@ def test_bad_camera_files(tmp_path):
     (tmp_path / "f.yaml").write_text(text.replace("1920", "0", 1))
     with pytest.raises(ValidationError, match=r"f\.yaml: camera/image_size"):
         load_camera(tmp_path / "f.yaml")
+
+
+def test_opencv_xml_and_a_byte_order_mark(tmp_path):
+    camera = Camera(K, DIST5, (1920, 1080))
+    fs = cv2.FileStorage(str(tmp_path / "c.xml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 1920)
+    fs.write("image_height", 1080)
+    fs.write("camera_matrix", K)
+    fs.write("distortion_coefficients", DIST5.reshape(1, -1))
+    fs.release()
+    assert load_camera(tmp_path / "c.xml") == camera
+    save_opencv_yaml(camera, tmp_path / "c.yaml")
+    (tmp_path / "bom.yaml").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "c.yaml").read_bytes())
+    try:
+        assert load_camera(tmp_path / "bom.yaml") == camera  # an OpenCV that skips the mark
+    except RecordingFormatError as exc:
+        assert "bom.yaml: starts with a UTF-8 byte-order mark" in str(exc) and "remove it" in str(exc)
+
+
+def test_ros_yaml_sizes_as_whole_floats_and_files_not_in_utf8(tmp_path):
+    camera = Camera(K, DIST5, (1920, 1080))
+    save_ros_yaml(camera, tmp_path / "r.yaml")
+    text = (tmp_path / "r.yaml").read_text()
+    (tmp_path / "f.yaml").write_text(text.replace("image_width: 1920", "image_width: 1920.0"))
+    assert load_ros_yaml(tmp_path / "f.yaml") == camera
+    (tmp_path / "h.yaml").write_text(text.replace("image_width: 1920", "image_width: 1920.5"))
+    with pytest.raises(RecordingFormatError, match=r"h\.yaml: image_width is 1920\.5, expected a whole number"):
+        load_ros_yaml(tmp_path / "h.yaml")
+    (tmp_path / "u.yaml").write_bytes(text.encode("utf-16"))
+    with pytest.raises(RecordingFormatError, match=r"u\.yaml: not UTF-8 text .*re-save it as UTF-8"):
+        load_camera(tmp_path / "u.yaml")

@@ -336,3 +336,29 @@ def test_surgpose_keypoint_yaml(tmp_path):
     (tmp_path / "bad.yaml").write_text("0: {1: [1, 2, 3]}\n")
     with pytest.raises(RecordingFormatError, match=r"bad.yaml: frame 0, keypoint 1: \[1, 2, 3\] is not \[x, y\]"):
         read_surgpose_keypoints(tmp_path / "bad.yaml")
+
+
+def test_two_bodyparts_mapped_to_one_keypoint_are_refused(tmp_path):
+    tracks = read_dlc(single_csv(tmp_path / "d.csv"))
+    for replace in (False, True):
+        with pytest.raises(ParameterError, match=r"two --map entries target keypoint psm1_tip \(tip, shaft\)"):
+            add_dlc_tracks(base_recording(), tracks, {"tip": "psm1_tip", "shaft": "psm1_tip"}, replace=replace)
+
+
+def test_rows_out_of_order_are_placed_by_their_index(tmp_path):
+    lines = single_csv(tmp_path / "d.csv").read_text().splitlines()
+    lines[3], lines[4] = lines[4], lines[3]  # the rows of frames 1, 0, 2, ..
+    (tmp_path / "swapped.csv").write_text("\n".join(lines) + "\n")
+    rec, _ = add_dlc_tracks(base_recording(), read_dlc(tmp_path / "swapped.csv"), {"tip": "psm1_tip"})
+    np.testing.assert_array_equal(rec.keypoints["psm1_tip"].pixels, PIXELS[:, 0])
+
+
+def test_a_header_without_rows_and_a_file_not_in_utf8_are_named(tmp_path):
+    with pytest.raises(RecordingFormatError, match=r"h.csv: no data rows"):
+        read_dlc(single_csv(tmp_path / "h.csv", rows=0))
+    text = single_csv(tmp_path / "d.csv").read_text()
+    (tmp_path / "latin1.csv").write_bytes(text.replace("shaft", "tête").encode("latin-1"))
+    (tmp_path / "utf16.csv").write_bytes(text.encode("utf-16"))
+    for name in ("latin1.csv", "utf16.csv"):
+        with pytest.raises(RecordingFormatError, match=rf"{name}: not UTF-8 text .*re-save it as UTF-8"):
+            read_dlc(tmp_path / name)

@@ -284,3 +284,16 @@ def test_cli_video_new_and_into(tmp_path, capsys):
     same = ["--arm-names", "psm1,psm1", "-o", str(tmp_path / "j.h5")]
     with pytest.raises(ParameterError, match="expected two different names"):
         cli(["import", "jigsaws", str(tmp_path / "k.txt"), "--camera", str(tmp_path / "cam.yaml"), *same])
+
+
+@pytest.mark.parametrize("column, what", [(42, "slave_left rotation"), (73, "slave_right angular velocity")])
+def test_jigsaws_non_finite_value_names_its_line_and_column(tmp_path, column, what):
+    path = write_jigsaws(tmp_path / "k.txt", "row")
+    lines = path.read_text().splitlines()
+    tokens = lines[10].split()
+    tokens[column] = "nan"
+    lines[10] = " ".join(tokens)
+    path.write_text("\n".join(lines) + "\n")
+    message = rf"k.txt, line 11: non-finite value nan in column {column + 1} \({what}\)"
+    with pytest.raises(RecordingFormatError, match=message):
+        read_jigsaws_kinematics(path)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -282,3 +284,26 @@ def test_ethz_estimated_offset_minimises_the_hand_eye_residual():
     at_estimate = spread(offset)
     assert at_estimate < spread(0.0)
     assert at_estimate < spread(offset - 0.015) and at_estimate < spread(offset + 0.015)
+
+
+@pytest.mark.parametrize("separator, name", [(" ", "spaces"), ("\t", "tabs"), (";", "semicolons")])
+def test_ethz_csv_with_another_separator_says_it_must_be_commas(tmp_path, separator, name):
+    t = np.arange(0, 1, 0.05)
+    save_ethz_csv(PoseStream(motion(t), t, "base", "hand"), tmp_path / "s.csv")
+    (tmp_path / "sep.csv").write_text((tmp_path / "s.csv").read_text().replace(", ", separator))
+    with pytest.raises(RecordingFormatError, match=rf"sep.csv, line 1: columns separated by {name}; .* by commas"):
+        load_ethz_csv(tmp_path / "sep.csv")
+
+
+def test_a_moveit_file_is_named_once(tmp_path):
+    T = motion(np.arange(5.0))
+    T[:, :3, 3] = [300.0, 200.0, 100.0]  # millimetres
+    path = tmp_path / "mm.json"
+    path.write_text(json.dumps([[T_i.tolist(), T_i.tolist()] for T_i in T]))
+    hand, target = load_moveit_samples(path)
+    with pytest.raises(ValidationError, match=rf"^{re.escape(str(path))}: the imported recording is invalid"):
+        pose_recording(hand, CAMERA, target=target)
+    T[:, :3, 3] *= 1e-3
+    path.write_text(json.dumps([[T_i.tolist(), T_i.tolist()] for T_i in T]))
+    hand, target = load_moveit_samples(path)
+    assert len(pose_recording(hand, CAMERA, target=target)[0].meta["imports"]) == 1

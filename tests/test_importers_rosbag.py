@@ -400,3 +400,56 @@ def test_single_arm_bag_with_the_default_arms_suggests_arm(tmp_path):
     path = write_measured_bag(tmp_path / "one.bag", 1)
     with pytest.raises(MissingStreamError, match=r"--topic PSM2/measured=TOPIC, or .*--arm PSM1 \(psms=\['PSM1'\]\)"):
         import_dvrk_bag(path)
+
+
+def test_a_topic_given_for_a_role_of_another_type_is_refused_naming_both_types(tmp_path):
+    """One topic in two roles (a pose stream and the camera's topics) is a one-line error, not a crash."""
+    path = write_measured_bag(tmp_path / "roles.bag", 1)
+    info, image = "/jhu_daVinci/left/camera_info", "/jhu_daVinci/left/image_raw"
+    pose = "expected geometry_msgs/msg/PoseStamped or geometry_msgs/msg/TransformStamped"
+    cases = [
+        ({"topics": {"PSM1/measured": info}}, rf"{info} \(--topic PSM1/measured\) has type .*CameraInfo, {pose}"),
+        ({"topics": {"ECM/measured": image}}, rf"{image} \(--topic ECM/measured\) has type .*/Image, {pose}"),
+        ({"camera_info_topic": image}, rf"{image} \(--camera-info-topic\) has type .*Image, expected .*CameraInfo"),
+        (
+            {"kinematics": "joints", "topics": {"PSM1/joints": "/PSM1/measured_cp"}},
+            r"\(--topic PSM1/joints\) has type .*PoseStamped, expected .*JointState",
+        ),
+    ]
+    for options, message in cases:
+        with pytest.raises(RecordingFormatError, match=message):
+            import_dvrk_bag(path, psms=["PSM1"], **options)
+
+
+def test_topic_overrides_take_the_arm_in_any_case_and_unknown_keys_are_refused(tmp_path):
+    path = write_measured_bag(tmp_path / "keys.bag", 1, psm2=True)
+    _, report = import_dvrk_bag(path, psms=["psm1"], topics={"psm1/measured": "/PSM2/measured_cp"})
+    assert "psm1: measured kinematics from /PSM2/measured_cp" in report.line()
+    for key in ("PSM1/meas", "PSM3/measured", "ECM/local"):
+        with pytest.raises(ParameterError, match=rf"override '{key}' .*not one of PSM1/measured, .*, ECM/measured"):
+            import_dvrk_bag(path, psms=["PSM1"], topics={key: "/PSM2/measured_cp"})
+
+
+def test_time_options_are_checked_and_a_missing_stream_hint_names_that_stream(tmp_path):
+    path = write_measured_bag(tmp_path / "opts.bag", 1)
+    for bad in ({"max_gap_s": -1.0}, {"max_gap_s": float("nan")}, {"time_offset_s": float("nan")}):
+        with pytest.raises(ParameterError, match=r"(max_gap_s|time_offset_s) .* is (-1\.0|nan); expected a"):
+            import_dvrk_bag(path, psms=["PSM1"], **bad)
+    with pytest.raises(MissingStreamError, match=r"no local kinematics topic for PSM1 .*--topic PSM1/local=TOPIC$"):
+        import_dvrk_bag(path, psms=["PSM1"], kinematics="local")
+
+
+def test_a_bad_quaternion_on_a_topic_gets_no_file_column_advice(tmp_path):
+    bag = BagWriter(tmp_path / "q.bag", 1)
+    ty = bag.ts.types
+    for t in KIN_TIMES:
+        zero = ty["geometry_msgs/msg/Quaternion"](0.0, 0.0, 0.0, 0.0)
+        pose = ty["geometry_msgs/msg/Pose"](position=ty["geometry_msgs/msg/Point"](0.0, 0.0, 0.1), orientation=zero)
+        msg = ty["geometry_msgs/msg/PoseStamped"](header=bag._header(t), pose=pose)
+        bag.write("/PSM1/measured_cp", "geometry_msgs/msg/PoseStamped", t, msg)
+    for t in FRAME_TIMES:
+        bag.camera_info("/camera/camera_info", t, CAMERA)
+    bag.close()
+    with pytest.raises(RecordingFormatError, match=r"/PSM1/measured_cp: quaternion 0 has norm 0, expected 1") as err:
+        import_dvrk_bag(tmp_path / "q.bag", psms=["PSM1"])
+    assert "column" not in str(err.value)

@@ -117,6 +117,8 @@ def read_csv(path: str | os.PathLike, *, with_psm_correction: bool = False) -> _
         raise RecordingFormatError(f"{path}: empty CSV")
     header = tuple(lines[0][1].strip().split(","))
     with_covariance, psms = _header_layout(header, path, lines[0][0])
+    if len(lines) == 1:
+        raise RecordingFormatError(f"{path}: no data rows after the header (line {lines[0][0]})")
     frames, times, values = [], [], []
     for n, line in lines[1:]:
         tokens = line.strip().split(",")

@@ -12,7 +12,7 @@ from ..errors import RecordingFormatError
 
 
 def read_text(path: str | os.PathLike, kind: str) -> str:
-    """The whole file as text; a missing, unreadable or binary file is a :class:`RecordingFormatError`."""
+    """The whole file as UTF-8 text; a missing, unreadable or non-UTF-8 file is a :class:`RecordingFormatError`."""
     p = Path(path)
     if not p.exists():
         raise RecordingFormatError(f"{p}: no such {kind} file")
@@ -21,7 +21,10 @@ def read_text(path: str | os.PathLike, kind: str) -> str:
     try:
         return p.read_text(encoding="utf-8-sig")  # a byte-order mark (as Excel saves CSV) is dropped
     except UnicodeDecodeError:
-        raise RecordingFormatError(f"{p}: not a text file (expected a {kind} file)") from None
+        raise RecordingFormatError(
+            f"{p}: not UTF-8 text (expected a {kind} file); if it is text in another encoding (Latin-1, UTF-16), "
+            "re-save it as UTF-8"
+        ) from None
     except OSError as exc:
         raise RecordingFormatError(f"{p}: cannot read {kind} file ({exc.strerror})") from None
 

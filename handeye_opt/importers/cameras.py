@@ -1,4 +1,4 @@
-"""Camera calibrations from files: OpenCV FileStorage YAML, ROS CameraInfo YAML, SurgPose/StereoMIS INI.
+"""Camera calibrations from files: OpenCV FileStorage YAML or XML, ROS CameraInfo YAML, SurgPose/StereoMIS INI.
 
 YAML files go through :func:`handeye_opt.camera.load_camera`. The INI files (MATLAB/Bouguet stereo
 export used by SurgPose and StereoMIS) have ``[StereoLeft]`` and ``[StereoRight]`` sections with
@@ -65,10 +65,13 @@ def load_stereo_ini(path: str | os.PathLike, side: str = "left", *, one_based: b
 
 
 def load_calibration(path: str | os.PathLike, side: str = "left", *, one_based: bool = False) -> Camera:
-    """A camera from ``.yaml``/``.yml`` (OpenCV FileStorage or ROS CameraInfo, by content) or ``.ini``."""
+    """A camera from ``.yaml``/``.yml``/``.json`` (OpenCV FileStorage or ROS CameraInfo, by content), ``.xml``
+    (OpenCV FileStorage) or ``.ini``."""
     suffix = Path(path).suffix.lower()
     if suffix == ".ini":
         return load_stereo_ini(path, side, one_based=one_based)
     if suffix in (".yaml", ".yml", ".xml", ".json"):
         return load_camera(path)
-    raise RecordingFormatError(f"{path}: unknown camera file type {suffix!r}; expected .yaml, .yml or .ini")
+    raise RecordingFormatError(
+        f"{path}: unknown camera file type {suffix!r}; expected .yaml, .yml, .xml, .json or .ini"
+    )

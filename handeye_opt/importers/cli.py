@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..atomic import check_writable
 from ..camera import save_opencv_yaml, save_ros_yaml
 from ..errors import ParameterError
 from ..recording_io import load_recording, save_recording
@@ -43,6 +44,18 @@ def _camera_args(parser: argparse.ArgumentParser, required: bool) -> None:
 
 def _camera(args: argparse.Namespace):
     return load_calibration(args.camera, args.side, one_based=args.one_based) if args.camera else None
+
+
+_INPUTS = ("file", "bag", "kinematics", "video", "hand", "target", "camera")
+"""The arguments of the import kinds that name files they read."""
+
+
+def _check_output(args: argparse.Namespace) -> None:
+    """Before the import: refuse an output that cannot be written or that is a file the import reads (but
+    ``--into``, which an import into a recording replaces by design)."""
+    output = args.output or getattr(args, "into", None)
+    if output is not None:
+        check_writable(output, inputs=[getattr(args, name, None) for name in _INPUTS])
 
 
 def _write(recording, args: argparse.Namespace, report) -> int:
@@ -165,6 +178,7 @@ def read_tracks(path: str):
 
 
 def run_dlc(args: argparse.Namespace) -> int:
+    _check_output(args)
     recording = load_recording(args.into)
     offsets = {k: parse_offset(v, k) for k, v in parse_pairs(args.offset, "--offset").items()}
     out, report = add_dlc_tracks(
@@ -185,6 +199,7 @@ def run_dlc(args: argparse.Namespace) -> int:
 def run_rosbag(args: argparse.Namespace) -> int:
     from ..exporters.readers import read_dvrk_json
 
+    _check_output(args)
     topics = parse_pairs(args.topic, "--topic")
     base = {arm.upper(): read_dvrk_json(path)[0] for arm, path in parse_pairs(args.psm_base, "--psm-base").items()}
     rec, report = import_dvrk_bag(
@@ -206,6 +221,7 @@ def run_rosbag(args: argparse.Namespace) -> int:
 
 
 def run_jigsaws(args: argparse.Namespace) -> int:
+    _check_output(args)
     names = [n.strip() for n in args.arm_names.split(",")]
     if len(names) != 2 or not all(names) or names[0] == names[1]:
         raise ParameterError(f"--arm-names {args.arm_names!r}: expected two different names, slave-left,slave-right")
@@ -222,9 +238,15 @@ def run_jigsaws(args: argparse.Namespace) -> int:
 
 
 def run_video(args: argparse.Namespace) -> int:
+    _check_output(args)
     args.output = args.output or args.into
     if args.output is None:
         raise ParameterError("import video: pass -o REC.h5 (or --into REC.h5 to add the frames to a recording)")
+    if args.into and args.camera:
+        raise ParameterError(
+            "import video: --camera is for a new recording; with --into the frames take that recording's camera "
+            "(decode them at its image size with --size WIDTHxHEIGHT)"
+        )
     video = read_video(args.video, size=args.size, start=args.start, stop=args.stop, step=args.step)
     if args.into:
         rec, report = add_video(load_recording(args.into), video, truncate=args.truncate)
@@ -239,6 +261,7 @@ def run_video(args: argparse.Namespace) -> int:
 
 
 def run_poses(args: argparse.Namespace) -> int:
+    _check_output(args)
     camera = _camera(args)
     target: PoseStream | None = None
     if args.fmt == "ethz":
@@ -268,6 +291,7 @@ def run_poses(args: argparse.Namespace) -> int:
 
 
 def run_camera(args: argparse.Namespace) -> int:
+    _check_output(args)
     camera = load_calibration(args.file, args.side, one_based=args.one_based)
     (save_opencv_yaml if args.to == "opencv" else save_ros_yaml)(camera, args.output)
     print(f"wrote {args.output} ({args.to} YAML): {camera!r}")

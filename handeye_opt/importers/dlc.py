@@ -104,6 +104,8 @@ def _assemble(
     frames: NDArray[np.intp] | None = None,
 ) -> DlcTracks:
     """Group columns ``(scorer, [individual,] bodypart, coord)`` of ``values (N, C)`` into tracks."""
+    if values.shape[0] == 0:
+        raise RecordingFormatError(f"{path}: no data rows ({where} only); DeepLabCut writes one row per video frame")
     depth = {len(label) for label in labels}
     if depth not in ({3}, {4}):
         raise RecordingFormatError(
@@ -364,7 +366,7 @@ def add_dlc_tracks(
     n = recording.n_frames
     rows = np.arange(tracks.n_frames) if tracks.frames is None else tracks.frames
     target = rows + frame_offset
-    if not np.array_equal(target, np.arange(n)) and not truncate:
+    if not np.array_equal(np.sort(target), np.arange(n)) and not truncate:  # rows in any order: placed by index
         which = "" if tracks.frames is None else f", by its index {_spans(rows)}"
         raise ValidationError(
             f"{source}: {tracks.n_frames} frames{which} (as recording frames {_spans(target)}) but recording "
@@ -391,6 +393,7 @@ def add_dlc_tracks(
         )
     if not mapping:
         raise ParameterError(f"{source}: map at least one body part to a keypoint (--map BODYPART=KEYPOINT)")
+    _check_one_bodypart_per_keypoint(mapping)
     for bodypart, name in mapping.items():
         if name in keypoints and not replace:
             raise ValidationError(f"keypoint {name!r} already exists in recording {recording.name!r}; pass --replace")
@@ -424,6 +427,19 @@ def add_dlc_tracks(
     report.frames_kept = kept
     out = dataclasses.replace(recording, keypoints=keypoints)
     return finish(out, [report]), report
+
+
+def _check_one_bodypart_per_keypoint(mapping: Mapping[str, str]) -> None:
+    """Refuse two body parts mapped to one keypoint (the second would overwrite the first)."""
+    by_keypoint: dict[str, list[str]] = {}
+    for bodypart, name in mapping.items():
+        by_keypoint.setdefault(name, []).append(bodypart)
+    shared = next(((k, b) for k, b in by_keypoint.items() if len(b) > 1), None)
+    if shared is not None:
+        raise ParameterError(
+            f"two --map entries target keypoint {shared[0]} ({', '.join(shared[1])}); map each body part to its own "
+            "keypoint"
+        )
 
 
 def _check_in_image(pixels: NDArray[np.float64], recording: Recording, what: str) -> None:

@@ -65,6 +65,23 @@ class JigsawsKinematics:
     source: str
 
 
+def _field_name(offset: int) -> str:
+    """What column ``offset`` (0..18) of an arm's block holds."""
+    fields = [(3, "position"), (12, "rotation"), (15, "linear velocity"), (18, "angular velocity"), (19, "gripper")]
+    return next(name for end, name in fields if offset < end)
+
+
+def _check_finite(block: NDArray, lines: NDArray, arm: str, first_column: int, path: str | os.PathLike) -> None:
+    """Refuse a NaN or infinity in an arm's block ``(N, 19)``, naming its line and 1-based column."""
+    bad = np.argwhere(~np.isfinite(block))
+    if bad.size:
+        i, c = (int(v) for v in bad[0])
+        raise RecordingFormatError(
+            f"{path}, line {lines[i]}: non-finite value {float(block[i, c])!r} in column {first_column + c + 1} "
+            f"({arm} {_field_name(c)})"
+        )
+
+
 def _rotations(raw: NDArray, layout: str) -> NDArray[np.float64]:
     R = raw.reshape(-1, 3, 3)
     return R if layout == "row" else np.swapaxes(R, 1, 2)
@@ -117,6 +134,7 @@ def read_jigsaws_kinematics(
     for arm in arms:
         c = ARMS[arm] * ARM_COLUMNS
         block = rows[:, c : c + ARM_COLUMNS]
+        _check_finite(block, lines, arm, c, path)
         raw = block[:, 3:12]
         gram = np.einsum("nji,njk->nik", raw.reshape(-1, 3, 3), raw.reshape(-1, 3, 3)) - np.eye(3)
         worst = np.abs(gram).max(axis=(1, 2))

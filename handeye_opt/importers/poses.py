@@ -65,10 +65,13 @@ def bad_quaternions(quat_xyzw: ArrayLike) -> NDArray[np.bool_]:
     return ~np.isfinite(norm) | (np.abs(norm - 1.0) > QUATERNION_NORM_TOL)
 
 
-def transforms_from_xyz_quat(xyz: ArrayLike, quat_xyzw: ArrayLike, *, name: str = "poses") -> NDArray[np.float64]:
+def transforms_from_xyz_quat(
+    xyz: ArrayLike, quat_xyzw: ArrayLike, *, name: str = "poses", from_columns: bool = True
+) -> NDArray[np.float64]:
     """Transforms ``(N, 4, 4)`` from translations ``(N, 3)`` m and quaternions ``(N, 4)`` ``qx, qy, qz, qw``.
 
-    Quaternions within :data:`QUATERNION_NORM_TOL` of unit norm are normalised; others are an error.
+    Quaternions within :data:`QUATERNION_NORM_TOL` of unit norm are normalised; others are an error,
+    which for quaternions read from a file's columns (``from_columns``) suggests checking their order.
     """
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     q = np.asarray(quat_xyzw, dtype=np.float64).reshape(-1, 4)
@@ -76,10 +79,8 @@ def transforms_from_xyz_quat(xyz: ArrayLike, quat_xyzw: ArrayLike, *, name: str 
     bad = bad_quaternions(q)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise ValidationError(
-            f"{name}: quaternion {i} has norm {norm[i]:.6g}, expected 1 (qx, qy, qz, qw); "
-            "check the column order (w last) and units"
-        )
+        hint = "; check the column order (w last) and units" if from_columns else ""
+        raise ValidationError(f"{name}: quaternion {i} has norm {norm[i]:.6g}, expected 1 (qx, qy, qz, qw){hint}")
     return make_transform(Rotation.from_quat(q / norm[:, None]).as_matrix(), xyz)
 
 
@@ -110,12 +111,27 @@ def _ethz_header(text: str, path: str | os.PathLike) -> tuple[int, list[int]]:
         if sorted(names) != sorted(ETHZ_COLUMNS):
             if raw.strip().startswith("#"):
                 continue  # a comment
+            separator = _other_separator(line)
+            if separator:
+                raise RecordingFormatError(
+                    f"{path}, line {number}: columns separated by {separator}; an ethz-asl CSV separates them by "
+                    "commas: t, x, y, z, qx, qy, qz, qw"
+                )
             raise RecordingFormatError(
                 f"{path}, line {number}: header {line!r}: expected the columns t (or time, stamp), x, y, z, qx, qy, "
                 "qz, qw in any order"
             )
         return number, [names.index(column) for column in ETHZ_COLUMNS]
     return 0, list(range(len(ETHZ_COLUMNS)))
+
+
+def _other_separator(line: str) -> str | None:
+    """``"semicolons"``, ``"tabs"`` or ``"spaces"`` if ``line`` is eight numbers separated by them, else None."""
+    for name, sep in (("semicolons", ";"), ("tabs", "\t"), ("spaces", None)):
+        tokens = [token for token in line.split(sep) if token.strip()]
+        if len(tokens) == len(ETHZ_COLUMNS) and all(is_number(token) for token in tokens):
+            return name
+    return None
 
 
 def load_ethz_csv(path: str | os.PathLike, *, parent: str = "parent", child: str = "child") -> PoseStream:
@@ -452,7 +468,8 @@ def pose_recording(
         meta = {"source": hand.report.source, "setup": setup}
         rec = Recording(time=time, camera=camera, T_base_ecm=T_base_ecm, name=name, meta=meta)
         return finish(rec, reports), hand.report
-    reports.append(target.report)
+    if target.report is not hand.report:  # a moveit file's two streams share one report
+        reports.append(target.report)
     if hand.time is None or target.time is None:
         if len(hand) != len(target):
             raise ValidationError(

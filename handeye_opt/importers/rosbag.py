@@ -48,6 +48,9 @@ KINEMATICS_MODES = ("auto", "measured", "local", "joints")
 POSE_TYPES = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TransformStamped")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo",)
+JOINT_TYPES = ("sensor_msgs/msg/JointState",)
+STREAM_TYPES = {"measured": POSE_TYPES, "local": POSE_TYPES, "joints": JOINT_TYPES, "suj": POSE_TYPES}
+"""The message types of each kinematics stream (``--topic ARM/STREAM=TOPIC``)."""
 
 
 def default_topics(arm: str) -> dict[str, tuple[str, ...]]:
@@ -70,6 +73,32 @@ class _Stream:
 
 
 # --------------------------------------------------------------------------- bag access
+
+
+def _topic_overrides(topics: Mapping[str, str], arms: Sequence[str]) -> dict[str, str]:
+    """``topics`` keyed ``ARM/STREAM`` with the arm upper-cased; a key naming no arm read or stream is refused."""
+    valid = [f"{arm}/{stream}" for arm in arms for stream in STREAM_TYPES] + ["ECM/measured"]
+    out: dict[str, str] = {}
+    for key, topic in topics.items():
+        arm, _, stream = key.partition("/")
+        normal = f"{arm.strip().upper()}/{stream.strip()}"
+        if normal not in valid:
+            raise ParameterError(
+                f"topic override {key!r} (--topic {key}={topic}) is not one of {', '.join(valid)}: ARM is an arm "
+                f"read (psms, --arm), STREAM one of {', '.join(STREAM_TYPES)}"
+            )
+        if out.get(normal, topic) != topic:
+            raise ParameterError(f"topic override {normal} is given twice ({out[normal]}, {topic})")
+        out[normal] = topic
+    return out
+
+
+def _check_type(path: Path, topic: str, msgtype: str, allowed: tuple[str, ...], role: str) -> None:
+    """Refuse ``topic`` for ``role`` unless its ``msgtype`` is one of ``allowed``."""
+    if msgtype not in allowed:
+        raise RecordingFormatError(
+            f"{path}: topic {topic} ({role}) has type {msgtype}, expected {' or '.join(allowed)}"
+        )
 
 
 def _open(path: Path):
@@ -151,13 +180,12 @@ def _read_streams(reader: Any, wanted: Mapping[str, str], path: Path) -> dict[st
         kind = wanted[c.topic]
         allowed = {
             "pose": POSE_TYPES,
-            "joints": ("sensor_msgs/msg/JointState",),
+            "joints": JOINT_TYPES,
             "camera_info": CAMERA_INFO_TYPES,
             "image": IMAGE_TYPES,
             "image_stamps": IMAGE_TYPES,
         }[kind]
-        if c.msgtype not in allowed:
-            raise RecordingFormatError(f"{path}: topic {c.topic} has type {c.msgtype}, expected {' or '.join(allowed)}")
+        _check_type(path, c.topic, c.msgtype, allowed, kind)
     try:
         for connection, bag_ns, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
@@ -191,7 +219,7 @@ def _pose_stream(stream: _Stream, report: ImportReport) -> tuple[NDArray, NDArra
     keep, duplicates = unique_increasing(stream.time, f"topic {stream.topic}")
     report.drop(f"duplicate stamps on {stream.topic}", duplicates)
     try:
-        T = transforms_from_xyz_quat(rows[keep, :3], rows[keep, 3:], name=f"topic {stream.topic}")
+        T = transforms_from_xyz_quat(rows[keep, :3], rows[keep, 3:], name=f"topic {stream.topic}", from_columns=False)
     except ValidationError as exc:
         raise RecordingFormatError(str(exc)) from None
     return np.asarray(stream.time)[keep], T
@@ -228,6 +256,14 @@ def _camera_from_info(msg: Any, topic: str, path: Path) -> Camera:
         return Camera(K, dist, (int(msg.width), int(msg.height)))
     except ValidationError as exc:
         raise ValidationError(f"{path}: topic {topic}: {exc}") from None
+
+
+def _check_timing(time_offset_s: float, max_gap_s: float | None) -> None:
+    """Refuse a non-finite time offset and a gap limit that is not a positive number of seconds."""
+    if not np.isfinite(time_offset_s):
+        raise ParameterError(f"time_offset_s (--time-offset) is {time_offset_s!r}; expected a finite number of seconds")
+    if max_gap_s is not None and not (np.isfinite(max_gap_s) and max_gap_s > 0):
+        raise ParameterError(f"max_gap_s (--max-gap) is {max_gap_s!r}; expected a positive number of seconds")
 
 
 def _keeps_aspect(size: tuple[int, int], target: tuple[int, int]) -> bool:
@@ -297,8 +333,10 @@ def import_dvrk_bag(
     """
     if kinematics not in KINEMATICS_MODES:
         raise ParameterError(f"kinematics {kinematics!r} is not one of {', '.join(KINEMATICS_MODES)}")
+    _check_timing(time_offset_s, max_gap_s)
     p = Path(path)
-    topics = dict(topics or {})
+    arms = [a.upper() for a in psms]
+    topics = _topic_overrides(topics or {}, arms)
     psm_base = {k.upper(): np.asarray(v, dtype=np.float64) for k, v in (psm_base or {}).items()}
     report = ImportReport("rosbag", str(p))
     reader = _open(p)
@@ -311,6 +349,7 @@ def import_dvrk_bag(
             if key in topics:
                 if topics[key] not in available:
                     raise MissingStreamError(f"{p}: topic {topics[key]} ({key}) is not in the bag; topics: {listing}")
+                _check_type(p, topics[key], available[topics[key]], STREAM_TYPES[stream], f"--topic {key}")
                 return topics[key]
             return next((t for t in default_topics(arm)[stream] if t in available), None)
 
@@ -318,6 +357,7 @@ def import_dvrk_bag(
             if given is not None:
                 if given not in available:
                     raise MissingStreamError(f"{p}: {what} topic {given} is not in the bag; topics: {listing}")
+                _check_type(p, given, available[given], types, option)
                 return given
             found = [t for t, m in available.items() if m in types]
             if len(found) > 1:
@@ -339,7 +379,6 @@ def import_dvrk_bag(
         if camera is None and info_t is None:
             raise MissingStreamError(f"{p}: no camera_info topic; pass a calibration (--camera CAMERA.yaml)")
 
-        arms = [a.upper() for a in psms]
         plan: dict[str, dict[str, str]] = {}
         for arm in arms:
             found = {s: resolve(arm, s) for s in ("measured", "local", "joints", "suj")}
@@ -362,14 +401,17 @@ def import_dvrk_bag(
                         f"its RCM and need the PSM base in the ECM frame: topics /SUJ/{arm}/measured_cp and "
                         f"/ECM/measured_cp, or a registration (--psm-base {arm}=FILE.json)"
                     )
-                hint = default_topics(arm)["measured" if kinematics == "auto" else kinematics][0]
-                in_bag = [a for a in arms if a != arm and any(resolve(a, s) for s in ("measured", "local", "joints"))]
+                stream = "measured" if kinematics == "auto" else kinematics
+                looked = " or ".join(default_topics(arm)[stream])
+                if kinematics == "auto":
+                    looked += ", their local/ and measured_js variants"
+                in_bag = [a for a in arms if a != arm and any(resolve(a, s) for s in modes)]
                 arm_options = " ".join("--arm " + a for a in in_bag)
                 fewer_arms = f", or read only the arms in the bag: {arm_options} (psms={in_bag!r})" if in_bag else ""
                 raise MissingStreamError(
                     f"{p}: no {'' if kinematics == 'auto' else kinematics + ' '}kinematics topic for {arm} (looked for "
-                    f"{hint}, its local/ and measured_js variants, and dVRK 1.x names); topics: {listing}; "
-                    f"override with --topic {arm}/measured=TOPIC{fewer_arms}"
+                    f"{looked}); topics: {listing}; "
+                    f"override with --topic {arm}/{stream}=TOPIC{fewer_arms}"
                 )
             plan[arm] = {"mode": chosen, "topic": found[chosen]}  # type: ignore[dict-item]
             if chosen in ("local", "joints") and arm not in psm_base:
