@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from handeye_opt.errors import MissingStreamError, ValidationError
+from handeye_opt.errors import MissingStreamError, UnknownMethodError, ValidationError
 from handeye_opt.geometry import rotation_error, translation_error
 from handeye_opt.methods import Method, available_methods
 
@@ -134,6 +134,22 @@ def _cannot_run(name: str, method_cls: type[Method], calibration: RecordingSpec 
     return ""
 
 
+def _check_params(
+    names: Sequence[str], registry: Mapping[str, type[Method]], params: Mapping[str, Mapping[str, Any]]
+) -> None:
+    """Raise, before anything runs, for parameters of an unknown or unbenched method or with a bad name or value."""
+    for method in sorted(params):
+        if method not in registry:
+            known = ", ".join(registry) or "none"
+            raise UnknownMethodError(f"parameters given for unknown method {method!r}; available methods: {known}")
+        if method not in names:
+            raise ValidationError(
+                f"parameters given for {method!r}, which is not among the methods benched; add it to --methods"
+            )
+    for name in names:
+        registry[name]().resolve_params(params.get(name, {}))  # a ParameterError naming the parameter
+
+
 def bench(
     spec: RecordingSpec,
     *,
@@ -166,6 +182,7 @@ def bench(
     if unknown:
         raise ValidationError(f"unknown method {unknown[0]!r}; available methods: {', '.join(registry) or 'none'}")
     params = params or {}
+    _check_params(names, registry, params)
     recording = spec.load()
     rows: list[BenchRow] = []
     context = multiprocessing.get_context("forkserver")

@@ -45,13 +45,15 @@ def _file_digest(path: str, size: int, mtime_ns: int) -> str:
     return digest.hexdigest()
 
 
-def file_digest(path: str | os.PathLike) -> str:
-    """SHA-256 of a file's bytes (cached by path, size and modification time)."""
+def file_digest(path: str | os.PathLike, what: str = "recording") -> str:
+    """SHA-256 of a file's bytes (cached by path, size and modification time); errors call the file ``what``."""
     p = Path(path)
     try:
         st = p.stat()
     except OSError as exc:
-        raise ValidationError(f"recording {str(p)!r}: cannot be read ({exc.strerror}); check the path") from None
+        raise ValidationError(f"{what} {str(p)!r}: cannot be read ({exc.strerror}); check the path") from None
+    if p.is_dir():
+        raise ValidationError(f"{what} {str(p)!r} is a folder, not a file; pass the file's path")
     return _file_digest(str(p.resolve()), st.st_size, st.st_mtime_ns)
 
 

@@ -27,9 +27,26 @@ def positive_int(text: str) -> int:
     return value
 
 
+def method_names(text: str | None) -> tuple[str, ...] | None:
+    """``--methods a,b`` as a tuple of names; None without ``--methods`` (every method)."""
+    if text is None:
+        return None
+    names = tuple(m.strip() for m in text.split(",") if m.strip())
+    if not names:
+        raise ValidationError(
+            f"--methods {text!r} names no method; give names, e.g. --methods pnp,gtsam-window, or omit it for all"
+        )
+    return names
+
+
+def _given(args: argparse.Namespace, *flags: str) -> list[str]:
+    """Those of the options ``flags`` (``--train``, ...) that the command line gives."""
+    return [flag for flag in flags if getattr(args, flag[2:].replace("-", "_"))]
+
+
 def config_from_args(args: argparse.Namespace) -> CompareConfig:
     """The comparison the command line describes (``--config FILE`` with command-line overrides, or cases)."""
-    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip()) if args.methods else None
+    methods = method_names(args.methods)
     params = parse_param_overrides(args.param)
     training = parse_param_overrides(args.train_set)
     variants = parse_variants(args.variant)
@@ -39,6 +56,12 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
             raise ValidationError(f"--config {args.config}: no such file")
         if args.recordings or args.preset or args.paper:
             raise ValidationError("give cases either in --config FILE or on the command line, not both")
+        conflicts = _given(args, "--calibration", "--train", "--frames", "--seed", "--images")
+        if conflicts:
+            raise ValidationError(
+                f"{conflicts[0]} describes cases, which --config FILE holds; set it in the file's [[cases]] "
+                "or drop --config"
+            )
         config = load_config(args.config)
         overrides = {k: v for k, v in (("methods", methods),) if v is not None}
         if params:
@@ -65,6 +88,13 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
     if args.paper:
         if args.recordings or args.preset:
             raise ValidationError("--paper simulates its own cases; give no recordings or --preset with it")
+        conflicts = _given(args, "--calibration", "--train")
+        if conflicts:
+            raise ValidationError(
+                f"--paper trains on its own simulated splits and has no calibration session; drop {conflicts[0]}"
+            )
+        if len(args.seed) > 1:
+            raise ValidationError("--paper takes one --seed (each preset is simulated once); run one compare per seed")
         return paper_config(args.frames or 1300, (args.seed or [0])[0], **common)
     if args.recordings and args.preset:
         raise ValidationError("give recordings or --preset, not both")
@@ -135,7 +165,7 @@ def register_compare(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--min-confidence", type=float, help="scoring threshold on detector confidence (default 0.5)")
     p.add_argument("--config", metavar="FILE.toml", help="comparison file (cases, methods, parameters)")
-    p.add_argument("--workers", type=int, metavar="N", help="parallel runs (processes, or Dask workers)")
+    p.add_argument("--workers", type=positive_int, metavar="N", help="parallel runs (processes, or Dask workers)")
     p.add_argument("--dask", metavar="ADDRESS|local", help="run on a Dask cluster ('local' starts one)")
     p.add_argument("--paper", action="store_true", help="the seed paper's protocol on the simulated presets")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
@@ -154,7 +184,7 @@ def run_bench(args: argparse.Namespace) -> int:
         else RecordingSpec(preset=args.preset, seed=args.seed, frames=args.frames, images=args.images)
     )
     calibration = RecordingSpec(path=args.calibration) if args.calibration else None
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
+    methods = method_names(args.methods)
     result = bench(
         spec, methods=methods, calibration=calibration, repeat=args.repeat, params=parse_param_overrides(args.param)
     )

@@ -239,6 +239,11 @@ def _limit_to(ax: Any, lines: Sequence[NDArray[np.float64]], pad_fraction: float
         ax.set_ylim(lo - pad, hi + pad)
 
 
+def training_title(case: str) -> str:
+    """The training figure's title, on two lines so that it fits the figure's width."""
+    return f"{case}: validation error over training\n(validation: the scenes of the cases sharing the model)"
+
+
 def training_figure(histories: Mapping[str, Mapping[str, Any]], title: str, stem: str | os.PathLike) -> list[Path]:
     """Validation reprojection error over training epochs per learned method (Fig. 4b)."""
     from matplotlib.ticker import MaxNLocator
@@ -292,8 +297,7 @@ def case_figures(
         files["errors"] = error_curves_figure(recording, errors, out / f"errors_{case}", crb_reference_px)
         files["translation"] = translation_figure(recording, estimates, out / f"translation_{case}")
     if histories:
-        title = f"{case}: validation error over training (validation: the scenes sharing the model)"
-        files["training"] = training_figure(histories, title, out / f"training_{case}")
+        files["training"] = training_figure(histories, training_title(case), out / f"training_{case}")
     samples = {
         m: np.concatenate([entry["reproj_px"] for entry in err["keypoints"].values()]) for m, err in errors.items()
     }

@@ -167,7 +167,7 @@ def estimate_key(case: Case, method_cls: type[Method], params: Mapping[str, Any]
     if source == "calibration" and case.calibration is not None:
         recordings["calibration"] = case.calibration.identity()
     if method_cls.needs_training and source == "scene":
-        recordings["model"] = file_digest(params["model"])  # a given trained model: its bytes
+        recordings["model"] = file_digest(params["model"], f"{method_cls.name} model")  # a given model: its bytes
     return _digest(
         {
             "recordings": recordings,
@@ -447,6 +447,13 @@ def resolve_methods(
     named = sorted((set(config.params) | set(config.training)) - set(everything))
     if named:
         raise UnknownMethodError(f"parameters given for unknown method {named[0]!r}; available methods: {known}")
+    untrained = sorted(m for m in config.training if not everything[m].needs_training)
+    if untrained:
+        learned = ", ".join(m for m, cls in everything.items() if cls.needs_training) or "none registered"
+        raise ValidationError(
+            f"training settings given for {untrained[0]!r} (--train-set {untrained[0]}.KEY), which is not a learned "
+            f"method; they apply to the learned methods only ({learned})"
+        )
     if config.methods is None:
         return everything
     missing = [m for m in config.methods if m not in everything]
@@ -466,7 +473,7 @@ def plan(config: CompareConfig, out_dir: Path, registry: Mapping[str, type[Metho
         if method_source(cls, cls().resolve_params(config.params.get(name, {}))) != "training":
             continue
         settings = dict(config.training.get(name, {}))
-        _check_training_settings(cls.name, settings)
+        _check_training_settings(name, cls.name, settings)
         for spec_set in dict.fromkeys(c.training for c in config.cases if c.training):
             validation = tuple(dict.fromkeys(c.scene for c in config.cases if c.training == spec_set))
             key = train_key(cls, spec_set, validation, settings)
@@ -484,13 +491,13 @@ def plan(config: CompareConfig, out_dir: Path, registry: Mapping[str, type[Metho
     return tasks
 
 
-def _check_training_settings(method: str, settings: Mapping[str, Any]) -> None:
+def _check_training_settings(label: str, method: str, settings: Mapping[str, Any]) -> None:
     """Raise ParameterError now, not in every worker, for a bad training setting of a learned method."""
     try:
         from comparisons.learned import TrainConfig
     except ImportError:
         return  # the method's own package is absent: its runs will report it
-    TrainConfig(method=method).with_overrides(dict(settings))
+    TrainConfig(method=method).with_overrides(dict(settings), option=f"--train-set {label}.")
 
 
 def _model_ready(train: TrainTask) -> dict[str, Any] | None:
@@ -602,11 +609,12 @@ def run_all(
     records: dict[tuple[str, str], dict[str, Any]] = {}
     todo: list[RunTask] = []
     rescore: list[tuple[RunTask, Estimate, dict[str, Any]]] = []
-    prechecked = 0
+    prechecked = reused_na = 0
     for task in tasks:
         saved = load_record(out, task.case.name, task.method)
         if _reusable(saved, task.key):
             records[(task.case.name, task.method)] = saved
+            reused_na += saved["status"] == "n/a"  # counted as n/a, not as a re-used result
             continue
         if saved is not None and saved.get("status") == "ok" and saved.get("estimate_key") == task.estimate_key:
             keep = ("source", "calibrated_on", "trained_on", "model", "training_history")
@@ -628,7 +636,8 @@ def run_all(
             case_bounds[case.name] = saved
         else:
             bound_todo.append((case, key))
-    reused = len(tasks) - len(todo) - prechecked - len(rescore)
+    not_applicable = prechecked + reused_na
+    reused = len(tasks) - len(todo) - not_applicable - len(rescore)
     log.info("compare: %d runs, %d to execute, %d re-used", len(tasks), len(todo), reused)
     trained: dict[str, dict[str, Any]] = {}
     waiting: dict[str, list[RunTask]] = {}
@@ -720,7 +729,7 @@ def run_all(
                 bar.close()
     ordered = [records[(t.case.name, t.method)] for t in tasks]
     return RunSummary(
-        ordered, case_bounds, executed=len(todo), reused=reused, not_applicable=prechecked, rescored=len(rescore)
+        ordered, case_bounds, executed=len(todo), reused=reused, not_applicable=not_applicable, rescored=len(rescore)
     )
 
 
@@ -772,4 +781,7 @@ def saved_records(out_dir: str | Path, config: CompareConfig) -> RunSummary:
     if not records:
         raise HandEyeError(f"{out}: no saved runs for these cases; run `handeye-opt compare ... --out {out}` first")
     case_bounds = {c.name: b for c in config.cases if (b := read_json(out / RUNS_DIR / c.name / "crb.json"))}
-    return RunSummary(records, case_bounds, executed=0, reused=len(records))
+    not_applicable = sum(r["status"] == "n/a" for r in records)
+    return RunSummary(
+        records, case_bounds, executed=0, reused=len(records) - not_applicable, not_applicable=not_applicable
+    )

@@ -227,6 +227,10 @@ def _psms(records: Sequence[Mapping[str, Any]]) -> list[str]:
     return sorted(found)
 
 
+ALL_PSMS = "PSMs"
+"""The one column per dataset of the reprojection table when no run scored a PSM (every run n/a or failed)."""
+
+
 def _label_rows(methods, cells, datasets) -> list[str]:
     labels = {}
     for m in methods:
@@ -239,6 +243,7 @@ def reprojection_table(records: Sequence[Mapping[str, Any]]) -> Table:
     """The paper's table: reprojection error against the detections, mean +- std (px), per PSM per dataset."""
     methods, datasets, cells = _group(records)
     psms = _psms(records)
+    columns = [p.upper() for p in psms] or [ALL_PSMS]  # no PSM scored: still a column for the n/a and failed cells
     notes: dict[tuple[str, str], list[str]] = {}
     rows = []
     for label, m in zip(_label_rows(methods, cells, datasets), methods, strict=True):
@@ -246,14 +251,14 @@ def reprojection_table(records: Sequence[Mapping[str, Any]]) -> Table:
         for d in datasets:
             runs = cells.get((m, d), [])
             status = _status_cell(runs, notes) if runs else "-"
-            ok = [r for r in runs if r["status"] == "ok"]
-            for psm in psms:
-                row.append(status or _pm(psm_stats([r["score"] for r in ok], psm, "reproj_px")))
+            ok = [r["score"] for r in runs if r["status"] == "ok"]
+            values = [_pm(psm_stats(ok, psm, "reproj_px")) for psm in psms] or ["-"]
+            row += [status] * len(columns) if status else values
         rows.append(row)
     return Table(
         title="Reprojection error of the instrument tips against the detections, mean +- std (px)",
-        groups=[("", 1)] + [(d, len(psms)) for d in datasets],
-        columns=["method"] + [p.upper() for p in psms] * len(datasets),
+        groups=[("", 1)] + [(d, len(columns)) for d in datasets],
+        columns=["method"] + columns * len(datasets),
         rows=rows,
         notes=[
             METRIC_DESCRIPTIONS["reproj_px"] + "; cells pool every frame of the dataset's cases.",

@@ -37,6 +37,9 @@ def test_compare_prints_the_tables_and_reuses_runs(files, tmp_path, capsys):
     assert "| pnp |" in capsys.readouterr().out
 
 
+LSTM = ["compare", "{a}", "--methods", "lstm", "--out", "{tmp}/sim"]
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -47,26 +50,37 @@ def test_compare_prints_the_tables_and_reuses_runs(files, tmp_path, capsys):
         (["compare", "--retabulate", "--out", "{tmp}/none"], "no compare.toml"),
         (["compare", "{a}", "--config", "{tmp}/missing.toml", "--out", "{tmp}/sim"], "missing.toml: no such file"),
         (["compare", "--preset", "nope", "--out", "{tmp}/sim"], "unknown preset 'nope'; presets: "),
+        (["compare", "{a}", "--methods", "", "--out", "{tmp}/sim"], "--methods '' names no method"),
+        ([*LSTM, "--param", "lstm.model={tmp}/no.pt"], "lstm model '"),
+        ([*LSTM, "--param", "lstm.model={tmp}"], "is a folder"),
+        ([*LSTM, "--train", "{b}", "--train-set", "lstm.nosuch=3"], "--train-set lstm.nosuch: unknown training"),
+        ([*LSTM, "--train", "{b}", "--train-set", "pnp.epochs=3"], "(--train-set pnp.KEY), which is not a learned"),
         (["bench"], "give a recording or --preset"),
         (["bench", "{a}", "--methods", "nope"], "unknown method 'nope'"),
+        (["bench", "{a}", "--methods", ""], "--methods '' names no method"),
+        (["bench", "{a}", "--methods", "pnp", "--param", "nosuch.x=10"], "unknown method 'nosuch'"),
+        (["bench", "{a}", "--methods", "pnp", "--param", "tsai.x=10"], "'tsai', which is not among the methods bench"),
+        (["bench", "{a}", "--methods", "pnp", "--param", "pnp.bogus=1"], "method pnp: unknown parameter 'bogus'"),
+        (["bench", "{a}", "--methods", "pnp", "--param", "pnp.sigma_px=-1"], "sigma_px"),
     ],
 )
 def test_bad_input_is_one_line_on_stderr_with_status_2(files, tmp_path, capsys, argv, message):
-    argv = [a.format(tmp=tmp_path, a=files["a"]) for a in argv]
+    argv = [a.format(tmp=tmp_path, a=files["a"], b=files["b"]) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
     assert not (tmp_path / "sim").exists(), "a bad configuration writes nothing"
 
 
-def test_zero_frames_is_refused_not_replaced_by_the_default(tmp_path, capsys):
+@pytest.mark.parametrize("option", ["--frames", "--workers"])
+def test_zero_is_refused_not_replaced_by_the_default(tmp_path, capsys, option):
     with pytest.raises(SystemExit) as exited:
-        main(["compare", "--preset", "glove-suturing", "--frames", "0", "--out", str(tmp_path / "sim")])
-    assert exited.value.code == 2 and "'0': expected a whole number >= 1" in capsys.readouterr().err
+        main(["compare", "--preset", "glove-suturing", option, "0", "--out", str(tmp_path / "sim")])
+    assert exited.value.code == 2 and f"argument {option}: '0': expected a whole number >= 1" in capsys.readouterr().err
     assert not (tmp_path / "sim").exists()
 
 
-def test_bench_times_each_method_in_its_own_process(files, capsys):
+def test_bench_times_each_method_in_its_own_process(files):
     result = bench(RecordingSpec(path=files["a"]), methods=["pnp", "gtsam-window", "lstm"], repeat=1)
     rows = {r.method: r for r in result.rows}
     assert rows["pnp"].status == rows["gtsam-window"].status == "ok"
@@ -78,8 +92,6 @@ def test_bench_times_each_method_in_its_own_process(files, capsys):
     assert rows["lstm"].status == "n/a" and "trained model" in rows["lstm"].reason
     text = format_bench(result)
     assert "pnp" in text and " ms " in text and "150 frames" in text and "n/a" in text
-    assert main(["bench", files["a"], "--methods", "pnp", "--param", "pnp.bogus=1"]) == 1  # a failed run
-    assert "failed  ParameterError: method pnp: unknown parameter 'bogus'" in capsys.readouterr().out
 
 
 def test_compare_on_simulated_presets(tmp_path, capsys):

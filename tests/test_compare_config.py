@@ -147,3 +147,30 @@ def test_a_bad_training_setting_is_an_error_before_anything_runs(tmp_path):
     with pytest.raises(ParameterError, match="epochs"):
         compare(config, tmp_path / "out", progress=False)
     assert not (tmp_path / "out" / "runs").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--paper", "--calibration", "board.h5"], "--paper trains on its own simulated splits .*; drop --calibration"),
+        (["--paper", "--train", "t.h5"], "--paper .*; drop --train"),
+        (["--paper", "--seed", "0", "--seed", "5"], "--paper takes one --seed"),
+        (["--config", "{toml}", "--calibration", "board.h5"], "--calibration describes cases, which --config"),
+        (["--config", "{toml}", "--train", "t.h5"], "--train describes cases"),
+        (["--config", "{toml}", "--frames", "10"], "--frames describes cases"),
+        (["--config", "{toml}", "--seed", "1"], "--seed describes cases"),
+        (["--config", "{toml}", "--images"], "--images describes cases"),
+    ],
+)
+def test_options_a_comparison_would_ignore_are_refused(tmp_path, argv, message):
+    """--paper makes its own cases, and --config holds them: a case option beside either is an error, not dropped."""
+    toml = tmp_path / CONFIG_NAME
+    save_config(_full_config(), toml)
+    with pytest.raises(ValidationError, match=message):
+        config_from_args(_parse([a.format(toml=toml) for a in argv] + ["--out", str(tmp_path)]))
+
+
+def test_the_paper_protocol_keeps_the_options_it_honours():
+    config = config_from_args(_parse(["--paper", "--seed", "3", "--frames", "130", "--images", "--out", "x"]))
+    assert config.paper and all(c.scene.seed == 3 and c.scene.images for c in config.cases)
+    assert all(c.calibration is None for c in config.cases)  # why AX=XB methods are n/a under --paper

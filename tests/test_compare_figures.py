@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 from synthetic import synthetic_recording
 
-from comparisons.figures import _spans, camera_motion, sample_frames, training_figure
+from comparisons import figures
+from comparisons.figures import _spans, camera_motion, sample_frames, training_figure, training_title
 from handeye_opt.geometry import make_transform, so3_exp
 
 
@@ -36,6 +37,17 @@ def test_training_figure_writes_png_and_pdf(tmp_path):
     paths = training_figure({"lstm": {"val_px": [30.0, 20.0, 15.0], "val_px_nominal": 40.0}}, "t", tmp_path / "tr")
     assert [p.name for p in paths] == ["tr.png", "tr.pdf"]
     assert paths[0].read_bytes()[:4] == b"\x89PNG" and paths[1].read_bytes()[:4] == b"%PDF"
+
+
+def test_the_training_figure_title_fits_the_figure(monkeypatch):
+    drawn = []
+    monkeypatch.setattr(figures, "save_figure", lambda fig, stem: drawn.append(fig) or [])
+    histories = {m: {"val_px": [30.0, 20.0], "val_px_nominal": 40.0} for m in ("lstm", "lstm-fixed")}
+    training_figure(histories, training_title("glove-suturing-val-s0"), "unused")
+    fig = drawn[0]
+    fig.canvas.draw()
+    title = fig.axes[0].title.get_window_extent(fig.canvas.get_renderer())
+    assert 0 <= title.x0 and title.x1 <= fig.bbox.width and title.y1 <= fig.bbox.height
 
 
 def test_translation_figure_bands_and_axes_that_fit_the_curves(tmp_path):

@@ -174,6 +174,27 @@ def test_missing_stream_and_missing_calibration_are_na_with_the_reason(files, tm
     assert "needs stream 'images'" in table and "| n/a [1] |" in table
 
 
+def test_na_runs_count_as_na_on_every_compare_not_as_reused(files, tmp_path):
+    config = _config(files, ["needs-images", "park-board", "pnp"], figures=False)
+    first = compare(config, tmp_path, registry=REGISTRY, progress=False).summary
+    assert (first.executed, first.reused, first.not_applicable) == (4, 0, 2)  # park-board: n/a without running
+    again = compare(config, tmp_path, registry=REGISTRY, progress=False).summary
+    assert (again.executed, again.rescored, again.reused, again.not_applicable) == (0, 0, 2, 4)
+    retabulated = tabulate(tmp_path).summary
+    assert (retabulated.reused, retabulated.not_applicable) == (2, 4)
+
+
+def test_a_compare_where_no_run_succeeded_still_tabulates_every_cell(files, tmp_path):
+    compare(_config(files, ["needs-images", "failing"], figures=False), tmp_path, registry=REGISTRY, progress=False)
+    table = (tmp_path / "table.md").read_text()
+    assert "| method | a PSMs | b PSMs |" in table
+    assert re.search(r"\| needs-images \| n/a \[1\] \| n/a \[2\] \|", table)
+    assert re.search(r"\| failing \| failed \[3\] \| failed \[3\] \|", table)
+    tex = (tmp_path / "table.tex").read_text()
+    assert r"\begin{tabular}{lcc}" in tex and r"\cmidrule(lr){2-2} \cmidrule(lr){3-3}" in tex
+    assert r"needs-images & n/a [1] & n/a [2] \\" in tex
+
+
 def test_a_calibrating_method_is_scored_on_the_scene_with_its_static_answer(files, tmp_path):
     case = Case("a-cal", RecordingSpec(path=files["a"]), calibration=RecordingSpec(path=files["board"]))
     config = CompareConfig(cases=(case,), methods=("park-board",), figures=False)

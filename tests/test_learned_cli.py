@@ -112,6 +112,37 @@ def test_train_resumes_from_the_state_it_keeps_while_training(capsys, rec_paths,
     assert not (tmp_path / "m.pt.state").exists()
 
 
+def test_resuming_with_fewer_epochs_than_the_state_holds_is_refused(capsys, rec_paths, tmp_path):
+    """The model would say epochs=1 but hold 2; the error names both numbers and the state is kept."""
+    model, state = tmp_path / "m.pt", tmp_path / "m.pt.state"
+    tiny = {"hidden_size": "8", "head_sizes": "16x8", "image_size": "8x6"}
+    config = TrainConfig(method="lstm-fixed").with_overrides({**tiny, "epochs": 2})
+    train(config, [load_recording(rec_paths[0])], [load_recording(rec_paths[1])], progress=False, state=state)
+    args = ["train", "-m", "lstm-fixed", "--train", str(rec_paths[0]), "--val", str(rec_paths[1]), "-o", str(model)]
+    sets = [part for key, value in tiny.items() for part in ("--set", f"{key}={value}")]
+    code, _, err = run(capsys, *args, *sets, "--no-progress", "--resume", "--epochs", "1")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "holds 2 epochs already, more than epochs=1" in err and "--epochs 2 or more" in err
+    assert not model.exists() and state.is_file()
+
+
+@pytest.mark.parametrize(
+    ("frames", "settings", "message"),
+    [
+        (20, [], "detected keypoints to validate on"),
+        (100, ["--set", "sequence_length=90"], "leaves at most 80 frames to train on, fewer than sequence_length=90"),
+    ],
+)
+def test_a_recording_too_short_for_the_automatic_split_is_named_with_the_split(
+    capsys, tmp_path, frames, settings, message
+):
+    short = save_recording(recording_with_images(frames, 5), tmp_path / "short.h5")
+    code, _, err = run(capsys, "train", "-m", "lstm", "--train", str(short), "-o", str(tmp_path / "m.pt"), *settings)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert f"{short}: holding out the last 20% of each training recording for validation (no --val given)" in err
+    assert message in err and "pass --val REC, or change the split with --set val_fraction=F" in err
+
+
 def test_solve_lstm_without_model_is_one_line(capsys, rec_paths):
     code, _, err = run(capsys, "solve", str(rec_paths[1]), "--method", "lstm")
     assert code == 2 and "--param model=MODEL.pt" in err and "handeye-opt train" in err

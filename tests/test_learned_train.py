@@ -132,11 +132,21 @@ def test_pickled_objects_and_other_files_are_rejected(tmp_path, data):
     torch.save({"kind": KIND, "version": VERSION, "hook": fractions.Fraction(1, 3)}, evil)
     with pytest.raises(CheckpointError, match="not a handeye-opt model file"):
         load_model(evil)
-    rec_file = save_recording(data[1][0], tmp_path / "rec.h5")
-    with pytest.raises(CheckpointError, match="not a handeye-opt model file"):
-        load_model(rec_file)
     with pytest.raises(CheckpointError, match="no such model file"):
         load_model(tmp_path / "absent.pt")
+
+
+def test_a_folder_or_an_hdf5_file_given_as_a_model_is_called_what_it_is(tmp_path, data):
+    import h5py
+
+    with pytest.raises(CheckpointError, match="a folder, not a model file"):
+        load_model(tmp_path)
+    rec_file = save_recording(data[1][0], tmp_path / "rec.h5")  # HDF5 after handeye-opt's 512-byte userblock
+    with h5py.File(tmp_path / "plain.h5", "w") as fh:  # HDF5 from offset 0
+        fh["x"] = [1.0]
+    for path in (rec_file, tmp_path / "plain.h5"):
+        with pytest.raises(CheckpointError, match="an HDF5 file .*, not a model"):
+            load_model(path)
 
 
 def test_loss_curve_figure_is_written(trained, tmp_path):

@@ -103,6 +103,22 @@ def _digest(payload: dict[str, Any]) -> str:
     return h.hexdigest()
 
 
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _is_hdf5(path: Path) -> bool:
+    """Whether the file has an HDF5 superblock where HDF5 looks: at 0, 512, 1024, 2048, ... (after a userblock)."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        offset = 0
+        while offset + len(HDF5_SIGNATURE) <= size:
+            fh.seek(offset)
+            if fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE:
+                return True
+            offset = max(512, 2 * offset)
+    return False
+
+
 def load_model(path: str | os.PathLike, method: str | None = None) -> TrainedModel:
     """Read a model file written by :func:`save_model` (``weights_only``: tensors and plain values only).
 
@@ -110,11 +126,11 @@ def load_model(path: str | os.PathLike, method: str | None = None) -> TrainedMod
     version, or (with ``method``) trained for a different method.
     """
     p = Path(path)
+    if p.is_dir():
+        raise CheckpointError(f"{p}: a folder, not a model file; pass the .pt `handeye-opt train` wrote")
     if not p.is_file():
         raise CheckpointError(f"{p}: no such model file; train one with `handeye-opt train ... -o {p.name}`")
-    with open(p, "rb") as fh:
-        signature = fh.read(8)
-    if signature == b"\x89HDF\r\n\x1a\n":
+    if _is_hdf5(p):
         raise CheckpointError(
             f"{p}: an HDF5 file (a recording or an estimate?), not a model; pass the .pt `handeye-opt train` wrote"
         )

@@ -7,15 +7,15 @@ import sys
 from pathlib import Path
 
 from handeye_opt.atomic import check_writable
-from handeye_opt.errors import MissingStreamError, ValidationError
+from handeye_opt.errors import DegenerateMotionError, MissingStreamError, ValidationError
 from handeye_opt.recording import Recording
 from handeye_opt.recording_io import load_recording
 
 from .config import METHODS, TrainConfig, parse_settings
-from .data import check_recording, split_recordings
+from .data import check_recording, detection_count, split_recordings
 from .figures import save_loss_curve
 from .resume import state_path
-from .train import train
+from .train import MIN_DETECTIONS, train
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -61,6 +61,36 @@ def _checked(path: str, config: TrainConfig) -> Recording:
     return recording
 
 
+def _held_out(
+    paths: list[str], recordings: list[Recording], config: TrainConfig
+) -> tuple[list[Recording], list[Recording]]:
+    """Without --val: the last ``val_fraction`` of each training recording validates; errors name files and split."""
+    split = f"holding out the last {config.val_fraction:.0%} of each training recording for validation (no --val given)"
+    fix = "pass --val REC, or change the split with --set val_fraction=F"
+    train_recs, val_recs = [], []
+    for path, recording in zip(paths, recordings, strict=True):
+        try:
+            (train_part,), (val_part,) = split_recordings([recording], config.val_fraction)
+        except ValidationError:
+            raise ValidationError(f"{path}: {recording.n_frames} frames, too few for {split}; {fix}") from None
+        train_recs.append(train_part)
+        val_recs.append(val_part)
+    files = ", ".join(paths)
+    detections = sum(detection_count(r, config) for r in val_recs)
+    if detections < MIN_DETECTIONS:
+        raise DegenerateMotionError(
+            f"{files}: {split} leaves {detections} detected keypoints to validate on, fewer than {MIN_DETECTIONS}; "
+            f"{fix}"
+        )
+    longest = max(r.n_frames for r in train_recs)
+    if longest < config.sequence_length:
+        raise ValidationError(
+            f"{files}: {split} leaves at most {longest} frames to train on, fewer than sequence_length="
+            f"{config.sequence_length}; {fix}, or --set sequence_length=N"
+        )
+    return train_recs, val_recs
+
+
 def run_train(args: argparse.Namespace) -> int:
     overrides: dict[str, object] = dict(parse_settings(args.set))
     if args.epochs is not None:
@@ -69,11 +99,11 @@ def run_train(args: argparse.Namespace) -> int:
         overrides["seed"] = args.seed
     config = TrainConfig(method=args.method).with_overrides(overrides)
     output = Path(args.output)
-    check_writable(output)  # before the training, not after it
+    check_writable(output, inputs=[*args.train, *args.val])  # before the training, not after it
     train_recs = [_checked(path, config) for path in args.train]
     val_recs = [_checked(path, config) for path in args.val]
     if not val_recs:
-        train_recs, val_recs = split_recordings(train_recs, config.val_fraction)
+        train_recs, val_recs = _held_out(args.train, train_recs, config)
         print(f"validating on the last {config.val_fraction:.0%} of each training recording (no --val given)")
     state = state_path(output)
     try:

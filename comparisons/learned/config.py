@@ -170,10 +170,11 @@ class TrainConfig:
             raise ParameterError(f"unknown training setting {unknown[0]!r}; settings: {', '.join(sorted(names))}")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
-    def with_overrides(self, overrides: Mapping[str, Any]) -> TrainConfig:
+    def with_overrides(self, overrides: Mapping[str, Any], option: str = "--set ") -> TrainConfig:
         """A copy with ``overrides`` applied; strings (``--set key=value``) are parsed by the field's type.
 
-        Pairs are written ``32x18`` or ``32,18``; lists ``psm1,psm2``; booleans ``true/false``.
+        Pairs are written ``32x18`` or ``32,18``; lists ``psm1,psm2``; booleans ``true/false``. Errors name
+        a setting as ``option`` + key (``--set epochs``; compare's ``--train-set lstm.epochs``).
         """
         values = self.to_dict()
         if "method" in overrides and "robot_net" not in overrides:
@@ -182,8 +183,8 @@ class TrainConfig:
             values["keypoints"] = []  # the new instruments' tips
         for key, raw in overrides.items():
             if key not in values:
-                raise ParameterError(f"--set {key}: unknown training setting; settings: {', '.join(sorted(values))}")
-            values[key] = _parse(key, raw, getattr(self, key))
+                raise ParameterError(f"{option}{key}: unknown training setting; settings: {', '.join(sorted(values))}")
+            values[key] = _parse(key, raw, getattr(self, key), option)
         return TrainConfig.from_dict(values)
 
 
@@ -210,7 +211,7 @@ def parse_settings(pairs: Sequence[str]) -> dict[str, str]:
     return out
 
 
-def _parse(key: str, raw: Any, current: Any) -> Any:
+def _parse(key: str, raw: Any, current: Any, option: str = "--set ") -> Any:
     """Parse a ``--set`` string by the type of the setting's current value."""
     if not isinstance(raw, str):
         return raw
@@ -227,4 +228,4 @@ def _parse(key: str, raw: Any, current: Any) -> Any:
             return parse_bool(text)
         return type(current)(text)
     except ValueError as exc:
-        raise ParameterError(f"--set {key}={raw!r}: {exc}") from None
+        raise ParameterError(f"{option}{key}={raw!r}: {exc}") from None

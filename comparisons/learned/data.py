@@ -90,6 +90,15 @@ def check_recording(recording: Recording, config: TrainConfig) -> None:
             )
 
 
+def detection_count(recording: Recording, config: TrainConfig) -> int:
+    """Detections (finite pixels, confidence > 0) of ``config.keypoints`` in ``recording``: what training uses."""
+    count = 0
+    for name in config.keypoints:
+        kp = recording.keypoints[name]
+        count += int((np.isfinite(kp.pixels).all(axis=-1) & (kp.confidence > 0)).sum())
+    return count
+
+
 def prepare(recording: Recording, config: TrainConfig, progress: bool = False) -> SequenceData:
     """Features, poses and detections of ``recording`` for ``config`` (reads and resizes every frame).
 

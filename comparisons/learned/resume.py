@@ -97,8 +97,14 @@ def load_state(path: str | os.PathLike, config: TrainConfig, digest: str) -> Tra
         raise CheckpointError(f"{p}: made with other settings ({was}); resume with those, or train without --resume")
     if payload["data"] != digest:
         raise CheckpointError(f"{p}: made on other recordings; resume with the same --train and --val files")
+    done = int(payload["epochs_done"])
+    if done > config.epochs:
+        raise CheckpointError(
+            f"{p}: holds {done} epochs already, more than epochs={config.epochs}; resume with --epochs {done} "
+            "or more, or train without --resume to start over"
+        )
     return TrainingState(
-        int(payload["epochs_done"]),
+        done,
         payload["network"],
         payload["optimiser"],
         payload["schedule"],
