@@ -284,7 +284,13 @@ def test_cli_export(tmp_path, capsys):
         read_dvrk_json(tmp_path / "o.json")[0], T_CAM_ISI @ static_transform(est.T_cam_ecm, "mean")
     )
     out = capsys.readouterr().out
-    assert "wrote" in out and "corrects the arms" not in out
+    assert f"mean of {N} frames, method" in out and "corrects the arms" not in out
+    started = dataclasses.replace(est, diagnostics={"init_frame": 5})
+    save_estimate(started, tmp_path / "started.h5")
+    args = parser.parse_args(["export", str(tmp_path / "started.h5"), "-f", "opencv-yaml", "--statistic", "median",
+                              "-o", str(tmp_path / "s.yaml")])  # fmt: skip
+    assert args.run(args) == 0
+    assert f"median of {N - 5} frames, from frame 5, where the method started" in capsys.readouterr().out
     shifts = np.zeros((est.n_frames, 3))
     shifts[-1] = [0.001, -0.0025, 0.0]
     corrected = Estimate(est.method, est.T_cam_ecm, est.latency_s, psm_correction_m={"psm1": shifts})

@@ -80,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
         T_ecm_base=T_ecm_base,
         which=args.which,
     )
-    what = "per-frame" if args.fmt == "csv" else f"{args.statistic} of {estimate.n_frames} frames"
+    start = estimate.start_frame if args.statistic != "last" else 0
+    started = f", from frame {start}, where the method started" if start else ""
+    what = "per-frame" if args.fmt == "csv" else f"{args.statistic} of {estimate.n_frames - start} frames{started}"
     print(f"wrote {path} ({args.fmt}, {what}, method {estimate.method})")
     if estimate.psm_correction_m and args.fmt == "csv":
         print("the CSV also holds the arms' kinematic shifts (columns PSM_bx, PSM_by, PSM_bz; m, ECM frame)")
