@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from handeye_opt.errors import MissingStreamError, UnknownMethodError, ValidationError
 from handeye_opt.geometry import rotation_error, translation_error
@@ -158,6 +159,7 @@ def bench(
     repeat: int = 1,
     params: Mapping[str, Mapping[str, Any]] | None = None,
     registry: Mapping[str, type[Method]] | None = None,
+    progress: bool = False,
 ) -> BenchResult:
     """Benchmark methods on one recording, each in a fresh worker process (so memory peaks are its own).
 
@@ -173,6 +175,8 @@ def bench(
         Timed runs per method; the fastest is kept.
     params : dict
         ``{method: {key: value}}`` parameter overrides.
+    progress : bool
+        A progress bar on stderr, one step per method.
     """
     if repeat < 1:
         raise ValidationError(f"--repeat {repeat}: must be >= 1")
@@ -187,7 +191,9 @@ def bench(
     rows: list[BenchRow] = []
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload([__name__])
-    for name in names:
+    bar = tqdm(names, desc="bench", unit="method", file=sys.stderr, disable=not progress)
+    for name in bar:
+        bar.set_postfix_str(name)
         cls = registry[name]
         reason = _cannot_run(name, cls, calibration, params.get(name, {}))
         if reason:

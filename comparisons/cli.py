@@ -186,8 +186,9 @@ def run_bench(args: argparse.Namespace) -> int:
     calibration = RecordingSpec(path=args.calibration) if args.calibration else None
     methods = method_names(args.methods)
     result = bench(
-        spec, methods=methods, calibration=calibration, repeat=args.repeat, params=parse_param_overrides(args.param)
-    )
+        spec, methods=methods, calibration=calibration, repeat=args.repeat, params=parse_param_overrides(args.param),
+        progress=not args.no_progress,
+    )  # fmt: skip
     print(format_bench(result))
     return 1 if any(row.status == "failed" for row in result.rows) else 0  # as compare: a failed run is 1
 
@@ -211,4 +212,5 @@ def register_bench(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--methods", metavar="A,B,...", help="methods (default: every registered method)")
     p.add_argument("--param", action="append", default=[], metavar="METHOD.KEY=VALUE", help="method parameter")
     p.add_argument("--repeat", type=int, default=1, metavar="R", help="runs per method; the fastest is kept")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run_bench)

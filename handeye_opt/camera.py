@@ -265,7 +265,10 @@ def _read_opencv_yaml(path: str | os.PathLike) -> tuple[NDArray, NDArray | None,
             for name in names:
                 node = fs.getNode(name)
                 if not node.empty():
-                    return int(node.real())
+                    value = node.real()
+                    if not float(value).is_integer():  # int() cut 1920.5 to 1920
+                        raise RecordingFormatError(f"{path}: {name} is {value!r}, expected a whole number of pixels")
+                    return int(value)
             return None
 
         K = mat("camera_matrix", "cameraMatrix", "K")
@@ -274,7 +277,10 @@ def _read_opencv_yaml(path: str | os.PathLike) -> tuple[NDArray, NDArray | None,
         if width is None or height is None:
             size = mat("image_size", "imageSize")
             if size is not None and size.size == 2:
-                width, height = (int(v) for v in size.reshape(-1))
+                pixels = size.reshape(-1).tolist()
+                if not all(float(v).is_integer() for v in pixels):
+                    raise RecordingFormatError(f"{path}: image_size is {pixels}, expected whole pixels")
+                width, height = (int(v) for v in pixels)
     finally:
         fs.release()
     missing = [n for n, v in [("camera_matrix", K), ("image_width/image_height", width)] if v is None]

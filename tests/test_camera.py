@@ -164,3 +164,15 @@ def test_ros_yaml_sizes_as_whole_floats_and_files_not_in_utf8(tmp_path):
     (tmp_path / "u.yaml").write_bytes(text.encode("utf-16"))
     with pytest.raises(RecordingFormatError, match=r"u\.yaml: not UTF-8 text .*re-save it as UTF-8"):
         load_camera(tmp_path / "u.yaml")
+
+
+def test_opencv_yaml_sizes_must_be_whole_pixels(tmp_path):
+    # FileStorage reads a number as a double; int() cut 1920.5 to 1920 silently
+    camera = Camera(K, DIST5, (1920, 1080))
+    save_opencv_yaml(camera, tmp_path / "c.yaml")
+    text = (tmp_path / "c.yaml").read_text()
+    (tmp_path / "w.yaml").write_text(text.replace("image_width: 1920", "image_width: 1920.0"))
+    assert load_opencv_yaml(tmp_path / "w.yaml") == camera
+    (tmp_path / "h.yaml").write_text(text.replace("image_width: 1920", "image_width: 1920.5"))
+    with pytest.raises(RecordingFormatError, match=r"h\.yaml: image_width is 1920\.5, expected a whole number"):
+        load_opencv_yaml(tmp_path / "h.yaml")

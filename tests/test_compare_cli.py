@@ -136,3 +136,12 @@ def test_both_entry_points_register_their_commands():
     register_bench(sub)
     assert parser.parse_args(["bench", "x.h5", "--images", "--repeat", "2"]).repeat == 2
     assert parser.parse_args(["compare", "--preset", "p", "--images", "--out", "o"]).images
+
+
+def test_bench_shows_its_progress_unless_asked_not_to(files, capsys):
+    # it printed nothing until the table (26 s on five methods and 300 frames)
+    assert main(["bench", files["a"], "--methods", "pnp,lstm"]) == 0
+    err = capsys.readouterr().err
+    assert "bench: 100%" in err and "2/2" in err and "lstm" in err
+    assert main(["bench", files["a"], "--methods", "pnp", "--no-progress"]) == 0
+    assert "bench:" not in capsys.readouterr().err
