@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -265,10 +266,7 @@ def _read_opencv_yaml(path: str | os.PathLike) -> tuple[NDArray, NDArray | None,
             for name in names:
                 node = fs.getNode(name)
                 if not node.empty():
-                    value = node.real()
-                    if not float(value).is_integer():  # int() cut 1920.5 to 1920
-                        raise RecordingFormatError(f"{path}: {name} is {value!r}, expected a whole number of pixels")
-                    return int(value)
+                    return _whole_pixels(node.real(), name, path)  # a double: int() cut 1920.5 to 1920
             return None
 
         K = mat("camera_matrix", "cameraMatrix", "K")
@@ -277,10 +275,7 @@ def _read_opencv_yaml(path: str | os.PathLike) -> tuple[NDArray, NDArray | None,
         if width is None or height is None:
             size = mat("image_size", "imageSize")
             if size is not None and size.size == 2:
-                pixels = size.reshape(-1).tolist()
-                if not all(float(v).is_integer() for v in pixels):
-                    raise RecordingFormatError(f"{path}: image_size is {pixels}, expected whole pixels")
-                width, height = (int(v) for v in pixels)
+                width, height = (_whole_pixels(v, "image_size", path) for v in size.reshape(-1).tolist())
     finally:
         fs.release()
     missing = [n for n, v in [("camera_matrix", K), ("image_width/image_height", width)] if v is None]
@@ -329,8 +324,14 @@ def load_ros_yaml(path: str | os.PathLike) -> Camera:
         raise RecordingFormatError(f"{path}: camera_matrix (or K) is missing")
     if K.size != 9:
         raise RecordingFormatError(f"{path}: camera_matrix (or K) has {K.size} numbers, expected 9 (3 x 3)")
-    width = _whole_pixels(doc, ("image_width", "width"), path)
-    height = _whole_pixels(doc, ("image_height", "height"), path)
+
+    def size(*names: str) -> int:
+        name = next((n for n in names if n in doc), None)
+        if name is None:
+            raise RecordingFormatError(f"{path}: {names[0]} is missing")
+        return _whole_pixels(doc[name], name, path)
+
+    width, height = size("image_width", "width"), size("image_height", "height")
     model = doc.get("distortion_model", "plumb_bob")
     if model not in ("plumb_bob", "rational_polynomial"):
         raise RecordingFormatError(
@@ -339,12 +340,9 @@ def load_ros_yaml(path: str | os.PathLike) -> Camera:
     return camera_from_file(path, K, dist, (width, height))
 
 
-def _whole_pixels(doc: dict, names: tuple[str, ...], path: str | os.PathLike) -> int:
-    """The first of ``names`` in ``doc`` as a whole number of pixels (``1920`` or ``1920.0``)."""
-    name = next((n for n in names if n in doc), None)
-    if name is None:
-        raise RecordingFormatError(f"{path}: {names[0]} is missing")
-    value = doc[name]
+def _whole_pixels(value: Any, name: str, path: str | os.PathLike) -> int:
+    """A size ``value`` read from a camera file (``1920`` or ``1920.0``) as whole pixels; else an error
+    naming the field ``name``."""
     if isinstance(value, float) and value.is_integer():
         return int(value)
     if not isinstance(value, int) or isinstance(value, bool):

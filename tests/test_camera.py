@@ -152,27 +152,21 @@ def test_opencv_xml_and_a_byte_order_mark(tmp_path):
         assert "bom.yaml: starts with a UTF-8 byte-order mark" in str(exc) and "remove it" in str(exc)
 
 
-def test_ros_yaml_sizes_as_whole_floats_and_files_not_in_utf8(tmp_path):
+@pytest.mark.parametrize(("save", "load"), [(save_ros_yaml, load_ros_yaml), (save_opencv_yaml, load_opencv_yaml)])
+def test_image_sizes_are_whole_pixels_written_as_integers_or_floats(tmp_path, save, load):
+    # OpenCV's FileStorage reads a number as a double: int() cut 1920.5 to 1920 silently
     camera = Camera(K, DIST5, (1920, 1080))
-    save_ros_yaml(camera, tmp_path / "r.yaml")
-    text = (tmp_path / "r.yaml").read_text()
+    save(camera, tmp_path / "c.yaml")
+    text = (tmp_path / "c.yaml").read_text()
     (tmp_path / "f.yaml").write_text(text.replace("image_width: 1920", "image_width: 1920.0"))
-    assert load_ros_yaml(tmp_path / "f.yaml") == camera
+    assert load(tmp_path / "f.yaml") == camera
     (tmp_path / "h.yaml").write_text(text.replace("image_width: 1920", "image_width: 1920.5"))
     with pytest.raises(RecordingFormatError, match=r"h\.yaml: image_width is 1920\.5, expected a whole number"):
-        load_ros_yaml(tmp_path / "h.yaml")
-    (tmp_path / "u.yaml").write_bytes(text.encode("utf-16"))
+        load(tmp_path / "h.yaml")
+
+
+def test_a_camera_file_not_in_utf8_is_said_to_be_so(tmp_path):
+    save_ros_yaml(Camera(K, DIST5, (1920, 1080)), tmp_path / "r.yaml")
+    (tmp_path / "u.yaml").write_bytes((tmp_path / "r.yaml").read_text().encode("utf-16"))
     with pytest.raises(RecordingFormatError, match=r"u\.yaml: not UTF-8 text .*re-save it as UTF-8"):
         load_camera(tmp_path / "u.yaml")
-
-
-def test_opencv_yaml_sizes_must_be_whole_pixels(tmp_path):
-    # FileStorage reads a number as a double; int() cut 1920.5 to 1920 silently
-    camera = Camera(K, DIST5, (1920, 1080))
-    save_opencv_yaml(camera, tmp_path / "c.yaml")
-    text = (tmp_path / "c.yaml").read_text()
-    (tmp_path / "w.yaml").write_text(text.replace("image_width: 1920", "image_width: 1920.0"))
-    assert load_opencv_yaml(tmp_path / "w.yaml") == camera
-    (tmp_path / "h.yaml").write_text(text.replace("image_width: 1920", "image_width: 1920.5"))
-    with pytest.raises(RecordingFormatError, match=r"h\.yaml: image_width is 1920\.5, expected a whole number"):
-        load_opencv_yaml(tmp_path / "h.yaml")

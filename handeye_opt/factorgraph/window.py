@@ -202,11 +202,11 @@ class WindowSession:
         # the synthetic rig) and whose estimate the restart would drop
         retest = config.auto_arm_correction is not None and not self._g.estimate_offset
         self._retest = StartSample() if retest and self._arms is None and len(self._arm_psms) >= 2 else None
+        self._arm_tests: list[dict[str, Any]] = []  # every second test, in the diagnostics
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
-            "psm_correction_auto_on": False, "arm_retest_frame": None, "arm_retest_mm": None, "arm_retest_chi2": None,
-            "arm_retests": [],
+            "psm_correction_auto_on": False,
             "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
@@ -284,7 +284,11 @@ class WindowSession:
     def diagnostics(self) -> dict[str, Any]:
         """Counts of everything the session dropped, down-weighted, gated or recovered from."""
         out = dict(self._stats)
-        out["arm_retests"] = [dict(test) for test in self._stats["arm_retests"]]
+        latest = self._arm_tests[-1] if self._arm_tests else {}
+        out.update(
+            arm_retest_frame=latest.get("frame"), arm_retest_mm=latest.get("mm"), arm_retest_chi2=latest.get("chi2")
+        )  # the latest test's
+        out["arm_retests"] = [dict(test) for test in self._arm_tests]
         out.update(self._counts.as_dict())
         out.update(self._callbacks.as_dict())
         out["forced_reeliminations"] = self._reeliminations + (getattr(self._smoother, "forced_reeliminations", 0))
@@ -577,7 +581,6 @@ class WindowSession:
         ``index`` (recorded in the diagnostics: the latest test's ``arm_retest_*``, and every test in
         ``arm_retests``); its fit when the arms are apart beyond chance or more than 10 mm, else None."""
         sample, times_s = self._retest.sample()
-        self._stats["arm_retest_frame"] = index
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
         drift = arms.drift_tolerant_test(
             T_start, self._prior_cov, sample, times_s,
@@ -588,8 +591,7 @@ class WindowSession:
         if drift is not None:
             difference_mm, chi2 = largest_difference_mm(drift.fit.shifts), round(drift.chi2, 1)
             calls = disagreement_calls_for_correction(difference_mm, drift.chi2, arms.degrees_of_freedom)
-        self._stats.update(arm_retest_mm=difference_mm, arm_retest_chi2=chi2)
-        self._stats["arm_retests"].append(
+        self._arm_tests.append(
             {"frame": index, "frames": self._retest.frames, "chi2": chi2, "mm": difference_mm, "correction_on": calls}
         )
         return drift if calls else None
