@@ -19,10 +19,12 @@ from .cases import safe_name
 from .config import CONFIG_NAME, CompareConfig, load_config
 from .paper import paper_table
 from .report import write_report
-from .runner import RunSummary, load_run_estimate, run_all, saved_records
+from .runner import RunSummary, load_run_estimate, read_json, run_all, saved_records, write_json
 from .tables import Table, build_tables, write_results, write_tables
 
 log = logging.getLogger(__name__)
+
+FIGURE_LIST = "drawn.json"
 
 
 @dataclass
@@ -106,8 +108,26 @@ def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, summary: Ru
 
 
 def draw_figures(config: CompareConfig, out: Path, summary: RunSummary) -> dict[str, dict[str, list[Path]]]:
-    """Per-case figures and per-dataset box plots in ``out/figures``, from the saved estimates."""
+    """Per-case figures and per-dataset box plots in ``out/figures``, from the saved estimates.
+
+    The files drawn are listed in ``figures/drawn.json``; those an earlier compare drew there and this one
+    does not (a case gone or without a successful run, a training no longer run) are removed, so that the
+    folder never holds a figure of results that are not the tables'. Other files there are left alone.
+    """
     folder = out / "figures"
+    drawn = _draw(config, out, summary, folder)
+    files = sorted(p.name for kinds in drawn.values() for paths in kinds.values() for p in paths)
+    listed = read_json(folder / FIGURE_LIST)
+    earlier = listed.get("files", []) if isinstance(listed, dict) else []
+    for name in set(earlier) - set(files):
+        if isinstance(name, str) and Path(name).name == name:  # a file of this folder, not a path elsewhere
+            (folder / name).unlink(missing_ok=True)
+    if files or listed is not None:
+        write_json(folder / FIGURE_LIST, {"files": files})
+    return drawn
+
+
+def _draw(config: CompareConfig, out: Path, summary: RunSummary, folder: Path) -> dict[str, dict[str, list[Path]]]:
     drawn: dict[str, dict[str, list[Path]]] = {}
     pooled: dict[str, dict[str, list[np.ndarray]]] = {}
     for case in config.cases:

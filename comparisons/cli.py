@@ -39,9 +39,17 @@ def method_names(text: str | None) -> tuple[str, ...] | None:
     return names
 
 
+COMPARISON_OPTIONS = (
+    "--preset", "--seed", "--frames", "--images", "--calibration", "--train", "--methods", "--param", "--variant",
+    "--train-set", "--min-confidence", "--config", "--workers", "--dask", "--paper", "--no-figures",
+)  # fmt: skip
+"""The options that describe a comparison or how to run it (all but --out, --retabulate and --no-progress)."""
+
+
 def _given(args: argparse.Namespace, *flags: str) -> list[str]:
     """Those of the options ``flags`` (``--train``, ...) that the command line gives."""
-    return [flag for flag in flags if getattr(args, flag[2:].replace("-", "_"))]
+    values = {flag: getattr(args, flag[2:].replace("-", "_")) for flag in flags}
+    return [flag for flag, value in values.items() if value is not None and value is not False and value != []]
 
 
 def config_from_args(args: argparse.Namespace) -> CompareConfig:
@@ -115,11 +123,25 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
 
 
 def run_compare(args: argparse.Namespace) -> int:
-    result = (
-        tabulate(args.out)
-        if args.retabulate
-        else compare(config_from_args(args), args.out, progress=not args.no_progress)
-    )
+    if args.retabulate:
+        described = _given(args, *COMPARISON_OPTIONS) + (["recordings"] if args.recordings else [])
+        if described:
+            raise ValidationError(
+                f"--retabulate rewrites the tables of the comparison saved in --out as it was run, so {described[0]} "
+                "would be ignored; drop it, or run compare without --retabulate to change the comparison"
+            )
+        result = tabulate(args.out)
+    else:
+        config = config_from_args(args)
+        try:
+            result = compare(config, args.out, progress=not args.no_progress)
+        except KeyboardInterrupt:
+            print(
+                f"the runs finished so far are saved in {args.out}; the same command again continues from them "
+                "(and a training from its last finished epoch)",
+                file=sys.stderr,
+            )
+            raise
     for table in result.tables:
         print(render_markdown(table))
     summary = result.summary

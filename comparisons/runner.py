@@ -1,17 +1,18 @@
 """Run cases x methods through a ``concurrent.futures`` executor, saving each run so a later compare re-uses it.
 
-Each (case, method) run is keyed twice. Its estimate key hashes what the estimate depends on: the
-recordings it reads (file SHA-256 or preset, seed and frames), the method, its resolved parameters and
-the code version (the package version, the method's package and this runner); a learned run also its
-model's training key. Its run key adds the scoring threshold and the scorer's source: when only those
-change, the saved estimate is scored again without running the method. Training is a task of its own, shared by the
-cases that name the same training recordings: ``OUT/models/METHOD-KEY.pt`` with a ``.json`` marker
-written last. Its files live in ``OUT/runs/CASE/METHOD/``: ``estimate.h5``, ``score.json`` and ``run.json``
-(written last, so a run is complete exactly when its ``run.json`` holds the current key). A compare
-submits only the runs whose key changed or that failed before; an interrupted compare resumes.
+Each (case, method) run is keyed twice. Its estimate key hashes what the estimate depends on: the recordings
+it reads (file SHA-256 or preset, seed and frames), the method, its resolved parameters and the code version
+(the package version, the method's package and this runner); a learned run also its model's training key. Its
+run key adds the scoring threshold and the scorer's source: when only those change, the saved estimate is
+scored again without running the method. Training is a task of its own, shared by the cases that name the same
+training recordings: ``OUT/models/METHOD-KEY.pt`` with a ``.json`` marker written last (and, until then, the
+state after each epoch to continue an interrupted training from). A run's files live in ``OUT/runs/CASE/METHOD/``:
+``estimate.h5``, ``score.json`` and ``run.json`` (written last, so a run is complete exactly when its
+``run.json`` holds the current key). A compare submits only the runs whose key changed or that failed before;
+an interrupted compare resumes.
 
-Workers compute; the driver writes every file (atomically), so a remote Dask worker needs only the
-recordings (and, for learned methods, a shared output folder for the trained models).
+Workers compute; the driver writes every file (atomically), so a remote Dask worker needs only the recordings
+(and, for learned methods, a shared output folder for the trained models).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -243,22 +244,34 @@ def calibrated_on_scene(calibration: Estimate, scene: Recording, label: str) -> 
 def execute_training(task: TrainTask) -> dict[str, Any]:
     """Train a learned method and write its model to ``task.model_path`` (a folder every worker shares).
 
-    Returns ``{"status": "ok", "history": ...}`` (per-epoch ``loss``, ``val_px`` on the validation scenes,
-    ``val_px_nominal``, ``train_s``), or ``n/a`` with the reason / ``failed`` with the error. Never raises.
+    The training state is kept after every epoch in ``MODEL.pt.state``
+    (:func:`~comparisons.learned.resume.state_path`), and a training interrupted before its marker was
+    written continues from it; the driver removes it once the marker is written. Returns
+    ``{"status": "ok", "history": ..., "resumed": bool}`` (per-epoch ``loss``, ``val_px`` on the
+    validation scenes, ``val_px_nominal``, ``train_s``), or ``n/a`` with the reason / ``failed`` with the
+    error. Raises nothing but an interrupt.
     """
     try:
-        from comparisons.learned import TrainConfig, train
+        from comparisons.learned import CheckpointError, TrainConfig, train
+        from comparisons.learned.resume import state_path
 
         training = [spec.load() for spec in task.training]
         for spec, recording in zip(task.training, training, strict=True):
             recording.require(*task.method_cls.requires, by=f"training {task.method} on {spec.label}")
         validation = [spec.load() for spec in task.validation]
         config = TrainConfig(method=task.method_cls.name).with_overrides(dict(task.settings))
-        model = train(config, training, validation, progress=False)
+        state = state_path(task.model_path)
+        resumed = state.is_file()
+        try:
+            model = train(config, training, validation, progress=False, state=state, resume=resumed)
+        except CheckpointError as exc:  # a state this training cannot continue (damaged, older version)
+            log.warning("training %s from the start: %s", task.method, exc)
+            model = train(config, training, validation, progress=False, state=state)
+            resumed = False
         model.save(task.model_path)
         keep = ("loss", "z", "proj", "diff", "val_px", "val_px_nominal", "train_s", "windows")
         history = {key: model.history[key] for key in keep if key in model.history}
-        return {"status": "ok", "key": task.key, "history": history}
+        return {"status": "ok", "key": task.key, "history": history, "resumed": resumed}
     except MissingStreamError as exc:
         return {"status": "n/a", "key": task.key, "reason": str(exc)}
     except Exception as exc:  # reported on every run that needed this model
@@ -335,7 +348,8 @@ def run_dir(out_dir: Path, case: str, method: str) -> Path:
     return Path(out_dir) / RUNS_DIR / case / method
 
 
-def _write_json(path: Path, data: Mapping[str, Any]) -> None:
+def write_json(path: Path, data: Mapping[str, Any]) -> None:
+    """Write ``data`` as indented JSON, atomically (NumPy values as plain ones, NaN as ``NaN``)."""
     with atomic_write(path, suffix=".json") as tmp:
         tmp.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=True), encoding="utf-8")
 
@@ -390,12 +404,12 @@ def save_outcome(
     if outcome.status == "ok":
         if outcome.estimate is not None:  # a re-scored run keeps its saved estimate
             save_estimate(outcome.estimate, folder / "estimate.h5")
-        _write_json(folder / "score.json", outcome.score)
+        write_json(folder / "score.json", outcome.score)
         record.update(estimate_file="estimate.h5", score_file="score.json", causal=bool(outcome.score["causal"]))
     if outcome.traceback:
         with atomic_write(folder / "error.txt", suffix=".txt") as tmp:
             tmp.write_text(outcome.traceback, encoding="utf-8")
-    _write_json(folder / "run.json", record)
+    write_json(folder / "run.json", record)
     if outcome.status == "ok":
         record.update(score=outcome.score, folder=str(folder))
     return record
@@ -525,9 +539,27 @@ def _precheck(task: RunTask) -> RunOutcome | None:
     return None
 
 
+class InlineExecutor(Executor):
+    """Runs each task in the calling thread as it is submitted (``workers=1``).
+
+    So Ctrl-C stops the task itself: a worker thread would have gone on to the end of a long solve or
+    training, holding up the exit, and its result would not have been saved. Only ``Exception`` s are
+    kept in the future; an interrupt propagates from :meth:`submit`.
+    """
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        """Call ``fn(*args, **kwargs)`` now; return a finished future holding its result or exception."""
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as exc:
+            future.set_exception(exc)
+        return future
+
+
 @contextlib.contextmanager
 def make_executor(workers: int = 1, dask: str | None = None) -> Iterator[Executor]:
-    """An executor: one in-process thread (``workers=1``), a process pool, or a Dask cluster's executor.
+    """An executor: in the calling thread (``workers=1``), a process pool, or a Dask cluster's executor.
 
     ``dask`` is a scheduler address (``tcp://host:8786``) or ``"local"`` to start a LocalCluster of
     ``workers`` single-threaded worker processes for the duration.
@@ -558,7 +590,7 @@ def make_executor(workers: int = 1, dask: str | None = None) -> Iterator[Executo
             context.set_forkserver_preload([__name__])  # workers fork with the solvers' imports done
             pool: Executor = ProcessPoolExecutor(workers, mp_context=context)
         else:
-            pool = ThreadPoolExecutor(1)
+            pool = InlineExecutor()
         try:
             yield pool
         except BaseException:  # interrupted: drop the queued runs, do not wait for the running ones
@@ -656,36 +688,32 @@ def run_all(
     if todo or bound_todo or rescore:
         with make_executor(config.workers, config.dask) as executor:
             pending: dict[Future, Any] = {}
-            # the in-process executor gets one task at a time: a run that shared the interpreter with the
-            # saving and scoring of the one before had its per-frame latency inflated (gtsam-window's median
-            # 1.07-1.09 ms a frame in `compare` against 0.62-0.70 ms alone on glove-suturing)
+            # the in-process executor is given one task at a time, which it runs as it is given: its result
+            # is saved before the next starts, and a run never shares the interpreter with the saving and
+            # scoring of the one before (which inflated gtsam-window's median per-frame latency to 1.07-1.09
+            # ms in `compare`, against 0.62-0.70 ms alone on glove-suturing)
             one_at_a_time = config.workers <= 1 and not config.dask
             queued: deque[tuple[Callable[..., Any], tuple[Any, ...], Any]] = deque()
 
             def submit_queued() -> None:
                 while queued and not (one_at_a_time and pending):
                     function, args, item = queued.popleft()
+                    if one_at_a_time:  # it runs now, and the bar says what it is waiting for
+                        bar.set_postfix_str(_running(item))
                     pending[executor.submit(function, *args)] = item
 
-            def submit(function: Callable[..., Any], args: tuple[Any, ...], item: Any) -> None:
-                queued.append((function, args, item))
-                submit_queued()
-
-            def submit_runs(batch: list[RunTask]) -> None:
-                for task in batch:
-                    submit(execute, (task,), task)
+            def queue_runs(batch: list[RunTask]) -> None:
+                queued.extend((execute, (task,), task) for task in batch)
 
             # trainings first: they are the long pole, and their runs wait for them
-            for train in train_todo.values():
-                submit(execute_training, (train,), train)
-            submit_runs(ready)
-            for item in rescore:
-                submit(execute_rescore, item, item[0])
-            for case, key in bound_todo:
-                submit(execute_bound, (case, key), (case, key))
+            queued.extend((execute_training, (train,), train) for train in train_todo.values())
+            queue_runs(ready)
+            queued.extend((execute_rescore, item, item[0]) for item in rescore)
+            queued.extend((execute_bound, (case, key), (case, key)) for case, key in bound_todo)
             total = len(todo) + len(rescore) + len(bound_todo) + len(train_todo)
             bar = tqdm(total=total, desc="compare", unit="run", file=sys.stderr, disable=not progress)
             try:
+                submit_queued()
                 while pending:
                     done, _ = wait(pending, return_when=FIRST_COMPLETED)
                     # save every finished result before acting on an interrupt raised inside a worker
@@ -702,11 +730,12 @@ def run_all(
                                 log.warning("%s on %s failed: %s", item.method, item.case.name, outcome.error)
                         elif isinstance(item, TrainTask):
                             result = _result_of(future, item.key)
-                            _write_json(Path(item.model_path).with_suffix(".json"), result)
+                            write_json(Path(item.model_path).with_suffix(".json"), result)
                             bar.set_postfix_str(f"training {item.method}: {result['status']}", refresh=False)
                             if result["status"] == "ok":
+                                _training_done(item, result)
                                 trained[item.key] = result
-                                submit_runs(waiting.pop(item.key))
+                                queue_runs(waiting.pop(item.key))
                             else:
                                 for task in waiting.pop(item.key):
                                     outcome = _untrained(task, result)
@@ -715,7 +744,7 @@ def run_all(
                         else:
                             case, key = item
                             result = _result_of(future, key)
-                            _write_json(out / RUNS_DIR / case.name / "crb.json", result)
+                            write_json(out / RUNS_DIR / case.name / "crb.json", result)
                             case_bounds[case.name] = result
                         bar.update()
                     if interrupts:
@@ -731,6 +760,24 @@ def run_all(
     return RunSummary(
         ordered, case_bounds, executed=len(todo), reused=reused, not_applicable=not_applicable, rescored=len(rescore)
     )
+
+
+def _running(item: RunTask | TrainTask | tuple[Case, str]) -> str:
+    """What a task is, for the progress bar while it runs."""
+    if isinstance(item, RunTask):
+        return f"running {item.method} on {item.case.name}"
+    if isinstance(item, TrainTask):
+        return f"training {item.method}"
+    return f"Cramer-Rao bound of {item[0].name}"
+
+
+def _training_done(train: TrainTask, result: Mapping[str, Any]) -> None:
+    """With the model's marker written, its training state is no longer needed to resume."""
+    from comparisons.learned.resume import state_path
+
+    state_path(train.model_path).unlink(missing_ok=True)
+    if result.get("resumed"):
+        log.info("training %s continued from the state an interrupted compare left", train.method)
 
 
 def _untrained(task: RunTask, result: Mapping[str, Any]) -> RunOutcome:

@@ -8,6 +8,7 @@ k5, k6[, s1, s2, s3, s4]]])``; the tilted model (14 coefficients) is not support
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -218,7 +219,28 @@ def load_camera(path: str | os.PathLike) -> Camera:
     text = _read_text(path)
     if Path(path).suffix.lower() == ".xml" or text.lstrip(UTF8_BOM).lstrip().startswith(OPENCV_HEADERS):
         return load_opencv_yaml(path)
+    tag = _headerless_opencv_tag(text)
+    if tag is not None:
+        raise RecordingFormatError(
+            f"{path}: an OpenCV camera file ({tag} fields) that lacks the %YAML:1.0 first line marking it as "
+            "OpenCV FileStorage (OpenCV 4 cannot read it without one); add %YAML:1.0 as its first line"
+        )
     return load_ros_yaml(path)
+
+
+def _headerless_opencv_tag(text: str) -> str | None:
+    """The OpenCV tag (``!!opencv-matrix``) that stops PyYAML reading ``text``, an OpenCV FileStorage YAML without
+    its ``%YAML`` header; ``None`` for any other text (a ROS YAML, or one PyYAML rejects for another reason)."""
+    if "!!opencv-" not in text:
+        return None
+    try:
+        yaml.safe_load(text)
+    except yaml.constructor.ConstructorError as exc:
+        match = re.search(r"'tag:yaml\.org,2002:(opencv-[\w-]+)'", str(exc.problem))
+        return f"!!{match.group(1)}" if match else None
+    except yaml.YAMLError:
+        return None
+    return None
 
 
 def load_opencv_yaml(path: str | os.PathLike) -> Camera:

@@ -152,6 +152,45 @@ def test_opencv_xml_and_a_byte_order_mark(tmp_path):
         assert "bom.yaml: starts with a UTF-8 byte-order mark" in str(exc) and "remove it" in str(exc)
 
 
+HAND_WRITTEN_OPENCV = """image_width: 1920
+image_height: 1080
+camera_matrix: !!opencv-matrix
+  rows: 3
+  cols: 3
+  dt: d
+  data: [1643.55, 0., 833.84, 0., 1632.81, 657.99, 0., 0., 1.]
+distortion_coefficients: !!opencv-matrix
+  rows: 1
+  cols: 5
+  dt: d
+  data: [-0.4044, 0.5816, -0.00498, 0.00232, -0.2155]
+"""
+
+
+def test_an_opencv_yaml_without_its_header_line_is_told_to_add_it(tmp_path):
+    camera = Camera(K, DIST5, (1920, 1080))
+    save_opencv_yaml(camera, tmp_path / "c.yaml")
+    written = (tmp_path / "c.yaml").read_text()
+    assert written.startswith("%YAML")
+    headerless = {"cut.yaml": written.split("\n", 1)[1], "hand.yaml": HAND_WRITTEN_OPENCV}  # cut: keeps its ---
+    for name, text in headerless.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(RecordingFormatError) as exc:
+            load_camera(tmp_path / name)
+        message = str(exc.value)
+        assert message.startswith(f"{tmp_path / name}: ") and "not valid YAML" not in message
+        assert "!!opencv-matrix" in message and "lacks the %YAML:1.0 first line" in message
+        assert message.endswith("add %YAML:1.0 as its first line")
+        (tmp_path / f"fixed_{name}").write_text("%YAML:1.0\n" + text)  # the fix the message gives works
+        assert load_camera(tmp_path / f"fixed_{name}") == camera
+    # a ROS YAML has no header and is still read as one; a file PyYAML cannot parse is still "not valid YAML"
+    save_ros_yaml(camera, tmp_path / "ros.yaml")
+    assert load_camera(tmp_path / "ros.yaml") == camera
+    (tmp_path / "bad.yaml").write_text(HAND_WRITTEN_OPENCV.replace("data: [1643.55", "data: [[1643.55"))
+    with pytest.raises(RecordingFormatError, match=r"bad\.yaml: not valid YAML \("):
+        load_camera(tmp_path / "bad.yaml")
+
+
 @pytest.mark.parametrize(("save", "load"), [(save_ros_yaml, load_ros_yaml), (save_opencv_yaml, load_opencv_yaml)])
 def test_image_sizes_are_whole_pixels_written_as_integers_or_floats(tmp_path, save, load):
     # OpenCV's FileStorage reads a number as a double: int() cut 1920.5 to 1920 silently

@@ -115,6 +115,17 @@ def test_console_script_prints_no_traceback(tmp_path):
     assert "Traceback" not in proc.stderr and "no such file" in proc.stderr
 
 
+def test_ctrl_c_while_the_commands_load_is_one_line_not_a_traceback(capsys, monkeypatch):
+    from handeye_opt.cli import main as cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    code, _, err = run(capsys, "info", "rec.h5")
+    assert (code, err) == (130, "handeye-opt: interrupted\n")
+
+
 def test_no_command_prints_help(capsys):
     code, _, err = run(capsys)
     assert code == 2 and "usage: handeye-opt" in err

@@ -48,6 +48,9 @@ LSTM = ["compare", "{a}", "--methods", "lstm", "--out", "{tmp}/sim"]
         (["compare", "{a}", "--methods", "nope", "--out", "{tmp}"], "unknown method 'nope'"),
         (["compare", "{a}", "--param", "pnp.sigma_px=-1", "--methods", "pnp", "--out", "{tmp}"], "sigma_px"),
         (["compare", "--retabulate", "--out", "{tmp}/none"], "no compare.toml"),
+        (["compare", "--retabulate", "--methods", "pnp", "--out", "{tmp}"], "so --methods would be ignored"),
+        (["compare", "--retabulate", "--min-confidence", "0", "--out", "{tmp}"], "so --min-confidence would be"),
+        (["compare", "{a}", "--retabulate", "--out", "{tmp}"], "so recordings would be ignored; drop it"),
         (["compare", "{a}", "--config", "{tmp}/missing.toml", "--out", "{tmp}/sim"], "missing.toml: no such file"),
         (["compare", "--preset", "nope", "--out", "{tmp}/sim"], "unknown preset 'nope'; presets: "),
         (["compare", "{a}", "--methods", "", "--out", "{tmp}/sim"], "--methods '' names no method"),
@@ -145,3 +148,16 @@ def test_bench_shows_its_progress_unless_asked_not_to(files, capsys):
     assert "bench: 100%" in err and "2/2" in err and "lstm" in err
     assert main(["bench", files["a"], "--methods", "pnp", "--no-progress"]) == 0
     assert "bench:" not in capsys.readouterr().err
+
+
+def test_an_interrupted_compare_says_how_to_continue(files, tmp_path, capsys, monkeypatch):
+    from comparisons import cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "compare", interrupted)
+    assert main(["compare", files["a"], "--methods", "pnp", "--no-progress", "--out", str(tmp_path)]) == 130
+    err = capsys.readouterr().err
+    assert f"saved in {tmp_path}; the same command again continues from them" in err
+    assert err.rstrip().endswith("handeye-opt compare: interrupted")

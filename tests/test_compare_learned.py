@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from synthetic import synthetic_recording
 
 from comparisons import CompareConfig, compare
 from comparisons.cases import Case, RecordingSpec
+from comparisons.runner import plan
 from handeye_opt import load_estimate, save_recording
 
 pytest.importorskip("comparisons.learned", reason="the learned package is absent")
@@ -60,3 +62,72 @@ def test_one_training_serves_every_case_that_names_it(tmp_path):
     )
     assert again.summary.executed == 2 and len(list((tmp_path / "out" / "models").glob("*.pt"))) == 2
     assert len(again.summary.records[0]["training_history"]["val_px"]) == 1
+
+
+def test_an_interrupted_training_continues_from_its_last_epoch(tmp_path, monkeypatch):
+    # Ctrl-C in a compare's training keeps the state of the last finished epoch (MODEL.pt.state); the next
+    # compare trains only the epochs left, and ends with the weights of a training never interrupted
+    import importlib
+
+    import torch
+
+    training_module = importlib.import_module("comparisons.learned.train")
+    for name, seed in (("train", 7), ("s1", 8)):
+        save_recording(_with_images(64, seed), tmp_path / f"{name}.h5")
+    training = (RecordingSpec(path=str(tmp_path / "train.h5")),)
+    config = CompareConfig(
+        cases=(Case("s1", RecordingSpec(path=str(tmp_path / "s1.h5")), training=training),),
+        methods=("lstm",),
+        training={"lstm": {"epochs": 3, "sequence_length": 16, "stride": 8}},
+        figures=False,
+    )
+    save_state = training_module.save_state
+
+    def interrupted_after_epoch_2(path, state, *args):
+        save_state(path, state, *args)
+        if state.epochs_done == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(training_module, "save_state", interrupted_after_epoch_2)
+    with pytest.raises(KeyboardInterrupt):
+        compare(config, tmp_path / "out", progress=False)
+    models = tmp_path / "out" / "models"
+    assert [p.suffixes for p in models.iterdir()] == [[".pt", ".state"]], "no model, no marker: only the state"
+    epochs = []
+    train_epoch = training_module._train_epoch
+    monkeypatch.setattr(training_module, "save_state", save_state)
+    monkeypatch.setattr(training_module, "_train_epoch", lambda *a: epochs.append(a[-2]) or train_epoch(*a))
+    resumed = compare(config, tmp_path / "out", progress=False)
+    assert epochs == [3], "only the epoch left is trained"
+    assert [r["status"] for r in resumed.summary.records] == ["ok"]
+    (model,) = models.glob("*.pt")
+    assert not list(models.glob("*.state")), "the state goes once the model and its marker are written"
+    assert json.loads(model.with_suffix(".json").read_text())["resumed"] is True
+    fresh = compare(config, tmp_path / "fresh", progress=False)
+    (fresh_model,) = (tmp_path / "fresh" / "models").glob("*.pt")
+    assert json.loads(fresh_model.with_suffix(".json").read_text())["resumed"] is False
+    weights, fresh_weights = (torch.load(p, weights_only=False)["state_dict"] for p in (model, fresh_model))
+    assert all(torch.equal(weights[k], fresh_weights[k]) for k in fresh_weights)
+    history, fresh_history = ({k: v for k, v in r.summary.records[0]["training_history"].items() if k != "train_s"}
+                              for r in (resumed, fresh))  # fmt: skip
+    assert history == fresh_history
+
+
+def test_a_damaged_training_state_is_trained_again_from_the_start(tmp_path, caplog):
+    save_recording(_with_images(64, 7), tmp_path / "train.h5")
+    save_recording(_with_images(64, 8), tmp_path / "s1.h5")
+    training = (RecordingSpec(path=str(tmp_path / "train.h5")),)
+    config = CompareConfig(
+        cases=(Case("s1", RecordingSpec(path=str(tmp_path / "s1.h5")), training=training),),
+        methods=("lstm",),
+        training={"lstm": {"epochs": 1, "sequence_length": 16, "stride": 8}},
+        figures=False,
+    )
+    (task,) = plan(config, tmp_path / "out")
+    state = tmp_path / "out" / "models" / (Path(task.train.model_path).name + ".state")
+    state.parent.mkdir(parents=True)
+    state.write_bytes(b"not a training state")
+    result = compare(config, tmp_path / "out", progress=False)
+    assert [r["status"] for r in result.summary.records] == ["ok"]
+    assert "training lstm from the start" in caplog.text and "not a handeye-opt training state" in caplog.text
+    assert not state.exists()

@@ -119,6 +119,20 @@ def test_a_variant_runs_a_method_again_under_its_own_name_and_parameters(files, 
         compare(dataclasses.replace(config, variants={"pnp-linear": "nope"}), tmp_path, registry=REGISTRY)
 
 
+def test_figures_of_results_no_longer_tabulated_are_removed(files, tmp_path):
+    compare(_config(files, ["pnp"]), tmp_path, registry=REGISTRY, progress=False)
+    (tmp_path / "figures" / "notes.txt").write_text("mine")
+    only_a = CompareConfig(cases=tuple(cases_from_files([files["a"]])), methods=("pnp",))
+    compare(only_a, tmp_path, registry=REGISTRY, progress=False)
+    names = {p.name for p in (tmp_path / "figures").iterdir()}
+    assert {"reprojection_a.png", "errors_a.pdf", "boxplot_a.png"} <= names
+    assert not [n for n in names if n.endswith(("_b.png", "_b.pdf"))], "case b is not in the tables any more"
+    assert "notes.txt" in names, "a file compare did not draw is left alone"
+    assert json.loads((tmp_path / "figures" / "drawn.json").read_text())["files"] == sorted(
+        names - {"notes.txt", "drawn.json"}
+    )
+
+
 def test_interrupted_compare_resumes_with_the_missing_runs_only(files, tmp_path):
     config = _config(files, ["counting-pnp"], figures=False)
     compare(config, tmp_path, registry=REGISTRY, progress=False)
@@ -263,9 +277,9 @@ def test_process_pool_gives_the_same_results_as_in_process(files, tmp_path):
 
 
 def test_in_process_runs_do_not_overlap_the_saving_of_the_one_before(files, tmp_path, monkeypatch):
-    # with one worker the runs execute in a thread of this process: a run that overlapped the saving and
-    # scoring of the one before shared the interpreter with it, which inflated its per-frame latency
-    # (gtsam-window 1.07-1.09 against 0.62-0.70 ms a frame alone); one task is in flight at a time
+    # with one worker the runs execute in this process: a run that overlapped the saving and scoring of the
+    # one before shared the interpreter with it, which inflated its per-frame latency (gtsam-window
+    # 1.07-1.09 against 0.62-0.70 ms a frame alone); one task is in flight at a time
     import time
 
     from comparisons import runner
@@ -289,3 +303,17 @@ def test_in_process_runs_do_not_overlap_the_saving_of_the_one_before(files, tmp_
     assert len(intervals["run"]) == 4 and len(intervals["save"]) == 4
     for run_start, run_end in intervals["run"]:
         assert not any(start < run_end and run_start < end for start, end in intervals["save"])
+
+
+def test_in_process_runs_execute_in_the_calling_thread(files, tmp_path, monkeypatch):
+    # so Ctrl-C interrupts the run itself: a worker thread went on to the end of a long training after
+    # the compare had said it was interrupted, and what it then finished was not saved
+    import threading
+
+    from comparisons import runner
+
+    threads = []
+    execute = runner.execute
+    monkeypatch.setattr(runner, "execute", lambda task: threads.append(threading.current_thread()) or execute(task))
+    compare(_config(files, ["pnp"], figures=False), tmp_path, registry=REGISTRY, progress=False)
+    assert threads == [threading.main_thread()] * 2

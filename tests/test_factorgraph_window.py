@@ -137,6 +137,12 @@ def test_a_recording_without_usable_detections_is_an_error_not_the_nominal_rig(c
         GtsamWindowMethod().solve(dataclasses.replace(recording, keypoints=unsure))
 
 
+def test_a_one_frame_recording_is_counted_in_the_singular(constant) -> None:
+    recording, _ = constant
+    with pytest.raises(DegenerateMotionError, match=r"never started on recording '[^']*' \(1 frame\): "):
+        GtsamWindowMethod().solve(recording.slice(0, 1))
+
+
 def test_non_finite_frames_are_dropped_and_counted(constant) -> None:
     recording, _ = constant
     session = GtsamWindowMethod().open_session(StreamSpec.from_recording(recording), sigma_px=SIGMA_PX)

@@ -297,3 +297,28 @@ def test_jigsaws_non_finite_value_names_its_line_and_column(tmp_path, column, wh
     message = rf"k.txt, line 11: non-finite value nan in column {column + 1} \({what}\)"
     with pytest.raises(RecordingFormatError, match=message):
         read_jigsaws_kinematics(path)
+
+
+def test_jigsaws_non_finite_values_in_columns_not_read_are_ignored(tmp_path):
+    # the master arms (columns 1-38) are not read by default: neither stored nor used, so a NaN there is harmless
+    path = write_jigsaws(tmp_path / "k.txt", "row")
+    clean = read_jigsaws_kinematics(path)
+    lines = path.read_text().splitlines()
+    tokens = lines[10].split()
+    tokens[0], tokens[25], tokens[37] = "nan", "inf", "-inf"  # master-left x, master-right rotation and gripper
+    lines[10] = " ".join(tokens)
+    path.write_text("\n".join(lines) + "\n")
+    kin = read_jigsaws_kinematics(path)
+    assert set(kin.arms) == {"slave_left", "slave_right"} and kin.layout == clean.layout
+    for arm in kin.arms:
+        assert np.array_equal(kin.arms[arm].T, clean.arms[arm].T)
+    rec, _ = jigsaws_recording(kin, CAMERA)
+    assert rec.n_frames == N and all(np.isfinite(T).all() for T in rec.T_ecm_psm.values())
+    # the same columns are refused once their arm is read, and a used column always is
+    with pytest.raises(RecordingFormatError, match=r"k.txt, line 11: non-finite value nan in column 1 \(master_left"):
+        read_jigsaws_kinematics(path, arms=("master_left", "slave_left"), rotation_layout="row")
+    tokens[38] = "nan"  # slave-left x
+    lines[10] = " ".join(tokens)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(RecordingFormatError, match=r"k.txt, line 11: non-finite value nan in column 39 \(slave_left"):
+        read_jigsaws_kinematics(path)

@@ -168,7 +168,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.DEBUG if verbosity > 1 else logging.INFO if verbosity else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    parser = build_parser()
+    try:
+        parser = build_parser()  # most of the start-up: it imports every command's module
+    except KeyboardInterrupt:
+        print("handeye-opt: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     if not getattr(args, "run", None):
         parser.print_help(sys.stderr)

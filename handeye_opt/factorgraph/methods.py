@@ -259,7 +259,8 @@ def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params:
         else ""
     )
     return (
-        f"gtsam-window never started on recording {recording.name!r} ({recording.n_frames} frames): "
+        f"gtsam-window never started on recording {recording.name!r} ({recording.n_frames} "
+        f"frame{'' if recording.n_frames == 1 else 's'}): "
         f"{'; '.join(reasons)}; its output would be the nominal rig. Record more frames with the instruments "
         "moving through the view, lower min_confidence, set nominal_roll_deg / nominal_tolerance_deg for a "
         f"camera mounted differently{arms}"
