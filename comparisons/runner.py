@@ -25,6 +25,7 @@ import inspect
 import json
 import logging
 import multiprocessing
+import signal
 import sys
 import time
 import traceback
@@ -557,6 +558,22 @@ class InlineExecutor(Executor):
         return future
 
 
+def _idle_workers_ignore_interrupts() -> None:
+    """Process-pool initializer. Ctrl-C reaches every process of the group: a worker waiting for a task
+    printed a traceback from its queue. Now only a worker in a task is interrupted (:func:`interruptible`).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def interruptible(function: Callable[..., Any], *args: Any) -> Any:
+    """``function(*args)`` in a pool worker, with Ctrl-C raising KeyboardInterrupt while it runs."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return function(*args)
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 @contextlib.contextmanager
 def make_executor(workers: int = 1, dask: str | None = None) -> Iterator[Executor]:
     """An executor: in the calling thread (``workers=1``), a process pool, or a Dask cluster's executor.
@@ -588,7 +605,9 @@ def make_executor(workers: int = 1, dask: str | None = None) -> Iterator[Executo
         if workers > 1:
             context = multiprocessing.get_context("forkserver")
             context.set_forkserver_preload([__name__])  # workers fork with the solvers' imports done
-            pool: Executor = ProcessPoolExecutor(workers, mp_context=context)
+            pool: Executor = ProcessPoolExecutor(
+                workers, mp_context=context, initializer=_idle_workers_ignore_interrupts
+            )
         else:
             pool = InlineExecutor()
         try:
@@ -700,6 +719,8 @@ def run_all(
                     function, args, item = queued.popleft()
                     if one_at_a_time:  # it runs now, and the bar says what it is waiting for
                         bar.set_postfix_str(_running(item))
+                    if isinstance(executor, ProcessPoolExecutor):
+                        args, function = (function, *args), interruptible
                     pending[executor.submit(function, *args)] = item
 
             def queue_runs(batch: list[RunTask]) -> None:

@@ -317,3 +317,29 @@ def test_in_process_runs_execute_in_the_calling_thread(files, tmp_path, monkeypa
     monkeypatch.setattr(runner, "execute", lambda task: threads.append(threading.current_thread()) or execute(task))
     compare(_config(files, ["pnp"], figures=False), tmp_path, registry=REGISTRY, progress=False)
     assert threads == [threading.main_thread()] * 2
+
+
+def test_pool_workers_are_interrupted_in_a_task_only():
+    # Ctrl-C reaches every process of the group; an idle pool worker printed a traceback from its queue
+    import os
+    import signal
+    import time
+
+    from comparisons import runner
+
+    def interrupted_while_running():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(5)
+
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        runner._idle_workers_ignore_interrupts()
+        os.kill(os.getpid(), signal.SIGINT)  # waiting for a task: ignored
+        start = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            runner.interruptible(interrupted_while_running)
+        assert time.perf_counter() - start < 4, "the task itself was interrupted"
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN, "idle again: ignored again"
+        assert runner.interruptible(sum, [1, 2]) == 3
+    finally:
+        signal.signal(signal.SIGINT, previous)
