@@ -242,8 +242,10 @@ def calibrated_on_scene(calibration: Estimate, scene: Recording, label: str) -> 
     )
 
 
-def execute_training(task: TrainTask) -> dict[str, Any]:
+def execute_training(task: TrainTask, progress: bool = False) -> dict[str, Any]:
     """Train a learned method and write its model to ``task.model_path`` (a folder every worker shares).
+
+    ``progress`` shows the training's own bar (steps, loss terms, validation error) on stderr.
 
     The training state is kept after every epoch in ``MODEL.pt.state``
     (:func:`~comparisons.learned.resume.state_path`), and a training interrupted before its marker was
@@ -264,10 +266,10 @@ def execute_training(task: TrainTask) -> dict[str, Any]:
         state = state_path(task.model_path)
         resumed = state.is_file()
         try:
-            model = train(config, training, validation, progress=False, state=state, resume=resumed)
+            model = train(config, training, validation, progress=progress, state=state, resume=resumed)
         except CheckpointError as exc:  # a state this training cannot continue (damaged, older version)
             log.warning("training %s from the start: %s", task.method, exc)
-            model = train(config, training, validation, progress=False, state=state)
+            model = train(config, training, validation, progress=progress, state=state)
             resumed = False
         model.save(task.model_path)
         keep = ("loss", "z", "proj", "diff", "val_px", "val_px_nominal", "train_s", "windows")
@@ -727,7 +729,9 @@ def run_all(
                 queued.extend((execute, (task,), task) for task in batch)
 
             # trainings first: they are the long pole, and their runs wait for them
-            queued.extend((execute_training, (train,), train) for train in train_todo.values())
+            # in-process, the training shows its own bar under the compare's
+            training = functools.partial(execute_training, progress=progress and one_at_a_time)
+            queued.extend((training, (train,), train) for train in train_todo.values())
             queue_runs(ready)
             queued.extend((execute_rescore, item, item[0]) for item in rescore)
             queued.extend((execute_bound, (case, key), (case, key)) for case, key in bound_todo)

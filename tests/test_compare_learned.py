@@ -113,7 +113,7 @@ def test_an_interrupted_training_continues_from_its_last_epoch(tmp_path, monkeyp
     assert history == fresh_history
 
 
-def test_a_damaged_training_state_is_trained_again_from_the_start(tmp_path, caplog):
+def test_a_damaged_training_state_is_trained_again_from_the_start(tmp_path, caplog, capsys):
     save_recording(_with_images(64, 7), tmp_path / "train.h5")
     save_recording(_with_images(64, 8), tmp_path / "s1.h5")
     training = (RecordingSpec(path=str(tmp_path / "train.h5")),)
@@ -127,7 +127,9 @@ def test_a_damaged_training_state_is_trained_again_from_the_start(tmp_path, capl
     state = tmp_path / "out" / "models" / (Path(task.train.model_path).name + ".state")
     state.parent.mkdir(parents=True)
     state.write_bytes(b"not a training state")
-    result = compare(config, tmp_path / "out", progress=False)
+    result = compare(config, tmp_path / "out", progress=True)
     assert [r["status"] for r in result.summary.records] == ["ok"]
+    bars = capsys.readouterr().err
+    assert "training lstm" in bars and "train lstm:" in bars, "in-process, the training's own bar is shown"
     assert "training lstm from the start" in caplog.text and "not a handeye-opt training state" in caplog.text
     assert not state.exists()
