@@ -56,7 +56,10 @@ def bound_check(seeds: int, frames: int) -> None:
         bounds.append(case_bound(rec)["static"]["reference_px"])
         errors.append(score(solve(rec, "pnp"), rec).handeye["reference_px"].rms)
     ratio = np.sqrt(np.mean(np.square(errors)) / np.mean(np.square(bounds)))
-    print(f"Cramer-Rao check: robust PnP over {seeds} seeds x {frames} frames (sigma 2.5 px, no outliers):")
+    print(
+        f"Cramer-Rao check: robust PnP over {seeds} seed{'' if seeds == 1 else 's'} x {frames} frames "
+        "(sigma 2.5 px, no outliers):"
+    )
     rms_error, rms_bound = np.sqrt(np.mean(np.square(errors))), np.sqrt(np.mean(np.square(bounds)))
     print(
         f"  RMS reference error {rms_error:.3f} px, bound {rms_bound:.3f} px, ratio {ratio:.3f} "

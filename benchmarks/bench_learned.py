@@ -82,7 +82,8 @@ def main() -> None:
         png, _ = save_loss_curve(model, out / f"{method}-loss")
         verdict = "PASS" if h["train_s"] < TRAIN_TARGET_S else "FAIL"
         print(
-            f"\n== {method}: trained {config.epochs} epochs ({h['windows']} windows of {config.sequence_length}) "
+            f"\n== {method}: trained {config.epochs} epoch{'' if config.epochs == 1 else 's'} "
+            f"({h['windows']} windows of {config.sequence_length}) "
             f"in {h['train_s']:.1f} s  [target < {TRAIN_TARGET_S:.0f} s: {verdict}]"
         )
         print(

@@ -159,8 +159,31 @@ def run_stream(method: str, spec: StreamSpec, frames: list[Frame], params: dict[
     return {"predicted": predicted, "raised": raised, "non_finite": non_finite, "diagnostics": session.diagnostics()}
 
 
-def _counters(d: dict[str, Any]) -> dict[str, float]:
-    return {k: v for k, v in d.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+NOT_COUNTERS = ("window", "hidden_size", "init_inliers", "longest_blackout")
+"""Integer diagnostics that are settings or snapshots (a count at one moment, a longest run), not counts."""
+
+
+def _is_counter(name: str, value: Any) -> bool:
+    """A count of events, frames or detections: an integer, neither a frame number (``*_frame``) nor a setting
+    or snapshot (:data:`NOT_COUNTERS`); fractions, measurements and unset values (None) are not counts."""
+    integer = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+    return integer and not name.endswith("_frame") and name not in NOT_COUNTERS
+
+
+def diagnostics_changes(
+    before: dict[str, Any], after: dict[str, Any]
+) -> tuple[dict[str, int], dict[str, tuple[Any, Any]]]:
+    """How a session's diagnostics moved from the fault-free run to the faulted one: the counters' increments
+    (a counter the fault-free run lacks counted from 0), and every other scalar that changed as
+    ``(fault-free, faulted)`` (one the fault-free run lacks: None)."""
+    counted, changed = {}, {}
+    for name, value in after.items():
+        if _is_counter(name, value) and _is_counter(name, before.get(name, 0)):
+            if value != before.get(name, 0):
+                counted[name] = int(value - before.get(name, 0))
+        elif isinstance(value, (int, float, str, type(None))) and value != before.get(name):
+            changed[name] = (before.get(name), value)
+    return counted, changed
 
 
 def inject(
@@ -199,26 +222,33 @@ def inject(
             if good[t : t + RECOVERY_WINDOW].all():
                 recovered = t - after
                 break
-        before, now = _counters(base["diagnostics"]), _counters(result["diagnostics"])
-        changed = {k: now[k] - before.get(k, 0) for k in now if now[k] != before.get(k, 0)}
+        counted, changed = diagnostics_changes(base["diagnostics"], result["diagnostics"])
         rows.append({
             "fault": fault.name, "stream": fault.stream, "description": fault.description, "raised": result["raised"],
             "non_finite": result["non_finite"], "recovered_after": recovered,
             "peak_error_px": float(np.max(err[start:])) if np.isfinite(err[start:]).any() else float("inf"),
-            "diagnostics": changed,
+            "diagnostics": counted, "changed": changed,
         })  # fmt: skip
     return rows
+
+
+def _scalar(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def format_table(rows: list[dict[str, Any]], method: str) -> str:
     lines = [
         f"faults survived by {method} (recovery: frames after the fault until the causal error is back)",
         f"{'fault':<14} {'raised':<7} {'non-finite':>10} {'recovered':>10}  diagnostics that counted it",
+        f"{'':<46}(other diagnostics that changed: fault-free -> faulted)",
     ]
     for r in rows:
         rec = "never" if r["recovered_after"] is None else str(r["recovered_after"])
-        diag = ", ".join(f"{k} {v:+g}" for k, v in sorted(r["diagnostics"].items()) if k not in ("frames",)) or "-"
+        diag = ", ".join(f"{k} {v:+d}" for k, v in sorted(r["diagnostics"].items()) if k not in ("frames",)) or "-"
         lines.append(f"{r['fault']:<14} {'yes' if r['raised'] else 'no':<7} {r['non_finite']:>10} {rec:>10}  {diag}")
+        if r["changed"]:
+            moved = ", ".join(f"{k} {_scalar(old)} -> {_scalar(new)}" for k, (old, new) in sorted(r["changed"].items()))
+            lines.append(f"{'':<46}({moved})")
     return "\n".join(lines)
 
 

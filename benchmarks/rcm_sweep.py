@@ -5,9 +5,10 @@ rendered and detected by OpenCV), or, with ``--source synthetic``, from
 :func:`baselines.rcm.synthetic_rcm_scene` (exact kinematics, Gaussian board-pose noise, RCM only).
 Each range ``r`` scales the preset's rotations by ``r / 40``: ``calibration-rcm`` (ECM yaw 8, pitch
 6, roll 40 deg half-ranges) pivots with roll ``+-r``; ``calibration-free`` tilts ``+-0.875 r`` and rolls
-``+-1.5 r``. Every method is scored by :func:`handeye_opt.scoring.score` against the truth; a cell is
-the RMS over seeds of the hand-eye rotation error (deg), translation error (mm) and reference-point
-reprojection error (px), with the seeds a method refused as degenerate counted apart.
+``+-1.5 r``; the synthetic scene yaws and pitches ``+-r / 5`` and rolls ``+-r``. Every method is scored
+by :func:`handeye_opt.scoring.score` against the truth; a cell is the RMS over seeds of the hand-eye
+rotation error (deg), translation error (mm) and reference-point reprojection error (px), with the
+seeds a method refused as degenerate counted apart.
 
 Usage::
 
@@ -51,6 +52,8 @@ METRICS = (
     ("translation_mm", "translation error (mm)"),
     ("reference_px", "reference points (px)"),
 )
+RANGE_LABELS = {"rcm": "r = roll half-range (deg)", "free": "r (deg): roll half-range 1.5 r, tilt 0.875 r"}
+"""What the plotted range ``r`` is in each session (see the module docstring)."""
 
 
 @dataclass
@@ -158,7 +161,7 @@ def markdown_tables(results: Results, seeds: int) -> str:
     header = "| session | noise | range (deg) | " + " | ".join(METHODS) + " |"
     rule = "|" + "---|" * (3 + len(METHODS))
     for metric, title in METRICS:
-        out += [f"### {title}, RMS over {seeds} seeds", "", header, rule]
+        out += [f"### {title}, RMS over {seeds} seed{'' if seeds == 1 else 's'}", "", header, rule]
         for (session, noise, range_deg), cells in results.items():
             row = " | ".join(_cell_text(cells[name], metric, seeds) for name in METHODS)
             out.append(f"| {session} | {noise} | {range_deg:g} | {row} |")
@@ -171,7 +174,7 @@ def markdown_tables(results: Results, seeds: int) -> str:
     return "\n".join(out)
 
 
-def plot(results: Results, path: Path, sessions: list[str]) -> Path:
+def plot(results: Results, path: Path, sessions: list[str], source: str) -> Path:
     """Rotation error and reference-point error against the range, one panel per session and metric."""
     import matplotlib
 
@@ -198,9 +201,9 @@ def plot(results: Results, path: Path, sessions: list[str]) -> Path:
             ax.set_xticks(ranges, [f"{r:g}" for r in ranges])
             ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
             ax.invert_xaxis()
-            ax.set_xlabel("largest rotation half-range (deg); motion narrows to the right")
+            ax.set_xlabel(f"{RANGE_LABELS[session]}; motion narrows to the right")
             ax.set_ylabel(label)
-            ax.set_title(f"calibration-{session}")
+            ax.set_title(f"calibration-{session}" if source == "sim" else f"synthetic-{session}")
             ax.grid(True, which="both", alpha=0.3)
     axes[0][0].legend(fontsize=8, ncol=2)
     fig.suptitle("RMS over seeds; solid: low noise, dashed: high noise (missing: a point behind the camera)")
@@ -246,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     with atomic_write(args.out / "rcm_sweep.json", suffix=".json") as tmp:
         Path(tmp).write_text(json.dumps(raw, indent=1))
-    figure = plot(results, args.out / "rcm_sweep.png", sessions)
+    figure = plot(results, args.out / "rcm_sweep.png", sessions, args.source)
     with atomic_write(args.out / "rcm_sweep.md", suffix=".md") as tmp:
         Path(tmp).write_text(f"# RCM sweep ({args.source}, {args.views} views)\n\n{table}\n![sweep]({figure.name})\n")
     print(table)

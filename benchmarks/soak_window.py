@@ -2,8 +2,8 @@
 
 Streams N frames (default 100,000) of a simulated prostatectomy scene through one live session
 (the session API a robot-side process would use) and prints the resident memory every 10,000 frames,
-its peak, and the growth per 10,000 frames after warm-up. Memory is the process RSS (GTSAM's C++
-allocations included), read from /proc/self/status.
+its peak, and the growth per 10,000 frames after warm-up (needs 20,000 frames or more). Memory is the
+process RSS (GTSAM's C++ allocations included) and its peak the high-water mark, read from /proc/self/status.
 
     python benchmarks/soak_window.py [--frames 100000] [--window 30] [--chunk 5000]
 """
@@ -20,12 +20,13 @@ from handeye_opt.methods import StreamSpec, get_method
 from handeye_opt.sim import simulate
 
 
-def rss_mb() -> float:
+def rss_mb(field: str = "VmRSS") -> float:
+    """The process's resident memory (MB), or with ``field="VmHWM"`` its peak so far."""
     with open("/proc/self/status") as fh:
         for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith(f"{field}:"):
                 return int(line.split()[1]) / 1024.0
-    raise RuntimeError("no VmRSS in /proc/self/status")
+    raise RuntimeError(f"no {field} in /proc/self/status")
 
 
 def main() -> int:
@@ -44,7 +45,7 @@ def main() -> int:
     done, seed, start = 0, 0, time.perf_counter()
     t_offset = 0.0
     rec = first
-    while done < args.frames:
+    while True:
         for frame in rec.frames():
             if done >= args.frames:
                 break
@@ -62,6 +63,8 @@ def main() -> int:
                     f"median {np.median(latencies[-10_000:]) * 1e3:.3f} ms/frame",
                     flush=True,
                 )
+        if done >= args.frames:
+            break
         t_offset += rec.time[-1] - rec.time[0] + (rec.time[1] - rec.time[0])
         seed += 1
         rec = simulate(args.preset, frames=args.chunk, seed=seed)
@@ -69,10 +72,13 @@ def main() -> int:
     frames_at = np.array([f for f, _ in samples])
     rss = np.array([m for _, m in samples])
     warm = frames_at >= 10_000  # after the first 10,000 frames (allocator and caches warm)
-    growth = np.polyfit(frames_at[warm], rss[warm], 1)[0] * 10_000 if warm.sum() >= 2 else float("nan")
+    if warm.sum() >= 2:
+        growth = f"{np.polyfit(frames_at[warm], rss[warm], 1)[0] * 10_000:+.2f} MB per 10,000 frames"
+    else:
+        growth = "not measured (needs at least two samples after it: 20,000 frames or more)"
     print(
-        f"frames {done}, wall {elapsed:.1f} s (simulation included), peak RSS {rss.max():.1f} MB, "
-        f"growth after warm-up {growth:+.2f} MB per 10,000 frames"
+        f"frames {done}, wall {elapsed:.1f} s (simulation included), peak RSS {rss_mb('VmHWM'):.1f} MB, "
+        f"growth after warm-up {growth}"
     )
     print(
         f"latency median {np.median(latencies) * 1e3:.3f} ms, p95 {np.percentile(latencies, 95) * 1e3:.3f} ms, "

@@ -40,3 +40,8 @@ class SolverError(HandEyeError):
 
 class OutputError(HandEyeError, OSError):
     """An output path cannot be written (a folder, under a file, no permission, disk full)."""
+
+
+def with_article(noun: str) -> str:
+    """``noun`` after its indefinite article, for messages: "an estimate", "a recording"."""
+    return f"{'an' if noun[:1].lower() in 'aeiou' else 'a'} {noun}"

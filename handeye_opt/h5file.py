@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .atomic import atomic_write
-from .errors import HandEyeError, RecordingFormatError
+from .errors import HandEyeError, RecordingFormatError, with_article
 
 USERBLOCK_BYTES = 512
 SEAL_MAGIC = b"handeye-opt sha256 "
@@ -98,8 +98,8 @@ def check_integrity(path: Path, kind: str) -> None:
     if _digest(path) != digest:
         raise RecordingFormatError(
             f"{path}: checksum mismatch: the {kind} file was modified or damaged after handeye-opt wrote it; "
-            f"to change a {kind}, load it, edit the object and save it again (a file edited in place cannot be "
-            "told from a damaged one)"
+            f"to change {with_article(kind)}, load it, edit the object and save it again (a file edited in place "
+            "cannot be told from a damaged one)"
         )
 
 
@@ -140,7 +140,7 @@ def open_h5(path: str | os.PathLike, kind: str, *, verify: bool = True) -> h5py.
     if not p.exists():
         raise RecordingFormatError(f"{p}: no such file")
     if p.is_dir():
-        raise RecordingFormatError(f"{p}: is a folder, expected a {kind} file (.h5)")
+        raise RecordingFormatError(f"{p}: is a folder, expected {with_article(kind)} file (.h5)")
     if verify:
         check_integrity(p, kind)
     try:

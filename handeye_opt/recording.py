@@ -31,7 +31,7 @@ SCOPE_AXES = {"straight": (0.0, 0.0, 1.0)}
 # Median frame intervals beyond these (s) are no video's (keypoints) or calibration session's: not seconds.
 _LONGEST_FRAME_INTERVAL_S = {"video": 10.0, "views": 3600.0}
 # Median translations beyond these (m) are no robot's or board's at hand: such a stream is in millimetres.
-_PLAUSIBLE_REACH_M = {"T_ecm_psm": 2.0, "T_base_ecm": 10.0, "T_cam_target": 5.0, "offset": 1.0}
+PLAUSIBLE_REACH_M = {"T_ecm_psm": 2.0, "T_base_ecm": 10.0, "T_cam_target": 5.0, "offset": 1.0}
 
 
 class ImageSource(Protocol):
@@ -324,13 +324,13 @@ class Recording:
             raise ValidationError("camera: expected a handeye_opt.Camera")
         for psm, T in self.T_ecm_psm.items():
             _check_per_frame(T, f"kinematics/T_ecm_psm/{psm}", n)
-            check_metres(T[:, :3, 3], f"kinematics/T_ecm_psm/{psm}", _PLAUSIBLE_REACH_M["T_ecm_psm"])
+            check_metres(T[:, :3, 3], f"kinematics/T_ecm_psm/{psm}", PLAUSIBLE_REACH_M["T_ecm_psm"])
         if self.T_base_ecm is not None:
             _check_per_frame(self.T_base_ecm, "kinematics/T_base_ecm", n)
-            check_metres(self.T_base_ecm[:, :3, 3], "kinematics/T_base_ecm", _PLAUSIBLE_REACH_M["T_base_ecm"])
+            check_metres(self.T_base_ecm[:, :3, 3], "kinematics/T_base_ecm", PLAUSIBLE_REACH_M["T_base_ecm"])
         for name, kp in self.keypoints.items():
             _check_keypoint(name, kp, n, self.T_ecm_psm)
-            _check_pixel_scale(f"keypoints/{name}/pixels", kp.pixels, self.camera.image_size)
+            check_pixel_scale(f"keypoints/{name}/pixels", kp.pixels, self.camera.image_size)
         if self.images is not None:
             shape = tuple(self.images.shape)
             if len(shape) != 3 or shape[0] != n or np.dtype(self.images.dtype) != np.uint8:
@@ -345,13 +345,13 @@ class Recording:
             if T.shape != (n, 4, 4):
                 raise ValidationError(f"target/T_cam_target: shape {T.shape}, expected ({n}, 4, 4)")
             _check_valid_rows(T, valid, "target/T_cam_target")
-            check_metres(T[valid, :3, 3], "target/T_cam_target", _PLAUSIBLE_REACH_M["T_cam_target"])
+            check_metres(T[valid, :3, 3], "target/T_cam_target", PLAUSIBLE_REACH_M["T_cam_target"])
         if self.truth is not None:
             if self.truth.T_cam_ecm is not None:
                 _check_per_frame(self.truth.T_cam_ecm, "truth/T_cam_ecm", n)
             for psm, T in self.truth.T_ecm_psm.items():
                 _check_per_frame(T, f"truth/T_ecm_psm/{psm}", n)
-                check_metres(T[:, :3, 3], f"truth/T_ecm_psm/{psm}", _PLAUSIBLE_REACH_M["T_ecm_psm"])
+                check_metres(T[:, :3, 3], f"truth/T_ecm_psm/{psm}", PLAUSIBLE_REACH_M["T_ecm_psm"])
             for name, px in self.truth.keypoints.items():
                 if px.shape != (n, 2):
                     raise ValidationError(f"truth/keypoints/{name}: shape {px.shape}, expected ({n}, 2)")
@@ -420,7 +420,7 @@ def check_metres(translations_m: NDArray, name: str, reach_m: float) -> None:
         )
 
 
-def _check_pixel_scale(name: str, pixels: NDArray, image_size: tuple[int, int]) -> None:
+def check_pixel_scale(name: str, pixels: NDArray, image_size: tuple[int, int]) -> None:
     """Raise when detections ``(N, 2)`` are not pixels of a ``(width, height)`` image: normalised
     coordinates (all within 1.5 of the origin) or centred on no part of it (median a frame away)."""
     seen = pixels[np.isfinite(pixels).all(axis=1)]
@@ -464,7 +464,7 @@ def _check_keypoint(name: str, kp: Keypoint, n: int, T_ecm_psm: Mapping[str, NDA
         raise ValidationError(f"{field_}/confidence: shape {kp.confidence.shape}, expected ({n},)")
     if kp.offset.shape != (3,) or not np.isfinite(kp.offset).all():
         raise ValidationError(f"{field_}/offset: {kp.offset.tolist()}, expected 3 finite numbers (m, PSM frame)")
-    check_metres(kp.offset[None], f"{field_}/offset", _PLAUSIBLE_REACH_M["offset"])
+    check_metres(kp.offset[None], f"{field_}/offset", PLAUSIBLE_REACH_M["offset"])
     if np.isinf(kp.pixels).any():
         i = int(np.flatnonzero(np.isinf(kp.pixels).any(axis=1))[0])
         raise ValidationError(f"{field_}/pixels at frame {i}: inf; mark a missed detection with NaN")

@@ -64,6 +64,19 @@ def test_one_training_serves_every_case_that_names_it(tmp_path):
     assert len(again.summary.records[0]["training_history"]["val_px"]) == 1
 
 
+def _one_trained_case(folder, epochs: int) -> CompareConfig:
+    """A compare of lstm on one scene, trained for ``epochs`` on one recording (both written to ``folder``)."""
+    for name, seed in (("train", 7), ("s1", 8)):
+        save_recording(_with_images(64, seed), folder / f"{name}.h5")
+    training = (RecordingSpec(path=str(folder / "train.h5")),)
+    return CompareConfig(
+        cases=(Case("s1", RecordingSpec(path=str(folder / "s1.h5")), training=training),),
+        methods=("lstm",),
+        training={"lstm": {"epochs": epochs, "sequence_length": 16, "stride": 8}},
+        figures=False,
+    )
+
+
 def test_an_interrupted_training_continues_from_its_last_epoch(tmp_path, monkeypatch):
     # Ctrl-C in a compare's training keeps the state of the last finished epoch (MODEL.pt.state); the next
     # compare trains only the epochs left, and ends with the weights of a training never interrupted
@@ -72,15 +85,7 @@ def test_an_interrupted_training_continues_from_its_last_epoch(tmp_path, monkeyp
     import torch
 
     training_module = importlib.import_module("comparisons.learned.train")
-    for name, seed in (("train", 7), ("s1", 8)):
-        save_recording(_with_images(64, seed), tmp_path / f"{name}.h5")
-    training = (RecordingSpec(path=str(tmp_path / "train.h5")),)
-    config = CompareConfig(
-        cases=(Case("s1", RecordingSpec(path=str(tmp_path / "s1.h5")), training=training),),
-        methods=("lstm",),
-        training={"lstm": {"epochs": 3, "sequence_length": 16, "stride": 8}},
-        figures=False,
-    )
+    config = _one_trained_case(tmp_path, epochs=3)
     save_state = training_module.save_state
 
     def interrupted_after_epoch_2(path, state, *args):
@@ -114,15 +119,7 @@ def test_an_interrupted_training_continues_from_its_last_epoch(tmp_path, monkeyp
 
 
 def test_a_damaged_training_state_is_trained_again_from_the_start(tmp_path, caplog, capsys):
-    save_recording(_with_images(64, 7), tmp_path / "train.h5")
-    save_recording(_with_images(64, 8), tmp_path / "s1.h5")
-    training = (RecordingSpec(path=str(tmp_path / "train.h5")),)
-    config = CompareConfig(
-        cases=(Case("s1", RecordingSpec(path=str(tmp_path / "s1.h5")), training=training),),
-        methods=("lstm",),
-        training={"lstm": {"epochs": 1, "sequence_length": 16, "stride": 8}},
-        figures=False,
-    )
+    config = _one_trained_case(tmp_path, epochs=1)
     (task,) = plan(config, tmp_path / "out")
     state = tmp_path / "out" / "models" / (Path(task.train.model_path).name + ".state")
     state.parent.mkdir(parents=True)

@@ -252,3 +252,14 @@ def test_a_recording_without_detections_is_named_as_such(method: str, message: s
     }
     with pytest.raises(DegenerateMotionError, match=message):
         get_method(method).solve(dataclasses.replace(recording, keypoints=blind))
+
+
+def test_detections_of_another_resolution_are_named_not_fitted() -> None:
+    # a camera of half the detector's resolution: most detections lie outside its image (the median
+    # still inside the recordings' bound, so the recording is valid)
+    recording, _ = synthetic_recording(200, seed=0)
+    width, height = recording.camera.image_size
+    half = dataclasses.replace(recording.camera, image_size=(width // 2, height // 2))
+    for method in (GtsamBatchMethod(), GtsamWindowMethod()):
+        with pytest.raises(DegenerateMotionError, match=rf"detections lie outside the camera's {width // 2}x"):
+            method.solve(dataclasses.replace(recording, camera=half))

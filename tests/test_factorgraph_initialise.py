@@ -34,7 +34,7 @@ def pooled(recording, frames: slice = slice(None), sigma_px: float = SIGMA_PX):
     points = np.concatenate([recording.points_ecm(k)[frames] for k in names])
     pixels = np.concatenate([recording.keypoints[k].pixels[frames] for k in names])
     confidence = np.concatenate([recording.keypoints[k].confidence[frames] for k in names])
-    use = usable_detections(points, pixels, confidence, 0.1, FrameCounts())
+    use = usable_detections(points, pixels, confidence, 0.1, FrameCounts(), recording.camera.image_size)
     sigmas = sigma_px / np.sqrt(confidence[use])  # as graph.detection_sigmas
     return points[use], pixels[use], sigmas
 

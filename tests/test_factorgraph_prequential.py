@@ -77,7 +77,14 @@ def test_the_static_filter_reaches_the_cramer_rao_bound_and_reports_it() -> None
     start_sigmas = np.array([np.radians(2.0)] * 3 + [5e-3] * 3)
     static.reset(T_true @ se3_exp(start_sigmas * np.array([1, -1, 1, 1, -1, 1])), np.diag(start_sigmas**2))
     for frame in recording.frames():
-        use = usable_detections(frame.points_ecm, frame.pixels, frame.confidence, graph.min_confidence, FrameCounts())
+        use = usable_detections(
+            frame.points_ecm,
+            frame.pixels,
+            frame.confidence,
+            graph.min_confidence,
+            FrameCounts(),
+            recording.camera.image_size,
+        )
         sigmas = detection_sigmas(graph, frame.confidence[use])
         data = (frame.points_ecm[use], frame.pixels[use], sigmas, camera)
         static.update(residuals(static.T_cam_ecm, *data, with_jacobian=True, robust=graph.robust))

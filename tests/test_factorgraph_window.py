@@ -114,6 +114,10 @@ def test_blackout_of_200_frames_and_outlier_burst_do_not_raise_and_recover(const
          r"points_ecm shape \(1, 3\), expected \(2, 3\).*psm1_tip, psm2_tip"),
         (lambda f: {"pixels": None}, r"pixels not numeric, expected \(2, 2\)"),
         (lambda f: {"confidence": np.array([0.9, 5.0])}, r"confidence 5.0 of psm2_tip is outside \[0, 1\]; normalise"),
+        (lambda f: {"keypoint_names": f.keypoint_names[::-1]},
+         r"keypoints \('psm2_tip', 'psm1_tip'\), but the session was opened for \('psm1_tip', 'psm2_tip'\)"),
+        (lambda f: {"time": None}, r"frame 0: time None, expected seconds"),
+        (lambda f: {"index": None}, r"frame index None: expected the video frame's number"),
     ],
 )  # fmt: skip
 @pytest.mark.parametrize("psm_correction_mm", [0.0, 2.0])
@@ -125,6 +129,43 @@ def test_a_frame_unlike_the_stream_spec_is_refused_with_the_fix(constant, change
     frame = next(recording.frames())
     with pytest.raises(ValidationError, match=message):
         session.update(dataclasses.replace(frame, **change(frame)))
+    assert session.diagnostics()["frames"] == 0, "refused before anything was counted or added"
+    with pytest.raises(ValidationError, match=r"update takes a handeye_opt.Frame, not dict: iterate Recording"):
+        session.update(dataclasses.asdict(frame))
+
+
+def test_points_out_of_reach_and_pixels_off_the_image_are_dropped_and_counted(constant) -> None:
+    # one absurd frame in the start's buffer moved the start 3-6 deg (its arms' joint fit saw it)
+    recording, _ = constant
+    spec = StreamSpec.from_recording(recording)
+    width, _ = recording.camera.image_size
+    clean = GtsamWindowMethod().open_session(spec, sigma_px=SIGMA_PX)
+    faulty = GtsamWindowMethod().open_session(spec, sigma_px=SIGMA_PX)
+    whole = [f.index for f in recording.frames(stop=50) if np.isfinite(f.pixels).all() and (f.confidence > 0.5).all()]
+    for frame in recording.frames(stop=150):
+        clean_out = clean.update(frame)
+        if frame.index == whole[0]:
+            frame = dataclasses.replace(frame, points_ecm=frame.points_ecm * 100.0)  # 10 m and beyond
+        elif frame.index == whole[1]:
+            frame = dataclasses.replace(frame, pixels=frame.pixels + [[5.0 * width, 0.0], [0.0, 0.0]])
+        out = faulty.update(frame)
+    diagnostics = faulty.diagnostics()
+    assert diagnostics["dropped_implausible_kinematics"] == 2 and diagnostics["dropped_outside_image"] == 1
+    np.testing.assert_allclose(out.T_cam_ecm, clean_out.T_cam_ecm, atol=2e-3)
+
+
+def test_a_stream_in_millimetres_or_of_another_camera_is_named_not_started_on(constant, caplog) -> None:
+    recording, _ = constant
+    own = StreamSpec.from_recording(recording)
+    small = dataclasses.replace(own, camera=dataclasses.replace(recording.camera, image_size=(160, 120)))
+    for problem, spec, scale in (("in millimetres", own, 1000.0), ("outside the camera's 160x120 image", small, 1.0)):
+        session = GtsamWindowMethod().open_session(spec, sigma_px=SIGMA_PX)
+        for frame in recording.frames(stop=320):
+            out = session.update(dataclasses.replace(frame, points_ecm=frame.points_ecm * scale))
+        assert session.diagnostics()["init_frame"] is None
+        assert problem in caplog.text and "has not started after 300 frames" in caplog.text
+        caplog.clear()
+    np.testing.assert_array_equal(out.T_cam_ecm, session._T_nominal)
 
 
 def test_a_recording_without_usable_detections_is_an_error_not_the_nominal_rig(constant) -> None:
@@ -301,3 +342,22 @@ def test_the_innovation_gate_drops_the_outliers_and_counts_them(constant) -> Non
     detected = np.stack([kp.detected for kp in recording.keypoints.values()], axis=1)
     outliers = int((detected & ~inliers)[start:].sum())
     assert 0.9 * outliers <= estimate.diagnostics["dropped_gated"] <= outliers + 2
+
+
+def test_a_pause_in_the_stream_is_stepped_over_and_a_broken_stamp_replaced() -> None:
+    # the smooth model's velocity extrapolated over a 10-minute pause sent the estimate 0.3 m away, and
+    # a stamp of 1e300 s raised an OverflowError out of update
+    recording, _ = synthetic_recording(450, seed=1, drift=True)
+    spec = StreamSpec.from_recording(recording)
+    errors = {}
+    for pause_s in (0.0, 600.0):
+        session = GtsamWindowMethod().open_session(spec, sigma_px=SIGMA_PX, motion_model="smooth")
+        for frame in recording.frames():
+            if frame.index == 200:
+                session.update(dataclasses.replace(frame, time=1e300))
+            out = session.update(dataclasses.replace(frame, time=frame.time + pause_s * (frame.index >= 300)))
+        errors[pause_s] = reference_errors_px(out.T_cam_ecm[None], recording.truth.T_cam_ecm[-1:], recording)[0]
+        diagnostics = session.diagnostics()
+        assert diagnostics["dt_replaced"] == 2 and diagnostics["update_errors"] == 0  # the stamp, and the next
+        assert diagnostics["long_pauses"] == int(pause_s > 0)
+    assert errors[600.0] < 1.5 * errors[0.0] + 0.5

@@ -46,6 +46,8 @@ def check(rows, consumed, *, sees_detections=True):
             assert row["recovered_after"] is not None and row["recovered_after"] <= bound, row
         if row["stream"] in consumed:
             assert row["diagnostics"], f"{row['fault']}: no diagnostic counter saw it"
+        assert all(type(v) is int for v in row["diagnostics"].values()), row  # counts, no fractions
+        assert not any(k.endswith("_frame") for k in row["diagnostics"]), row  # nor frame numbers
 
 
 def test_gtsam_window_survives_every_fault(scene):
@@ -55,7 +57,24 @@ def test_gtsam_window_survives_every_fault(scene):
     check(rows, consumed={"kinematics", "keypoints", "time"})
     changes = {row["fault"]: row["diagnostics"].get("changes_detected", 0) for row in rows}
     assert changes.pop("handeye-jump") == 1  # the jump is declared once
+    jump = next(row for row in rows if row["fault"] == "handeye-jump")
+    assert jump["changed"]["last_change_frame"][0] is None  # a frame number: shown old -> new, not counted
     assert not any(changes.values()), changes  # data faults (bursts, blackouts, NaN, time) are not changes
+
+
+def test_only_counters_are_counted():
+    # lstm's fraction and counter; gtsam-window's frame numbers (one unset without the fault) and a longest run
+    base = {"frames": 600, "outlying_inputs": 0.01, "stale_frames": 0, "last_change_frame": None, "longest_blackout": 1}
+    faulted = {**base, "outlying_inputs": 0.2, "stale_frames": 90, "last_change_frame": 340, "longest_blackout": 90}
+    faulted["arm_retest_frame"] = 401  # only in the faulted run
+    counted, changed = faults_online.diagnostics_changes(base, faulted)
+    assert counted == {"stale_frames": 90}
+    assert changed == {
+        "outlying_inputs": (0.01, 0.2),
+        "last_change_frame": (None, 340),
+        "longest_blackout": (1, 90),
+        "arm_retest_frame": (None, 401),
+    }
 
 
 @pytest.mark.slow

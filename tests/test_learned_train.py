@@ -11,7 +11,7 @@ from learned_synthetic import recording_with_images
 from comparisons.learned import CheckpointError, TrainConfig, load_model, save_model, train
 from comparisons.learned.checkpoint import KIND, VERSION
 from comparisons.learned.data import prepare
-from comparisons.learned.figures import save_loss_curve
+from comparisons.learned.figures import loss_curve_figure, save_loss_curve
 from comparisons.learned.inference import predict_sequence
 from handeye_opt import get_method, save_recording, solve
 from handeye_opt.errors import MissingStreamError, ParameterError
@@ -153,6 +153,14 @@ def test_loss_curve_figure_is_written(trained, tmp_path):
     png, pdf = save_loss_curve(trained, tmp_path / "lstm-loss")
     assert png.read_bytes()[:4] == b"\x89PNG" and pdf.read_bytes()[:4] == b"%PDF"
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_loss_curve_marks_a_single_epoch_and_names_a_zero_term(trained):
+    one_epoch = {"loss": [2.0], "z": [0.0], "proj": [1.5], "diff": [0.2], "val_px": [9.0], "val_px_nominal": 90.0}
+    ax_loss = loss_curve_figure(dataclasses.replace(trained, history=one_epoch)).axes[0]
+    drawn = [line for line in ax_loss.get_lines() if len(line.get_xdata())]
+    assert len(drawn) == 3 and all(line.get_marker() == "o" for line in drawn)  # loss, L_proj, L_diff
+    assert "100 L_z = 0 (not drawn)" in [text.get_text() for text in ax_loss.get_legend().get_texts()]
 
 
 def test_training_on_a_recording_without_a_keypoint_names_it(data):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -22,15 +23,39 @@ KINEMATIC_ROWS = 3
 """Rows of each ``T_ecm_psm`` fed to the network: the top 3x4 (rotation and translation), 12 numbers."""
 
 
-def image_features(image: NDArray, image_size: tuple[int, int]) -> NDArray[np.uint8]:
-    """A grayscale frame ``(H, W)`` (or colour ``(H, W, 3)``) resized (INTER_AREA) and flattened ``(h*w,)``."""
+IMAGE_FIX = "convert it with np.clip(image * 255, 0, 255).round().astype(np.uint8) if it holds grey levels in [0, 1]"
+"""How to turn a float image into the uint8 grey levels images are (docs/recording-format.md)."""
+
+
+def check_image(image: Any, where: str, image_size: tuple[int, int] | None = None) -> NDArray[np.uint8]:
+    """``image`` as an array, checked: uint8 grey levels, ``(H, W)`` (or colour ``(H, W, 3)``), and
+    ``image_size`` (width, height) px if given. Raises :class:`ValidationError` prefixed by ``where``.
+
+    Costs well under a microsecond on an array (no copy, no pass over the pixels).
+    """
     frame = np.asarray(image)
+    if frame.dtype != np.uint8:
+        raise ValidationError(f"{where} dtype {frame.dtype}, expected uint8 grey levels 0-255; {IMAGE_FIX}")
+    if not (frame.ndim == 2 or (frame.ndim == 3 and frame.shape[2] == 3)) or min(frame.shape[:2]) == 0:
+        raise ValidationError(f"{where} shape {frame.shape}, expected (H, W) grayscale (or (H, W, 3) colour)")
+    if image_size is not None and (frame.shape[1], frame.shape[0]) != tuple(image_size):
+        width, height = image_size
+        raise ValidationError(
+            f"{where} {frame.shape[1]}x{frame.shape[0]} px, but the stream's images are {width}x{height} px; "
+            "feed every frame at the stream's size (open the session with a StreamSpec whose image_size is "
+            "the frames')"
+        )
+    return frame
+
+
+def image_features(image: NDArray, image_size: tuple[int, int]) -> NDArray[np.uint8]:
+    """A grayscale frame ``(H, W)`` (or colour ``(H, W, 3)``) uint8 resized (INTER_AREA) to ``image_size``
+    (width, height) and flattened ``(h*w,)``; another dtype is refused, never cast."""
+    frame = check_image(image, "image")
     if frame.ndim == 3:
         frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-    if frame.ndim != 2:
-        raise ValidationError(f"image: shape {frame.shape}, expected (H, W) grayscale")
     small = cv2.resize(frame, tuple(image_size), interpolation=cv2.INTER_AREA)
-    return np.ascontiguousarray(small, dtype=np.uint8).reshape(-1)
+    return np.ascontiguousarray(small).reshape(-1)
 
 
 def kinematic_features(T_ecm_psm: NDArray) -> NDArray[np.float32]:
@@ -110,7 +135,7 @@ def prepare(recording: Recording, config: TrainConfig, progress: bool = False) -
     images = np.empty((n, size[0] * size[1]), np.uint8)
     name = recording.name or "recording"
     for i in tqdm(range(n), desc=f"read {name}", unit="frame", disable=not progress, file=sys.stderr, leave=False):
-        images[i] = image_features(recording.images[i], size)
+        images[i] = image_features(check_image(recording.images[i], f"recording {name!r} frame {i}: image"), size)
     T_ecm_psm = np.stack([recording.T_ecm_psm[p] for p in config.psms], axis=1)
     kps = [recording.keypoints[name] for name in config.keypoints]
     pixels = np.stack([kp.pixels for kp in kps], axis=1)

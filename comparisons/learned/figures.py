@@ -9,16 +9,17 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from handeye_opt.atomic import atomic_write
 
 from .checkpoint import TrainedModel
 
 
-def save_loss_curve(model: TrainedModel, path: str | os.PathLike) -> tuple[Path, Path]:
-    """Draw the per-epoch loss terms and validation error; write ``<path>.png`` and ``<path>.pdf`` atomically.
+def loss_curve_figure(model: TrainedModel) -> Figure:
+    """The per-epoch loss terms (log axis) and validation error, one marker per epoch.
 
-    ``path`` is the file name without suffix (e.g. ``model-loss``). Returns the two paths.
+    A weighted loss term that is 0 in every epoch has nothing to draw on the log axis: the legend names it.
     """
     h, cfg = model.history, model.config
     c1, c2, c3 = cfg.loss_weights
@@ -26,11 +27,18 @@ def save_loss_curve(model: TrainedModel, path: str | os.PathLike) -> tuple[Path,
     fig = Figure(figsize=(9.0, 3.6), layout="constrained")
     FigureCanvasAgg(fig)
     ax_loss, ax_val = fig.subplots(1, 2)
-    ax_loss.semilogy(epochs, h["loss"], "k-", lw=2, label="loss")
-    ax_loss.semilogy(epochs, c1 * np.asarray(h["z"]), label=f"{c1:g} L_z")
-    ax_loss.semilogy(epochs, c2 * np.asarray(h["proj"]), label=f"{c2:g} L_proj")
+    ax_loss.semilogy(epochs, h["loss"], "ko-", ms=3, lw=2, label="loss")
     diff_label = f"{c3:g} L_diff" if cfg.per_frame else f"{c3:g} L_diff (not in loss)"
-    ax_loss.semilogy(epochs, c3 * np.asarray(h["diff"]), ls="--" if not cfg.per_frame else "-", label=diff_label)
+    terms = (
+        (c1 * np.asarray(h["z"]), f"{c1:g} L_z", "-"),
+        (c2 * np.asarray(h["proj"]), f"{c2:g} L_proj", "-"),
+        (c3 * np.asarray(h["diff"]), diff_label, "-" if cfg.per_frame else "--"),
+    )
+    for values, label, ls in terms:
+        if np.any(values > 0):
+            ax_loss.semilogy(epochs, values, ls=ls, marker="o", ms=3, label=label)
+        else:
+            ax_loss.plot([], [], ls=ls, marker="o", ms=3, label=f"{label} = 0 (not drawn)")
     ax_loss.set_xlabel("epoch")
     ax_loss.set_ylabel("training loss (mean per step)")
     ax_loss.set_title(f"{cfg.method}: loss terms")
@@ -42,6 +50,17 @@ def save_loss_curve(model: TrainedModel, path: str | os.PathLike) -> tuple[Path,
     ax_val.set_ylabel("validation reprojection error (px)")
     ax_val.set_title("validation")
     ax_val.legend(fontsize="small")
+    for ax in (ax_loss, ax_val):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))  # whole epochs, also for one
+    return fig
+
+
+def save_loss_curve(model: TrainedModel, path: str | os.PathLike) -> tuple[Path, Path]:
+    """Draw :func:`loss_curve_figure`; write ``<path>.png`` and ``<path>.pdf`` atomically.
+
+    ``path`` is the file name without suffix (e.g. ``model-loss``). Returns the two paths.
+    """
+    fig = loss_curve_figure(model)
     out = []
     for suffix in (".png", ".pdf"):
         target = Path(f"{os.fspath(path)}{suffix}")

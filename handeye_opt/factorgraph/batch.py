@@ -46,7 +46,14 @@ from .factors import (
     robust_covariance_scale,
     velocity_prior,
 )
-from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, usable_detections
+from .graph import (
+    FrameCounts,
+    GraphConfig,
+    detection_sigmas,
+    reprojection_factors,
+    unusable_data,
+    usable_detections,
+)
 from .initialise import UNCORRECTED_ARM_SIGMA_M, nominal_transform, pnp_initialisation
 from .motion_model import RandomWalk, pose_key, velocity_key
 from .selection import candidate_configs, choose, heldout_cost, poses
@@ -153,12 +160,14 @@ def build_graph(
         if config.motion.has_velocity:
             values.insert(velocity_key(t), np.zeros(6))
         if t > 0:
-            for factor in config.motion.step_factors(t, float(dts[t - 1]), counters):
+            for factor in config.motion.step_factors(t, config.motion.step_dt(float(dts[t - 1])), counters):
                 graph.add(factor)
         if heldout is not None and heldout[t]:
             continue
         counts.detections += int(np.isfinite(pixels[t]).all(axis=1).sum())
-        use = usable_detections(points[t], pixels[t], confidence[t], config.min_confidence, counts)
+        use = usable_detections(
+            points[t], pixels[t], confidence[t], config.min_confidence, counts, recording.camera.image_size
+        )
         counts.used += int(use.sum())
         counts.frames_without_detections += int(not use.any())
         vel = None if velocities is None else velocities[t][use]
@@ -394,17 +403,21 @@ def _initial_pose(
     psms = tuple(dict.fromkeys(recording.keypoints[k].psm for k in names))
     arm = np.concatenate([np.full(recording.n_frames, psms.index(recording.keypoints[k].psm)) for k in names])
     frame = np.tile(np.arange(recording.n_frames), len(names))
-    use = usable_detections(points, pixels, confidence, g.min_confidence, FrameCounts())
+    counts = FrameCounts()
+    use = usable_detections(points, pixels, confidence, g.min_confidence, counts, recording.camera.image_size)
+    counts.used = int(use.sum())
+    problems = unusable_data(counts.as_dict(), recording.camera.image_size)
     detected = int(np.isfinite(pixels).all(axis=1).sum())
     points, pixels, sigmas, arm = points[use], pixels[use], detection_sigmas(g, confidence[use]), arm[use]
     frame = frame[use]
     if not len(points):
         raise DegenerateMotionError(
             f"gtsam-batch: recording {recording.name!r} ({recording.n_frames} frames) has no usable detections "
-            f"({detected} detected, none with confidence >= min_confidence {g.min_confidence:g} and finite "
-            "kinematics); nothing to fit the hand-eye to: add the detector's output (handeye-opt import dlc) or "
-            "lower min_confidence"
-        )
+            f"({detected} detected, none within the image with confidence >= min_confidence "
+            f"{g.min_confidence:g} and kinematics in reach); nothing to fit the hand-eye to"
+            + ("; " + "; ".join(problems) if problems else ": add the detector's output (handeye-opt import dlc) "
+               "or lower min_confidence")
+        )  # fmt: skip
     if len(points) >= 3:
         require_spread(points, f"gtsam-batch on recording {recording.name!r}")
     T_nominal = nominal_transform(recording.scope_axis_ecm, config.nominal_roll_rad)
@@ -461,6 +474,8 @@ def _initial_pose(
         return fit.T_cam_ecm, dict(zip(psms, fit.shifts, strict=True)), sigma_m, info
     if init is not None:
         return init.T_cam_ecm, None, sigma_m, info
+    if problems:
+        raise DegenerateMotionError(f"gtsam-batch on recording {recording.name!r}: {'; '.join(problems)}")
     raise DegenerateMotionError(
         f"recording {recording.name!r}: no PnP pose of the hand-eye fits its {int(use.sum())} usable "
         f"detections within {np.degrees(config.nominal_tolerance_rad):.0f} deg of the nominal rig; record "

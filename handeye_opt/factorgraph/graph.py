@@ -13,6 +13,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from ..recording import PLAUSIBLE_REACH_M
 from .factors import CallbackCounters, LeanCamera, detection_model, reprojection_factor
 from .motion_model import MotionModel
 
@@ -36,6 +37,18 @@ class GraphConfig:
     offset_sigma_s: float = 0.1
 
 
+PLAUSIBLE_POINT_DISTANCE_M = PLAUSIBLE_REACH_M["T_ecm_psm"]
+"""A kinematic point further than this from the ECM (m) is not an instrument the endoscope sees (a
+glitch, or millimetres): the recordings' bound on ``T_ecm_psm`` translations."""
+
+IMAGE_MARGIN_FRACTION = 0.02
+"""A detection more than this fraction of the image diagonal outside the image is not one of this camera
+(a glitch, another resolution, normalised coordinates)."""
+
+LONGEST_FRAME_INTERVAL_S = 86400.0
+"""A frame interval beyond a day is a broken stamp, replaced by the nominal interval."""
+
+
 @dataclass
 class FrameCounts:
     """Detections seen, used and dropped (by reason), accumulated over frames."""
@@ -45,6 +58,8 @@ class FrameCounts:
     missed: int = 0
     low_confidence: int = 0
     non_finite_kinematics: int = 0
+    outside_image: int = 0
+    implausible_kinematics: int = 0
     gated: int = 0
     frames_without_detections: int = 0
 
@@ -55,6 +70,8 @@ class FrameCounts:
             "detections_missed": self.missed,
             "dropped_low_confidence": self.low_confidence,
             "dropped_non_finite_kinematics": self.non_finite_kinematics,
+            "dropped_outside_image": self.outside_image,
+            "dropped_implausible_kinematics": self.implausible_kinematics,
             "dropped_gated": self.gated,
             "frames_without_detections": self.frames_without_detections,
         }
@@ -67,15 +84,46 @@ def usable_detections(
     confidence: NDArray[np.float64],
     min_confidence: float,
     counts: FrameCounts,
+    image_size: tuple[int, int],
 ) -> NDArray[np.bool_]:
-    """Mask ``(K,)`` of detections to use: pixel and point finite, confidence finite and >= threshold."""
+    """Mask ``(K,)`` of detections to use: the pixel finite and within the ``(width, height)`` image (to
+    :data:`IMAGE_MARGIN_FRACTION`), the confidence finite and >= threshold, the point finite and within
+    :data:`PLAUSIBLE_POINT_DISTANCE_M` of the ECM. Each dropped detection is counted by its first reason."""
+    width, height = image_size
+    margin = IMAGE_MARGIN_FRACTION * math.hypot(width, height)
+    u, v = pixels[:, 0], pixels[:, 1]
     detected = np.isfinite(pixels).all(axis=1)
+    inside = (u >= -margin) & (u <= width + margin) & (v >= -margin) & (v <= height + margin)
     conf_ok = np.isfinite(confidence) & (confidence >= min_confidence)
     kin_ok = np.isfinite(points_ecm).all(axis=1)
+    near = np.einsum("ij,ij->i", points_ecm, points_ecm) <= PLAUSIBLE_POINT_DISTANCE_M**2
     counts.missed += int((~detected).sum())
-    counts.low_confidence += int((detected & ~conf_ok).sum())
-    counts.non_finite_kinematics += int((detected & conf_ok & ~kin_ok).sum())
-    return detected & conf_ok & kin_ok
+    counts.outside_image += int((detected & ~inside).sum())
+    seen = detected & inside
+    counts.low_confidence += int((seen & ~conf_ok).sum())
+    counts.non_finite_kinematics += int((seen & conf_ok & ~kin_ok).sum())
+    counts.implausible_kinematics += int((seen & conf_ok & kin_ok & ~near).sum())
+    return seen & conf_ok & near
+
+
+def unusable_data(counts: dict[str, Any], image_size: tuple[int, int]) -> list[str]:
+    """What dropped more detections than were used (``counts``: :meth:`FrameCounts.as_dict`, or diagnostics
+    holding it), with its likely cause: pixels outside the image, or kinematic points out of reach."""
+    used = counts["detections_used"]
+    problems = []
+    outside = counts["dropped_outside_image"]
+    if outside > used:
+        problems.append(
+            f"{outside} detections lie outside the camera's {image_size[0]}x{image_size[1]} image ({used} used): "
+            "are they pixels of another resolution? Give the camera the detector ran on"
+        )
+    far = counts["dropped_implausible_kinematics"]
+    if far > used:
+        problems.append(
+            f"{far} kinematic points lie beyond {PLAUSIBLE_POINT_DISTANCE_M:g} m of the ECM ({used} used): are they "
+            "in millimetres? points_ecm and T_ecm_psm are in metres"
+        )
+    return problems
 
 
 def reprojection_factors(
@@ -113,7 +161,8 @@ def detection_sigmas(config: GraphConfig, confidence: NDArray[np.float64]) -> ND
 
 
 def safe_dt(dt: float, nominal_dt: float) -> tuple[float, bool]:
-    """``dt`` if finite and positive, else ``nominal_dt``; the flag says whether it was replaced."""
-    if math.isfinite(dt) and dt > 0:
+    """``dt`` if positive and at most :data:`LONGEST_FRAME_INTERVAL_S`, else ``nominal_dt``; the flag
+    says whether it was replaced."""
+    if 0 < dt <= LONGEST_FRAME_INTERVAL_S:
         return dt, False
     return nominal_dt, True

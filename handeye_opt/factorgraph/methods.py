@@ -16,7 +16,7 @@ from .arm_correction import ArmCorrectionConfig
 from .batch import SOLVERS, BatchConfig, solve_batch
 from .change import ChangeConfig
 from .factors import ROBUST_KERNELS
-from .graph import GraphConfig
+from .graph import GraphConfig, unusable_data
 from .initialise import UNCORRECTED_ARM_SIGMA_M
 from .motion_model import MOTION_MODELS, RandomWalk, SmoothDrift
 from .prequential import StaticChoiceConfig
@@ -249,6 +249,7 @@ def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params:
     reasons = [
         f"{used} of its {diagnostics['detections']} detections usable ({low} below min_confidence "
         f"{params['min_confidence']:g})",
+        *unusable_data(diagnostics, recording.camera.image_size),
         f"{diagnostics['init_attempts']} PnP starts tried, {diagnostics['init_refused_nominal']} of them beyond "
         f"{params['nominal_tolerance_deg']:g} deg of the nominal rig",
     ]

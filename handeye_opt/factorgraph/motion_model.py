@@ -41,6 +41,10 @@ class RandomWalk:
     q_trans: float
     has_velocity: ClassVar[bool] = False
 
+    def step_dt(self, dt: float) -> float:
+        """The interval the model steps over for a frame interval ``dt`` (s): ``dt`` itself."""
+        return dt
+
     def step_sigmas(self, dt: float) -> NDArray[np.float64]:
         """Tangent sigmas ``(6,)`` of one step of ``dt`` seconds."""
         s = np.sqrt(dt)
@@ -67,7 +71,10 @@ class RandomWalk:
 class SmoothDrift:
     """White-noise acceleration with densities ``a_rot`` (rad/s^1.5), ``a_trans`` (m/s^1.5).
 
-    ``velocity_sigmas`` (rad/s, m/s) is the zero-mean prior on the first velocity.
+    ``velocity_sigmas`` (rad/s, m/s) is the zero-mean prior on the first velocity. A pause in the stream
+    longer than ``longest_step_s`` is stepped over as that long (:meth:`step_dt`): the constant-velocity
+    factor enters linearised, valid for the tiny per-frame drift, and a velocity extrapolated over a pause
+    of 10 minutes sent the estimate 0.3 m away.
     """
 
     a_rot: float
@@ -76,7 +83,12 @@ class SmoothDrift:
     velocity_trans: float
     jitter_rot: float = 0.0
     jitter_trans: float = 0.0
+    longest_step_s: float = 10.0
     has_velocity: ClassVar[bool] = True
+
+    def step_dt(self, dt: float) -> float:
+        """The interval the model steps over for a frame interval ``dt`` (s): at most ``longest_step_s``."""
+        return min(dt, self.longest_step_s)
 
     @property
     def accel_density(self) -> NDArray[np.float64]:

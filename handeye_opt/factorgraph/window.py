@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from ..errors import ValidationError
 from ..geometry import rotation_error
 from ..methods.base import FrameEstimate, StreamSpec
-from ..recording import Frame
+from ..recording import Frame, check_pixel_scale
 from .arm_correction import (
     DISAGREEMENT_DETECTIONS,
     DISAGREEMENT_FRAMES,
@@ -54,7 +54,15 @@ from .factors import (
     velocity_prior,
 )
 from .fixed_lag import ChainSmoother, TimestampedLagSmoother
-from .graph import FrameCounts, GraphConfig, detection_sigmas, reprojection_factors, safe_dt, usable_detections
+from .graph import (
+    FrameCounts,
+    GraphConfig,
+    detection_sigmas,
+    reprojection_factors,
+    safe_dt,
+    unusable_data,
+    usable_detections,
+)
 from .initialise import (
     MAX_START_STD_PX,
     UNCORRECTED_ARM_SIGMA_M,
@@ -150,6 +158,7 @@ class WindowSession:
         self.config = config
         self._g = config.graph
         self._lean = LeanCamera.from_camera(spec.camera)
+        self._image_size = spec.camera.image_size
         self._callbacks = CallbackCounters()
         self._counts = FrameCounts()
         self._nominal_dt = 1.0 / spec.rate_hz if spec.rate_hz and spec.rate_hz > 0 else 1.0 / 30.0
@@ -209,6 +218,7 @@ class WindowSession:
             "psm_correction_auto_on": False,
             "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
+            "long_pauses": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
             "changes_detected": 0, "last_change_frame": None, "last_change_onset_frame": None,
             "change_restart_failures": 0, "change_check_errors": 0,
@@ -235,11 +245,15 @@ class WindowSession:
         if math.isfinite(frame.time):
             self._prev_time = frame.time
         velocities = self._velocities(points, dt)
+        step_dt = self._g.motion.step_dt(dt)
+        if step_dt < dt:  # a pause the motion model steps over as shorter
+            self._stats["long_pauses"] += 1
+            dt = step_dt
         kinematic_points = points
         if self._arms is not None:
             if self._applied_shifts is not None:
                 points = points + self._applied_shifts[self._keypoint_arm]
-        use = usable_detections(points, pixels, confidence, self._g.min_confidence, self._counts)
+        use = usable_detections(points, pixels, confidence, self._g.min_confidence, self._counts, self._image_size)
         self._counts.detections += int(np.isfinite(pixels).all(axis=1).sum())
         initialised = self._stats["init_frame"] is not None
         if initialised:
@@ -273,6 +287,8 @@ class WindowSession:
         else:
             self._buffer.append(pending)
             if not self._try_initialise():
+                if self._stats["frames"] == self.config.init_max_frames:
+                    self._warn_unusable()
                 return FrameEstimate(self._T.copy(), predicted.copy(), self._cov.copy())
             self._reset_static()
             if self._arms is not None:
@@ -375,6 +391,21 @@ class WindowSession:
             prior_cov = self._prior_cov
         self._begin(frames, prior_cov)
         return True
+
+    def _warn_unusable(self) -> None:
+        """Once, when the window has not started after ``init_max_frames`` frames: detections dropped as
+        not of this camera, or points as not in metres, if they outnumber those used; pixels normalised."""
+        problems = unusable_data(self.diagnostics(), self.spec.camera.image_size)
+        if self._buffer:
+            try:  # the recordings' rule: normalised coordinates, or detections centred on no part of the image
+                check_pixel_scale("the buffered detections", np.concatenate([f.pixels for f in self._buffer]),
+                                  self.spec.camera.image_size)  # fmt: skip
+            except ValidationError as exc:
+                problems.append(str(exc))
+        if problems:
+            logger.warning(
+                "gtsam-window has not started after %d frames: %s", self._stats["frames"], "; ".join(problems)
+            )
 
     def _refused_start(self, frames: int) -> None:
         """Count a PnP start over ``frames`` buffered frames refused by the nominal check. Early refusals
@@ -974,7 +1005,22 @@ def _frame_arrays(
     frame: Frame, keypoint_names: tuple[str, ...]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """The frame's points ``(K, 3)``, pixels ``(K, 2)`` and confidences ``(K,)``, checked against the session's
-    ``K`` keypoints; NaN stays (a miss or a glitch, dropped and counted), a confidence outside [0, 1] raises."""
+    ``K`` keypoints before anything is changed; NaN stays (a miss or a glitch, dropped and counted), a
+    confidence outside [0, 1], another keypoint order or a time or index that is not a number raises."""
+    if not isinstance(frame, Frame):
+        raise ValidationError(
+            f"update takes a handeye_opt.Frame, not {type(frame).__name__}: iterate Recording.frames(), or build "
+            "Frame(index, time, T_ecm_psm, keypoint_names, points_ecm, pixels, confidence) per video frame"
+        )
+    if not isinstance(frame.index, (int, np.integer)) or isinstance(frame.index, bool):
+        raise ValidationError(f"frame index {frame.index!r}: expected the video frame's number (an int)")
+    if not isinstance(frame.time, (int, float, np.integer, np.floating)) or isinstance(frame.time, bool):
+        raise ValidationError(f"frame {frame.index}: time {frame.time!r}, expected seconds (a float)")
+    if tuple(frame.keypoint_names) != keypoint_names:
+        raise ValidationError(
+            f"frame {frame.index}: keypoints {tuple(frame.keypoint_names)}, but the session was opened for "
+            f"{keypoint_names}: every frame carries the stream spec's keypoints, in that order (NaN for a miss)"
+        )
     k = len(keypoint_names)
     arrays = []
     for name, value, width in (

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import RecordingFormatError
+from ..errors import RecordingFormatError, with_article
 
 
 def read_text(path: str | os.PathLike, kind: str) -> str:
@@ -17,13 +17,13 @@ def read_text(path: str | os.PathLike, kind: str) -> str:
     if not p.exists():
         raise RecordingFormatError(f"{p}: no such {kind} file")
     if p.is_dir():
-        raise RecordingFormatError(f"{p}: is a folder, expected a {kind} file")
+        raise RecordingFormatError(f"{p}: is a folder, expected {with_article(kind)} file")
     try:
         return p.read_text(encoding="utf-8-sig")  # a byte-order mark (as Excel saves CSV) is dropped
     except UnicodeDecodeError:
         raise RecordingFormatError(
-            f"{p}: not UTF-8 text (expected a {kind} file); if it is text in another encoding (Latin-1, UTF-16), "
-            "re-save it as UTF-8"
+            f"{p}: not UTF-8 text (expected {with_article(kind)} file); if it is text in another encoding "
+            "(Latin-1, UTF-16), re-save it as UTF-8"
         ) from None
     except OSError as exc:
         raise RecordingFormatError(f"{p}: cannot read {kind} file ({exc.strerror})") from None

@@ -18,9 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..camera import Camera
-from ..errors import ParameterError, ValidationError
+from ..errors import HandEyeError, ParameterError, ValidationError
 from ..estimate import Estimate
-from ..recording import Frame, Recording
+from ..recording import PLAUSIBLE_REACH_M, Frame, Recording, check_metres
 
 
 def parse_bool(text: str | bool) -> bool:
@@ -92,9 +92,63 @@ class Param:
         return parsed
 
 
+_UNIT_TOL = 1e-6
+"""How far from 1 a scope axis' norm may be: :meth:`Recording.validate`'s rule for ``rig/scope_axis_ecm``."""
+
+
+def _names(value: Any, field: str, *, unique: bool = True) -> tuple[str, ...]:
+    """``value`` as a tuple of strings (``unique``: each once); a lone string is an error naming ``field``."""
+    if isinstance(value, str):
+        raise ValidationError(f"{field}: a string ({value!r}), expected a sequence of names, e.g. ({value!r},)")
+    try:
+        names = tuple(value)
+    except TypeError:
+        raise ValidationError(f"{field}: {type(value).__name__}, expected a sequence of names") from None
+    for name in names:
+        if not isinstance(name, str):
+            raise ValidationError(f"{field}: {name!r} ({type(name).__name__}) is not a string; give names as str")
+    for i, name in enumerate(names):
+        if unique and name in names[:i]:
+            raise ValidationError(f"{field}: {name!r} appears twice; each name once")
+    return names
+
+
+def _float_array(value: Any, field: str) -> NDArray[np.float64]:
+    """``value`` as a read-only float64 copy; a value numpy cannot read as numbers is an error naming ``field``."""
+    try:
+        array = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValidationError(f"{field}: not numeric ({type(value).__name__}), expected an array of numbers") from None
+    array.setflags(write=False)
+    return array
+
+
 @dataclass(frozen=True)
 class StreamSpec:
-    """What an online session knows before the first frame: camera, keypoints and rig."""
+    """What an online session knows before the first frame: camera, keypoints and rig.
+
+    Checked and normalised once, when built (:class:`~handeye_opt.errors.ValidationError` names the
+    field and the fix); :meth:`from_recording` builds one for a recording's stream.
+
+    Parameters
+    ----------
+    camera : Camera
+        The calibrated camera the frames' pixels refer to.
+    keypoint_names : sequence of str, length K >= 1
+        The keypoints every frame carries, in this order (unique); stored as a tuple.
+    keypoint_psms : sequence of str, length K
+        The PSM each keypoint is on; each one of ``psms``.
+    keypoint_offsets : array-like, shape (K, 3)
+        Each keypoint's offset in its PSM's frame, m (finite; a millimetre offset is refused).
+    psms : sequence of str
+        The PSMs whose kinematics the frames carry (unique).
+    scope_axis_ecm : array-like, shape (3,)
+        The optical axis' nominal direction in the ECM frame, a unit vector (``+z`` for a straight scope).
+    image_size : (int, int), optional
+        ``(width, height)`` px of the frames' images, if the stream has images.
+    rate_hz : float, optional
+        The nominal frame rate, Hz (finite, > 0), if known.
+    """
 
     camera: Camera
     keypoint_names: tuple[str, ...]
@@ -105,8 +159,64 @@ class StreamSpec:
     image_size: tuple[int, int] | None = None
     rate_hz: float | None = None
 
+    def __post_init__(self) -> None:
+        def store(field: str, value: Any) -> None:
+            object.__setattr__(self, field, value)
+
+        if not isinstance(self.camera, Camera):
+            raise ValidationError(
+                f"camera: {type(self.camera).__name__}, expected a handeye_opt.Camera; build one with "
+                "Camera(K, dist, (width, height)) or load it with handeye_opt.camera.load_camera(PATH)"
+            )
+        names = _names(self.keypoint_names, "keypoint_names")
+        if not names:
+            raise ValidationError(
+                "keypoint_names: empty; a session needs at least one keypoint the frames carry detections of"
+            )
+        psms = _names(self.psms, "psms")
+        keypoint_psms = _names(self.keypoint_psms, "keypoint_psms", unique=False)  # a PSM may carry several
+        if len(keypoint_psms) != len(names):
+            raise ValidationError(
+                f"keypoint_psms: {len(keypoint_psms)} PSMs for {len(names)} keypoint_names; give each keypoint's PSM"
+            )
+        for name, psm in zip(names, keypoint_psms, strict=True):
+            if psm not in psms:
+                raise ValidationError(
+                    f"keypoint_psms: {psm!r} (of {name}) is not among psms {', '.join(psms) or 'none'}; "
+                    "list every PSM that carries a keypoint in psms"
+                )
+        offsets = _float_array(self.keypoint_offsets, "keypoint_offsets")
+        if offsets.shape != (len(names), 3):
+            raise ValidationError(
+                f"keypoint_offsets: shape {offsets.shape}, expected ({len(names)}, 3): one offset (m, PSM frame) "
+                "per keypoint, in keypoint_names' order"
+            )
+        if not np.isfinite(offsets).all():
+            i = int(np.flatnonzero(~np.isfinite(offsets).all(axis=1))[0])
+            raise ValidationError(
+                f"keypoint_offsets: {names[i]}'s {offsets[i].tolist()} is not finite; give every keypoint's "
+                "offset (m) in its PSM's frame"
+            )
+        for name, offset in zip(names, offsets, strict=True):
+            check_metres(offset[None], f"keypoint_offsets/{name}", PLAUSIBLE_REACH_M["offset"])
+        axis = _float_array(self.scope_axis_ecm, "scope_axis_ecm")
+        if axis.shape != (3,) or not np.isfinite(axis).all() or abs(np.linalg.norm(axis) - 1.0) > _UNIT_TOL:
+            fix = "; divide it by its norm" if axis.shape == (3,) and np.isfinite(axis).all() and axis.any() else ""
+            raise ValidationError(
+                f"scope_axis_ecm: {axis.tolist()}, expected a unit vector (3,) in the ECM frame "
+                f"((0, 0, 1) for a straight scope){fix}"
+            )
+        store("keypoint_names", names)
+        store("keypoint_psms", keypoint_psms)
+        store("psms", psms)
+        store("keypoint_offsets", offsets)
+        store("scope_axis_ecm", axis)
+        store("image_size", _image_size(self.image_size))
+        store("rate_hz", _rate_hz(self.rate_hz))
+
     @classmethod
     def from_recording(cls, recording: Recording) -> StreamSpec:
+        """The spec of ``recording``'s stream: its camera, keypoints, PSMs, scope axis, image size and mean rate."""
         names = tuple(recording.keypoints)
         return cls(
             camera=recording.camera,
@@ -118,6 +228,39 @@ class StreamSpec:
             image_size=None if recording.images is None else tuple(recording.images.shape[:0:-1]),
             rate_hz=(recording.n_frames - 1) / recording.duration_s if recording.duration_s > 0 else None,
         )
+
+
+def _image_size(value: Any) -> tuple[int, int] | None:
+    """``(width, height)`` as two positive Python ints, or None."""
+    if value is None:
+        return None
+    try:
+        size = (value,) if isinstance(value, str) else tuple(value)
+    except TypeError:
+        size = (value,)
+    whole = all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in size)
+    if len(size) != 2 or not whole or min(size) <= 0:
+        shown = tuple(v.item() if isinstance(v, np.generic) else v for v in size)
+        raise ValidationError(
+            f"image_size: {shown}, expected (width, height) in whole pixels > 0 of the frames' images, "
+            "or None for a stream without images"
+        )
+    return int(size[0]), int(size[1])
+
+
+def _rate_hz(value: Any) -> float | None:
+    """The frame rate as a finite positive Python float, or None."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValidationError(
+            f"rate_hz: {value!r} ({type(value).__name__}), expected a number of frames per second (e.g. 30.0), "
+            "or None if unknown"
+        )
+    rate = float(value)
+    if not (math.isfinite(rate) and rate > 0):
+        raise ValidationError(f"rate_hz: {rate!r}, expected a finite frame rate > 0 (Hz), or None if unknown")
+    return rate
 
 
 @dataclass(frozen=True)
@@ -189,6 +332,13 @@ class Method:
     def fit(self, recording: Recording, params: dict[str, Any]) -> Estimate:
         raise NotImplementedError(f"method {self.name} does not implement fit()")
 
+    def open_session(self, spec: StreamSpec, **overrides: Any) -> Session:
+        """Only an :class:`OnlineMethod` streams; this one is refused, naming what to call instead."""
+        raise HandEyeError(
+            f"method {self.name} is not an online method: it has no live session; use solve(recording) "
+            "(`handeye-opt methods` lists which methods are online)"
+        )
+
     @classmethod
     def describe(cls) -> dict[str, Any]:
         """Name, family, streams, online flag and parameters, JSON-serialisable."""
@@ -212,7 +362,12 @@ class OnlineMethod(Method):
         raise NotImplementedError(f"method {self.name} does not implement session()")
 
     def open_session(self, spec: StreamSpec, **overrides: Any) -> Session:
-        """A live session with parameters resolved from ``overrides``."""
+        """A live session on the stream ``spec`` describes, with parameters resolved from ``overrides``."""
+        if not isinstance(spec, StreamSpec):
+            raise ValidationError(
+                f"method {self.name}: open_session expected a StreamSpec, got {type(spec).__name__}; for a "
+                "recording pass StreamSpec.from_recording(recording) (or replay it with solve(recording))"
+            )
         return self.session(spec, self.resolve_params(overrides))
 
     def fit(self, recording: Recording, params: dict[str, Any]) -> Estimate:
