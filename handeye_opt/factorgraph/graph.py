@@ -5,6 +5,7 @@ Shared by the streaming window and the whole-recording batch so both build the s
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -89,21 +90,32 @@ def usable_detections(
     """Mask ``(K,)`` of detections to use: the pixel finite and within the ``(width, height)`` image (to
     :data:`IMAGE_MARGIN_FRACTION`), the confidence finite and >= threshold, the point finite and within
     :data:`PLAUSIBLE_POINT_DISTANCE_M` of the ECM. Each dropped detection is counted by its first reason."""
+    centre, reach = _image_bounds(image_size)
+    inside = (np.abs(pixels - centre) <= reach).all(axis=1)  # False for NaN, as the comparisons below
+    conf_ok = confidence >= min_confidence
+    near = (points_ecm * points_ecm).sum(axis=1) <= PLAUSIBLE_POINT_DISTANCE_M**2
+    use = inside & conf_ok & near
+    for i in np.flatnonzero(~use).tolist():  # a drop (a miss, most often): its first reason, per detection
+        u, v = pixels[i].tolist()
+        if not (math.isfinite(u) and math.isfinite(v)):
+            counts.missed += 1
+        elif not inside[i]:
+            counts.outside_image += 1
+        elif not conf_ok[i]:
+            counts.low_confidence += 1
+        elif not all(map(math.isfinite, points_ecm[i].tolist())):
+            counts.non_finite_kinematics += 1
+        else:
+            counts.implausible_kinematics += 1
+    return use
+
+
+@functools.lru_cache(maxsize=8)
+def _image_bounds(image_size: tuple[int, int]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The image's centre ``(2,)`` px and the half-extents ``(2,)`` px a detection may lie within."""
     width, height = image_size
     margin = IMAGE_MARGIN_FRACTION * math.hypot(width, height)
-    u, v = pixels[:, 0], pixels[:, 1]
-    detected = np.isfinite(pixels).all(axis=1)
-    inside = (u >= -margin) & (u <= width + margin) & (v >= -margin) & (v <= height + margin)
-    conf_ok = np.isfinite(confidence) & (confidence >= min_confidence)
-    kin_ok = np.isfinite(points_ecm).all(axis=1)
-    near = np.einsum("ij,ij->i", points_ecm, points_ecm) <= PLAUSIBLE_POINT_DISTANCE_M**2
-    counts.missed += int((~detected).sum())
-    counts.outside_image += int((detected & ~inside).sum())
-    seen = detected & inside
-    counts.low_confidence += int((seen & ~conf_ok).sum())
-    counts.non_finite_kinematics += int((seen & conf_ok & ~kin_ok).sum())
-    counts.implausible_kinematics += int((seen & conf_ok & kin_ok & ~near).sum())
-    return seen & conf_ok & near
+    return np.array([width / 2.0, height / 2.0]), np.array([width / 2.0 + margin, height / 2.0 + margin])
 
 
 def unusable_data(counts: dict[str, Any], image_size: tuple[int, int]) -> list[str]:
