@@ -67,7 +67,8 @@ class Estimate:
     T_cam_ecm_predicted : array-like, shape (N, 4, 4), optional
         Online methods: the prediction for frame t made from frames < t (the causal score uses it).
     T_cam_ecm_smoothed : array-like, shape (N, 4, 4), optional
-        Smoothed estimates (a fixed-lag smoother's value of a frame as it leaves the window).
+        Smoothed estimates (a fixed-lag smoother's value of a frame as it leaves the window, and of the
+        frames still in it after the last; before an online method starts, its causal estimate).
     covariance : array-like, shape (N, 6, 6), optional
         Marginal covariance of ``T_cam_ecm[t]`` (tangent ``[omega, v]``, rad and m).
     psm_correction_m : dict of str to array-like, shape (N, 3), optional

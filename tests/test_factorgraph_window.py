@@ -75,6 +75,11 @@ def test_streaming_session_gives_the_same_estimates_as_solve(constant) -> None:
     for index, smoothed in leaving:
         np.testing.assert_array_equal(estimate.T_cam_ecm_smoothed[index], smoothed)
         assert index == leaving[0][0] + leaving.index((index, smoothed))  # one frame leaves per update
+    # after the last frame, the frames still in the window get their smoothed estimates too
+    still_in = session.finish()
+    assert sorted(still_in) == list(range(130, 150)) and leaving[-1][0] == 130
+    for index, smoothed in still_in.items():
+        np.testing.assert_array_equal(estimate.T_cam_ecm_smoothed[index], smoothed)
 
 
 def _with_pixels(recording, pixels_by_name):

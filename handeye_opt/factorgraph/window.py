@@ -297,6 +297,24 @@ class WindowSession:
                 self._applied_shifts = self._arms.shifts.copy()
         return self._output(predicted, static_predicted)
 
+    def finish(self) -> dict[int, NDArray[np.float64]]:
+        """After the last frame: the smoothed ``T_cam_ecm (4, 4)`` of each frame still in the window, by frame
+        index (no later frame will push them out); empty before the window starts. The session goes on
+        taking frames after it, if any come."""
+        if self._smoother is None:
+            return {}
+        if self._choice is not None and self._static is not None and not self._choice.drift:
+            return {index: self._static.T_cam_ecm.copy() for _, index in self._frames_in_window}
+        out = {}
+        for step, index in self._frames_in_window:
+            try:
+                T = self._smoother.pose(pose_key(step))
+            except Exception:  # GTSAM's errors have no common type; such a frame keeps its causal estimate
+                continue
+            if np.isfinite(T).all():
+                out[index] = T
+        return out
+
     def diagnostics(self) -> dict[str, Any]:
         """Counts of everything the session dropped, down-weighted, gated or recovered from."""
         out = dict(self._stats)

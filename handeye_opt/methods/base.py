@@ -283,7 +283,11 @@ class FrameEstimate:
 
 
 class Session(Protocol):
-    """A streaming estimator: feed frames in time order, get a :class:`FrameEstimate` per frame."""
+    """A streaming estimator: feed frames in time order, get a :class:`FrameEstimate` per frame.
+
+    A session that smooths may also have ``finish() -> {frame index: T_cam_ecm (4, 4)}``: after the last
+    frame, the smoothed estimates of the frames it still holds (see :meth:`OnlineMethod.fit`).
+    """
 
     def update(self, frame: Frame) -> FrameEstimate: ...
 
@@ -393,7 +397,10 @@ class OnlineMethod(Method):
                 smoothed[out.smoothed_index] = out.smoothed
             for psm, shift in (out.psm_correction_m or {}).items():
                 correction.setdefault(psm, np.zeros((n, 3)))[frame.index] = shift
-        # frames still in the window at the end keep their latest (smoothed) value
+        # frames still in the window at the end: the session's smoothed estimates of them, if it has them,
+        # else (and before the session started) their causal estimate
+        for index, T in getattr(session, "finish", dict)().items():
+            smoothed[index] = T
         if np.isfinite(smoothed).any():
             missing = ~np.isfinite(smoothed).all(axis=(1, 2))
             smoothed[missing] = T_cam_ecm[missing]
