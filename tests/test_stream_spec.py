@@ -106,3 +106,20 @@ def test_a_valid_hand_built_spec_opens_a_session_that_runs(rec, spec):
     session = get_method("gtsam-window").open_session(dataclasses.replace(spec, rate_hz=None), window=10)
     outputs = [session.update(frame) for frame in rec.frames()]
     assert all(np.isfinite(out.T_cam_ecm).all() for out in outputs)
+
+
+def test_a_live_frame_built_from_the_spec_is_the_recordings_frame():
+    # a live loop has poses and detections, not points_ecm: the spec computes them as T_ecm_psm @ offset
+    recording = synthetic_recording(40, seed=3)
+    spec = StreamSpec.from_recording(recording)
+    session = get_method("gtsam-window").open_session(spec)
+    replay = get_method("gtsam-window").open_session(spec)
+    for frame in recording.frames():
+        live = spec.frame(frame.index, frame.time, frame.T_ecm_psm, frame.pixels, frame.confidence)
+        np.testing.assert_allclose(live.points_ecm, frame.points_ecm, atol=1e-12)
+        np.testing.assert_array_equal(session.update(live).T_cam_ecm, replay.update(frame).T_cam_ecm)
+    psm = spec.psms[0]
+    with pytest.raises(ValidationError, match=rf"frame 3: no T_ecm_psm for '{psm}'; give every PSM"):
+        spec.frame(3, 0.1, {}, frame.pixels, frame.confidence)
+    with pytest.raises(ValidationError, match=rf"frame 3: T_ecm_psm\['{psm}'\] shape \(3, 4\), expected a \(4, 4\)"):
+        spec.frame(3, 0.1, {p: np.eye(4)[:3] for p in spec.psms}, frame.pixels, frame.confidence)

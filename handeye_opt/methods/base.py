@@ -15,11 +15,12 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..camera import Camera
 from ..errors import HandEyeError, ParameterError, ValidationError
 from ..estimate import Estimate
+from ..geometry import transform_points
 from ..recording import PLAUSIBLE_REACH_M, Frame, Recording, check_metres
 
 
@@ -227,6 +228,52 @@ class StreamSpec:
             scope_axis_ecm=recording.scope_axis_ecm,
             image_size=None if recording.images is None else tuple(recording.images.shape[:0:-1]),
             rate_hz=(recording.n_frames - 1) / recording.duration_s if recording.duration_s > 0 else None,
+        )
+
+    def frame(
+        self,
+        index: int,
+        time: float,
+        T_ecm_psm: Mapping[str, ArrayLike],
+        pixels: ArrayLike,
+        confidence: ArrayLike,
+        *,
+        image: NDArray[np.uint8] | None = None,
+        T_base_ecm: ArrayLike | None = None,
+    ) -> Frame:
+        """A live frame of this stream, its keypoints' ``points_ecm`` computed as ``T_ecm_psm @ offset``.
+
+        ``T_ecm_psm`` ``{psm: (4, 4)}`` m for every PSM of :attr:`psms`; ``pixels (K, 2)`` px (NaN for a
+        miss) and ``confidence (K,)`` in :attr:`keypoint_names`' order; ``index`` the video frame's number,
+        ``time`` its stamp (s). Shapes and values are checked by the session's ``update``.
+        """
+        missing = [psm for psm in self.psms if psm not in T_ecm_psm]
+        if missing:
+            raise ValidationError(
+                f"frame {index}: no T_ecm_psm for {missing[0]!r}; give every PSM of the stream "
+                f"({', '.join(self.psms)}) its (4, 4) pose, NaN for a missed reading"
+            )
+        poses = {}
+        for psm in self.psms:
+            try:
+                poses[psm] = np.asarray(T_ecm_psm[psm], dtype=np.float64)
+            except (TypeError, ValueError):
+                poses[psm] = None
+            if poses[psm] is None or poses[psm].shape != (4, 4):
+                shape = "not numeric" if poses[psm] is None else f"shape {poses[psm].shape}"
+                raise ValidationError(f"frame {index}: T_ecm_psm[{psm!r}] {shape}, expected a (4, 4) pose (m)")
+        keypoints = zip(self.keypoint_psms, self.keypoint_offsets, strict=True)
+        points = np.array([transform_points(poses[psm], offset) for psm, offset in keypoints]).reshape(-1, 3)
+        return Frame(
+            index=index,
+            time=time,
+            T_ecm_psm=poses,
+            keypoint_names=self.keypoint_names,
+            points_ecm=points,
+            pixels=pixels,  # converted and checked by the session, as any frame's
+            confidence=confidence,
+            T_base_ecm=T_base_ecm,
+            image=image,
         )
 
 
