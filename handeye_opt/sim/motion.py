@@ -3,7 +3,8 @@
 Everything here is a deterministic function of time drawn once from a seed (a :class:`MotionPlan`),
 so the same plan is evaluated at the kinematics time stamps and, shifted by the video-to-kinematics
 offset, at the instants the video sees. Instrument motion is planned where the surgeon sees it: each
-jaw pivot wanders (band-limited sums of sines) around a home point in the image of the *working view*,
+shaft end (the wrist-pitch axis; the jaw pivot is 9.1 mm further along the wrist) wanders (band-limited
+sums of sines) around a home point in the image of the *working view*,
 with events where an instrument leaves the view and comes back, where the two instruments cross, and
 where the wrist rolls and the jaws open and close in a suturing rhythm; the plan is mapped to joints by
 the RCM's closed-form inverse kinematics and clipped to the configured joint ranges. The ECM is static
@@ -46,7 +47,7 @@ class InstrumentMotionConfig:
     jaw_deg : (float, float)
         Range of the jaw opening, deg.
     home_x, home_y : float
-        Home of psm1's jaw pivot in the image (psm2 mirrors x).
+        Home of psm1's shaft end (wrist-pitch axis) in the image (psm2 mirrors x).
     wander_x, wander_y : float
         Peak wander about home in the image.
     wander_depth_m : float
@@ -428,7 +429,8 @@ class MotionPlan:
         return np.clip(self.ecm(np.asarray(t, dtype=np.float64)), ECM_LIMITS[:, 0], ECM_LIMITS[:, 1])
 
     def image_targets(self, psm: str, t: ArrayLike) -> NDArray[np.float64]:
-        """Planned jaw-pivot positions ``(N, 3)``: image x, y (fractions of the half-size) and depth (m)."""
+        """Planned shaft-end (wrist-pitch axis) positions ``(N, 3)``: image x, y (fractions of the half-size) and
+        depth (m)."""
         t = np.asarray(t, dtype=np.float64)
         cfg, plan = self.motion, self.instruments[psm]
         wander = plan.position(t)
