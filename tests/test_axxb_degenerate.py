@@ -52,7 +52,7 @@ def test_fewer_than_two_informative_motions(pairs: str) -> None:
 
 def test_no_poses() -> None:
     scene = synthetic_scene(3, seed=4)
-    with pytest.raises(DegenerateMotionError, match="fewer than two informative motions"):
+    with pytest.raises(DegenerateMotionError, match="^no poses: AX=XB needs at least three poses"):
         calibrate_hand_eye(scene.T_base_hand[:0], scene.T_cam_target[:0])
 
 

@@ -621,9 +621,10 @@ RECORDED = [
     ),
 ]
 
-# (setup, which input is inverted, method, the four numbers of its message), recorded before the speed-up.
+# (setup, which input is inverted, method, the four numbers of its message), recorded before the speed-up; tsai's
+# "as given" numbers re-recorded when it began to keep the best-fitting half-turn conjugate (as the others fit).
 INVERTED = [
-    ("eye-in-hand", "hand", "tsai", ("85.8", "934", "0.187", "1.94")),
+    ("eye-in-hand", "hand", "tsai", ("39.1", "374", "0.187", "1.94")),
     ("eye-in-hand", "hand", "park", ("38", "385", "0.187", "1.94")),
     ("eye-in-hand", "hand", "horaud", ("37.9", "387", "0.187", "1.94")),
     ("eye-in-hand", "hand", "andreff", ("37.9", "386", "0.187", "1.94")),
@@ -633,12 +634,12 @@ INVERTED = [
     ("eye-in-hand", "target", "horaud", ("38.1", "392", "0.195", "2.1")),
     ("eye-in-hand", "target", "andreff", ("38.1", "392", "0.195", "2.1")),
     ("eye-in-hand", "target", "daniilidis", ("37.3", "484", "0.195", "2.1")),
-    ("eye-to-hand", "hand", "tsai", ("67", "330", "0.186", "3.24")),
+    ("eye-to-hand", "hand", "tsai", ("38.9", "231", "0.186", "3.24")),
     ("eye-to-hand", "hand", "park", ("38.2", "219", "0.186", "3.24")),
     ("eye-to-hand", "hand", "horaud", ("38.1", "217", "0.186", "3.24")),
     ("eye-to-hand", "hand", "andreff", ("38", "218", "0.186", "3.24")),
     ("eye-to-hand", "hand", "daniilidis", ("37.6", "223", "0.186", "3.24")),
-    ("eye-to-hand", "target", "tsai", ("46", "487", "0.19", "1")),
+    ("eye-to-hand", "target", "tsai", ("39.1", "445", "0.19", "1")),
     ("eye-to-hand", "target", "park", ("38.3", "505", "0.19", "1")),
     ("eye-to-hand", "target", "horaud", ("38.1", "509", "0.19", "1")),
     ("eye-to-hand", "target", "andreff", ("38.2", "505", "0.19", "1")),

@@ -115,7 +115,9 @@ def test_inverted_ecm_poses_are_caught():
     scene = synthetic_rcm_scene(20, seed=1, range_deg=10.0, noise_rot_deg=0.1, noise_trans_mm=0.2)
     with pytest.raises(ValidationError, match="looks inverted"):
         solve_rcm_adjoint(inverse(scene.T_base_ecm), scene.T_cam_target, scene.scope_axis_ecm)
-    solve_rcm_adjoint(inverse(scene.T_base_ecm), scene.T_cam_target, scene.scope_axis_ecm, check_inversion=False)
+    # without the inversion check, the residual check (AX=XB's, as rcm-axis has) still refuses to answer
+    with pytest.raises(ValidationError, match="rcm-adjoint: no hand-eye explains these poses"):
+        solve_rcm_adjoint(inverse(scene.T_base_ecm), scene.T_cam_target, scene.scope_axis_ecm, check_inversion=False)
 
 
 def test_degenerate_motion_is_named():

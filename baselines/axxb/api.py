@@ -18,27 +18,39 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from handeye_opt.errors import ParameterError, ValidationError
+from handeye_opt.errors import DegenerateMotionError, ParameterError, ValidationError
 from handeye_opt.geometry import check_transforms
 
 from .diagnostics import (
-    INCONSISTENT_RESIDUAL_DEG,
     MotionDiagnostics,
     axis_singular_values,
     check_excitation,
+    inconsistent_median_deg,
     inversion_check,
-    median_rows,
     motion_residuals,
     summarise_motions,
+    translation_residual_warnings,
+    unit_warnings,
 )
-from .motions import PairScheme, Setup, gate_motions, motions_with_inverted_hand, relative_motions
-from .ransac import ransac_motions
+from .motions import (
+    PAIR_SCHEMES,
+    SETUPS,
+    PairScheme,
+    Setup,
+    as_float_array,
+    check_pose_stack,
+    choice,
+    gate_motions,
+    motions_with_inverted_hand,
+    relative_motions,
+)
+from .ransac import check_ransac_parameters, ransac_motions
 from .solvers import SOLVERS
 
 logger = logging.getLogger(__name__)
 
 METHODS: tuple[str, ...] = tuple(SOLVERS)
-_MILLIMETRE_HINT_M = 20.0
+_POSE_NAMES = ("T_base_hand", "T_cam_target")
 
 
 @dataclass(frozen=True)
@@ -85,8 +97,8 @@ def _checked_pose_pairs(
     one call on their concatenation; if that fails, or the shapes differ, each is checked on its own
     for the message that names it (and its bad frame).
     """
-    T_base_hand = np.asarray(T_base_hand, dtype=np.float64)
-    T_cam_target = np.asarray(T_cam_target, dtype=np.float64)
+    T_base_hand = as_float_array(T_base_hand, "T_base_hand", "(N, 4, 4)")
+    T_cam_target = as_float_array(T_cam_target, "T_cam_target", "(N, 4, 4)")
     if T_base_hand.ndim == 3 and T_base_hand.shape == T_cam_target.shape:
         try:
             check_transforms(np.concatenate([T_base_hand, T_cam_target]), "poses")
@@ -94,25 +106,12 @@ def _checked_pose_pairs(
             pass
         else:
             return T_base_hand, T_cam_target
-    T_base_hand = check_transforms(T_base_hand, "T_base_hand")
-    T_cam_target = check_transforms(T_cam_target, "T_cam_target")
+    T_base_hand = check_pose_stack(T_base_hand, "T_base_hand")
+    T_cam_target = check_pose_stack(T_cam_target, "T_cam_target")
     raise ValidationError(
         f"T_base_hand has {T_base_hand.shape[0]} poses and T_cam_target {T_cam_target.shape[0]}; "
         "they must be paired row by row"
     )
-
-
-def _unit_warnings(T_base_hand: NDArray[np.float64], T_cam_target: NDArray[np.float64]) -> list[str]:
-    translations = np.concatenate([T_base_hand[None, :, :3, 3], T_cam_target[None, :, :3, 3]])
-    medians_m = median_rows(np.sqrt((translations * translations).sum(axis=-1))).tolist()
-    warnings = []
-    for name, median_m in zip(("T_base_hand", "T_cam_target"), medians_m, strict=True):
-        if median_m > _MILLIMETRE_HINT_M:
-            warnings.append(
-                f"{name}: median translation {median_m:.4g} m looks like millimetres; convert to metres "
-                "(residuals and thresholds in metres assume it)"
-            )
-    return warnings
 
 
 def calibrate_hand_eye(
@@ -159,15 +158,18 @@ def calibrate_hand_eye(
     ransac_threshold_deg, ransac_threshold_m : float
         RANSAC inlier thresholds on the rotation (degrees) and translation (metres) residuals.
     ransac_iterations : int
-        RANSAC samples.
+        RANSAC samples, at least 1.
     seed : int
-        RANSAC seed.
+        RANSAC seed, a non-negative whole number.
     check_inversion : bool
         Compare the fit with that of inverted hand or board poses and raise if one fits far better.
 
     Returns
     -------
     HandEyeResult
+        Its ``warnings`` include the unit hints: a median pose translation above 20 m (millimetres), or a
+        median translation residual above ``IMPLAUSIBLE_TRANSLATION_RESIDUAL_MM`` (one stack in another
+        unit, e.g. board poses in centimetres).
 
     Raises
     ------
@@ -175,14 +177,30 @@ def calibrate_hand_eye(
         Bad shapes, NaN, non-orthonormal rotations, mismatched lengths, inputs that look inverted, or
         poses no X explains (median rotation residual above ``INCONSISTENT_RESIDUAL_DEG``).
     DegenerateMotionError
-        Pure translation, fewer than two informative motions, or a single rotation axis.
+        No poses, pure translation, fewer than two informative motions, or a single rotation axis.
     ParameterError
-        Unknown method, setup, pairs, or inconsistent thresholds.
+        Unknown method, setup, pairs, inconsistent or out-of-range thresholds (the bounds of the
+        registered methods' parameters), a non-whole ``ransac_iterations`` or ``seed``, or all pairs of
+        more poses than fit in memory (``pairs="consecutive"`` then).
     """
     T_base_hand, T_cam_target = _checked_pose_pairs(T_base_hand, T_cam_target)
-    if method not in SOLVERS:
-        raise ParameterError(f"method={method!r}: expected one of {METHODS}")
-    warnings = _unit_warnings(T_base_hand, T_cam_target)
+    choice("method", method, METHODS)
+    choice("setup", setup, SETUPS)
+    choice("pairs", pairs, PAIR_SCHEMES)
+    if not isinstance(ransac, bool | np.bool_):
+        raise ParameterError(f"ransac={ransac!r}: expected True or False")
+    if ransac:
+        ransac_threshold_deg, ransac_threshold_m, ransac_iterations, seed = check_ransac_parameters(
+            ransac_threshold_deg, ransac_threshold_m, ransac_iterations, seed
+        )
+    n_poses = int(T_base_hand.shape[0])
+    if n_poses < 2:
+        raise DegenerateMotionError(
+            f"{'no poses' if n_poses == 0 else '1 pose'}: AX=XB needs at least three poses (two motions between "
+            f"them); record {'' if n_poses == 0 else 'more '}poses with rotations about at least two non-parallel axes"
+        )
+    units = unit_warnings(T_base_hand, T_cam_target, _POSE_NAMES)
+    warnings = list(units)
 
     # Motions, their rotation logs and (for the inversion check) the motions with inverted hand poses
     # come from one batched product; the gates, the solver and the checks share them.
@@ -237,17 +255,17 @@ def calibrate_hand_eye(
         s = axis_singular_values(gates.screw_B.axis[used_index])
     else:
         residuals, s = gated_residuals, gated_axes_s
-    diagnostics = summarise_motions(
-        int(T_base_hand.shape[0]), len(motions), gates, used, used_index, n_outliers, s, residuals
-    )
-    median_deg = float(np.degrees(np.median(residuals[0])))
-    if median_deg > INCONSISTENT_RESIDUAL_DEG:
+    diagnostics = summarise_motions(n_poses, len(motions), gates, used, used_index, n_outliers, s, residuals)
+    median_deg = inconsistent_median_deg(residuals[0])
+    if median_deg is not None:
         raise ValidationError(
             f"no hand-eye explains these poses: the median rotation residual of AX=XB is {median_deg:.3g} deg over "
             f"{len(residuals[0])} motions (board-pose noise gives tenths of a degree). Check that T_base_hand[i] and "
             "T_cam_target[i] are from the same instant (pairing, time offset) and that the board stayed put"
             + ("" if ransac else ", or select the consistent views with ransac=True")
         )
+    if not units:  # the millimetre hint explains a large residual already
+        warnings += translation_residual_warnings(residuals[1], _POSE_NAMES)
     for message in warnings:
         logger.warning(message)
     logger.info(

@@ -42,6 +42,18 @@ AXIS_SPREAD_WARNING = float(np.sin(np.deg2rad(5.0)))
 INVERSION_RATIO = 0.2
 INCONSISTENT_RESIDUAL_DEG = 10.0
 """A median rotation residual of AX=XB beyond this (deg): the poses fit no X (board-pose noise gives tenths)."""
+MILLIMETRE_HINT_M = 20.0
+"""A median pose translation beyond this (m) looks like millimetres: no calibration rig is 20 m across."""
+IMPLAUSIBLE_TRANSLATION_RESIDUAL_MM = 100.0
+"""A median translation residual of AX=XB beyond this (mm) is no hand-eye calibration's noise: a unit mistake.
+
+Measured medians (RMS): simulated sessions 0.16-0.30 mm (0.2-0.4), the high-noise one 1.2 mm (2.2);
+real data: moveit's eye-to-hand samples 6.0 mm (6.6), ethz-asl's robot arm 5.0 mm (6.4), Tabb's DS1
+(PnP on 88 images) 17 mm (21). The same sessions with the board poses in centimetres: 1.36-2.2 m on
+the simulated ones (below the millimetre hint, their boards being 10-60 cm away), 31-38 m on the real
+ones; in decimetres 125 mm-3.5 m. 100 mm is 5x the worst real session and 13x below the smallest
+centimetre case.
+"""
 
 
 class InvertedPosesError(ValidationError):
@@ -186,6 +198,42 @@ def translation_residuals(
     return np.sqrt((gap * gap).sum(axis=-1))
 
 
+def unit_warnings(T_hand: NDArray[np.float64], T_cam_target: NDArray[np.float64], names: tuple[str, str]) -> list[str]:
+    """The millimetre hint: a warning for each pose stack ``(N, 4, 4)`` whose median translation exceeds
+    :data:`MILLIMETRE_HINT_M`; ``names`` are the two stacks' argument names."""
+    translations = np.concatenate([T_hand[None, :, :3, 3], T_cam_target[None, :, :3, 3]])
+    medians_m = median_rows(np.sqrt((translations * translations).sum(axis=-1))).tolist()
+    warnings = []
+    for name, median_m in zip(names, medians_m, strict=True):
+        if median_m > MILLIMETRE_HINT_M:
+            warnings.append(
+                f"{name}: median translation {median_m:.4g} m looks like millimetres; convert to metres "
+                "(residuals and thresholds in metres assume it)"
+            )
+    return warnings
+
+
+def translation_residual_warnings(translation_residuals: NDArray[np.float64], names: tuple[str, str]) -> list[str]:
+    """A warning if the median translation residual (m) of ``A_k X = X B_k`` over the used motions ``(K,)``
+    exceeds :data:`IMPLAUSIBLE_TRANSLATION_RESIDUAL_MM`: one pose stack in another unit than the other
+    (centimetres, which the millimetre hint does not catch); ``names`` are the two stacks' argument names."""
+    median_mm = 1e3 * float(median_rows(translation_residuals[None])[0])
+    if not median_mm > IMPLAUSIBLE_TRANSLATION_RESIDUAL_MM:
+        return []
+    return [
+        f"the median translation residual of AX=XB is {median_mm:.4g} mm, implausible for a hand-eye calibration "
+        f"(real sessions give at most tens of mm): check that {names[0]} and {names[1]} are both in metres "
+        "(board poses in centimetres give this), and paired row by row"
+    ]
+
+
+def inconsistent_median_deg(rotation_residuals: NDArray[np.float64]) -> float | None:
+    """The median rotation residual (deg) of ``A_k X = X B_k`` over motions ``(K,)`` (rad) if it exceeds
+    :data:`INCONSISTENT_RESIDUAL_DEG`, the poses fitting no X; ``None`` if it does not."""
+    median_deg = math.degrees(float(median_rows(rotation_residuals[None])[0]))
+    return median_deg if median_deg > INCONSISTENT_RESIDUAL_DEG else None
+
+
 def median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
     """Medians ``(M,)`` of the rows of ``values`` ``(M, K)``, as ``np.median(values, axis=1)`` (NaN if ``K = 0``).
 
@@ -283,10 +331,12 @@ def inversion_check(
     B: NDArray[np.float64],
     X: NDArray[np.float64],
     B_hand_inverted: NDArray[np.float64],
-    setup: Setup,
+    setup: Setup | None,
     *,
     residuals: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
     logs_hand_inverted: NDArray[np.float64] | None = None,
+    hand: str = "T_base_hand",
+    frame: str = "hand",
 ) -> None:
     """Raise :class:`InvertedPosesError` if inverting the hand poses fits AX=XB far better than the input.
 
@@ -298,12 +348,15 @@ def inversion_check(
         The solution on them.
     B_hand_inverted : ndarray, shape (K, 4, 4)
         The same motions' ``B`` built with ``T_base_hand`` inverted (``A`` does not change).
-    setup : str
-        The setup, quoted in the message.
+    setup : str or None
+        The setup, quoted in the message; ``None`` for a caller without a setup choice (the RCM solvers).
     residuals : tuple of two ndarray (K,), optional
         ``motion_residuals(A, B, X)``, if the caller has them already.
     logs_hand_inverted : ndarray, shape (2, K, 3), optional
         Rotation logs of ``A`` and ``B_hand_inverted`` (as ``Motions.logs``), if the caller has them.
+    hand, frame : str
+        The hand poses' argument name and the frame they place (``"T_base_ecm"``, ``"ECM"`` for the RCM
+        solvers), for the message.
 
     Notes
     -----
@@ -327,11 +380,13 @@ def inversion_check(
     trans_inverted = translation_residuals(A, B_hand_inverted, X_inverted)
     inverted = _fit_score((rot_inverted, trans_inverted), length)
     if inverted[2] < bar:
+        opencv = (", OpenCV's gripper2base", " (base2gripper)") if frame == "hand" else ("", "")
         raise InvertedPosesError(
-            "inconsistent inputs, T_base_hand looks inverted: AX=XB fits with median residual "
+            f"inconsistent inputs, {hand} looks inverted: AX=XB fits with median residual "
             f"{np.rad2deg(given[0]):.3g} deg / {1e3 * given[1]:.3g} mm as given but {np.rad2deg(inverted[0]):.3g} deg"
-            f" / {1e3 * inverted[1]:.3g} mm with T_base_hand inverted. Pass the hand pose in the base "
-            "(hand-to-base, OpenCV's gripper2base), not base-to-hand (base2gripper); or check setup "
-            f"(given {setup!r}); or, if the hand poses are right, T_cam_target is camera-to-target where "
+            f" / {1e3 * inverted[1]:.3g} mm with {hand} inverted. Pass the {frame} pose in the base "
+            f"({frame}-to-base{opencv[0]}), not base-to-{frame}{opencv[1]}; "
+            + ("" if setup is None else f"or check setup (given {setup!r}); ")
+            + f"or, if the {frame} poses are right, T_cam_target is camera-to-target where "
             "target-to-camera (OpenCV's target2cam) is expected"
         )

@@ -23,6 +23,7 @@ from handeye_opt.recording import Recording
 from .api import calibrate_hand_eye
 from .diagnostics import InvertedPosesError
 from .motions import PAIR_SCHEMES
+from .ransac import MIN_THRESHOLD_DEG, MIN_THRESHOLD_MM
 
 MIN_VALID_VIEWS = 3
 
@@ -66,8 +67,8 @@ class _AxxbMethod(Method):
             None, "screw congruence: max difference of translation along the axis (mm)", float, minimum=0.0
         ),
         "ransac": Param(False, "select the motions one X explains by RANSAC", parse_bool),
-        "ransac_threshold_deg": Param(1.0, "RANSAC rotation inlier threshold (deg)", float, minimum=1e-6),
-        "ransac_threshold_mm": Param(5.0, "RANSAC translation inlier threshold (mm)", float, minimum=1e-6),
+        "ransac_threshold_deg": Param(1.0, "RANSAC rotation inlier threshold (deg)", float, minimum=MIN_THRESHOLD_DEG),
+        "ransac_threshold_mm": Param(5.0, "RANSAC translation inlier threshold (mm)", float, minimum=MIN_THRESHOLD_MM),
         "ransac_iterations": Param(200, "RANSAC samples", int, minimum=1),
         "seed": Param(0, "RANSAC seed", int, minimum=0),
     }

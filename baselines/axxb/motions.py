@@ -31,18 +31,103 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from handeye_opt.errors import ParameterError
-from handeye_opt.geometry import inverse, so3_log
+from handeye_opt.errors import ParameterError, ValidationError
+from handeye_opt.geometry import check_transforms, inverse, so3_log
 
 Setup = Literal["eye-in-hand", "eye-to-hand"]
 PairScheme = Literal["all", "consecutive"]
 SETUPS: tuple[str, ...] = ("eye-in-hand", "eye-to-hand")
 PAIR_SCHEMES: tuple[str, ...] = ("all", "consecutive")
+
+MOTION_MEMORY_LIMIT_BYTES = 3 * 2**30
+"""The most memory (bytes) the motions of one solve may take: ``pairs="all"`` beyond it is refused.
+
+3 GiB: N = 1000 views (499,500 motions) took 1 GB and about 3 s with AX=XB, N = 1500 (1.12 M) 2 GB
+and 19 s; 10,000 views (50 M motions) asked numpy for one 17.9 GiB array and died with a traceback.
+"""
+AXXB_BYTES_PER_MOTION = 1450
+"""Peak memory per motion of an AX=XB solve with the inversion check (measured: 1.4 kB at N = 500 and
+N = 1000, all pairs), so :data:`MOTION_MEMORY_LIMIT_BYTES` admits about 2.2 M motions (N = 2108): the
+largest real session here, ethz-asl's 1687 synchronised pairs (1.42 M motions), still runs with all pairs."""
+
+
+def whole_number(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an ``int`` if it is a whole number (an int, a numpy integer or a whole float such as
+    ``200.0``, as the methods' ``Param`` reads it) of at least ``minimum``; else :class:`ParameterError`."""
+    whole = (
+        not isinstance(value, bool | np.bool_)
+        and isinstance(value, int | np.integer | float | np.floating)
+        and (isinstance(value, int | np.integer) or float(value).is_integer())
+    )
+    if not whole or value < minimum:
+        raise ParameterError(f"{name}={value!r}: expected a whole number, at least {minimum}")
+    return int(value)
+
+
+def bounded_number(name: str, value: Any, minimum: float, what: str, unit: str) -> float:
+    """``value`` as a ``float`` if it is a finite real number of at least ``minimum``; else
+    :class:`ParameterError` (``what`` and ``unit`` name it in the message: "threshold", "deg")."""
+    real = not isinstance(value, bool | np.bool_) and isinstance(value, int | float | np.integer | np.floating)
+    if not real or not math.isfinite(value) or value < minimum:
+        raise ParameterError(f"{name}={value!r}: expected a finite {what} of at least {minimum:g} {unit}")
+    return float(value)
+
+
+def choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
+    """``value`` if it is one of the strings ``choices``; else :class:`ParameterError` listing them
+    (a list or other unhashable value included, which a dict or set lookup would raise on)."""
+    if not isinstance(value, str) or value not in choices:
+        raise ParameterError(f"{name}={value!r}: expected one of {choices}")
+    return value
+
+
+def as_float_array(value: ArrayLike, name: str, expected: str) -> NDArray[np.float64]:
+    """``value`` as a float64 array, or :class:`ValidationError` naming ``name`` when numpy cannot read it
+    as numbers (a string, non-numeric entries, rows of different lengths); ``expected`` is the shape."""
+    if isinstance(value, str):
+        raise ValidationError(f"{name}: a string ({value!r}), expected an array of numbers of shape {expected}")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValidationError(
+            f"{name}: not an array of numbers ({type(value).__name__} with non-numeric entries or rows of "
+            f"different lengths), expected shape {expected}"
+        ) from None
+
+
+def check_pose_stack(T: ArrayLike, name: str) -> NDArray[np.float64]:
+    """Rigid transforms ``(N, 4, 4)`` as float64, validated by ``geometry.check_transforms``; anything
+    numpy cannot read as numbers is a :class:`ValidationError` naming ``name`` too."""
+    return check_transforms(as_float_array(T, name, "(N, 4, 4)"), name)
+
+
+def motion_memory_bytes(n_poses: int, pairs: PairScheme, bytes_per_motion: int = AXXB_BYTES_PER_MOTION) -> int:
+    """Estimated peak memory (bytes) of the motions of ``n_poses`` poses under ``pairs``."""
+    n_motions = n_poses * (n_poses - 1) // 2 if pairs == "all" else max(n_poses - 1, 0)
+    return n_motions * bytes_per_motion
+
+
+def check_motion_memory(
+    n_poses: int, pairs: PairScheme, *, bytes_per_motion: int = AXXB_BYTES_PER_MOTION, who: str = "AX=XB"
+) -> None:
+    """:class:`ParameterError` if the motions of ``n_poses`` poses under ``pairs`` would take more than
+    :data:`MOTION_MEMORY_LIMIT_BYTES` (``bytes_per_motion`` each, for the solver ``who``), before any is built."""
+    if motion_memory_bytes(n_poses, pairs, bytes_per_motion) <= MOTION_MEMORY_LIMIT_BYTES:
+        return
+    n_motions = n_poses * (n_poses - 1) // 2
+    max_motions = MOTION_MEMORY_LIMIT_BYTES // bytes_per_motion
+    max_poses = int((1 + math.isqrt(1 + 8 * max_motions)) // 2)
+    raise ParameterError(
+        f"{who}: pairs='all' on {n_poses} poses makes {n_motions:,} motions, about "
+        f"{n_motions * bytes_per_motion / 2**30:.3g} GiB, more than the {MOTION_MEMORY_LIMIT_BYTES / 2**30:g} GiB "
+        f"one solve may take (at most {max_poses} poses with all pairs); pass pairs='consecutive' "
+        f"({n_poses - 1:,} motions) or use fewer views"
+    )
 
 
 @dataclass(frozen=True)
@@ -87,8 +172,12 @@ def _all_pairs(n_poses: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
 
 
 def pair_indices(n_poses: int, pairs: PairScheme) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Index pairs ``(i, j)``, ``i < j``: all ``n(n-1)/2`` pairs, or the ``n-1`` consecutive ones."""
+    """Index pairs ``(i, j)``, ``i < j``: all ``n(n-1)/2`` pairs, or the ``n-1`` consecutive ones.
+
+    Raises :class:`ParameterError` for all pairs of more poses than :func:`check_motion_memory` admits.
+    """
     if pairs == "all":
+        check_motion_memory(n_poses, pairs)
         i, j = _all_pairs(n_poses)
         return i.copy(), j.copy()
     if pairs == "consecutive":
@@ -163,8 +252,7 @@ def _batched_motions(
     *,
     with_inverted_hand: bool,
 ) -> tuple[Motions, ...]:
-    if setup not in _PRODUCT_ROWS:
-        raise ParameterError(f"setup={setup!r}: expected one of {SETUPS}")
+    choice("setup", setup, SETUPS)
     i, j = pair_indices(T_base_hand.shape[0], pairs)
     frames = np.empty((4,) + T_base_hand.shape)
     frames[0], frames[1] = T_cam_target, T_base_hand
@@ -238,12 +326,18 @@ def gate_motions(
     ``[min_rotation_deg, max_rotation_deg]`` and, if tolerances are given, ``|theta_A - theta_B| <=
     screw_tol_deg`` and ``|d_A - d_B| <= screw_tol_m`` (screw congruence: conjugate motions share both).
     The gate uses the hand motion B for the angle because robot kinematics are the less noisy side.
+    A tolerance must be finite and non-negative (the methods' ``screw_tol_deg`` / ``screw_tol_mm``
+    bounds); :class:`ParameterError` otherwise.
     """
     if not 0.0 <= min_rotation_deg < max_rotation_deg <= 180.0:
         raise ParameterError(
             f"min_rotation_deg={min_rotation_deg}, max_rotation_deg={max_rotation_deg}: "
             "expected 0 <= min_rotation_deg < max_rotation_deg <= 180"
         )
+    if screw_tol_deg is not None:
+        bounded_number("screw_tol_deg", screw_tol_deg, 0.0, "tolerance", "deg (None: no congruence gate)")
+    if screw_tol_m is not None:
+        bounded_number("screw_tol_m", screw_tol_m, 0.0, "tolerance", "m (None: no congruence gate)")
     logs = (None, None) if motions.logs is None else motions.logs
     screw_B = screw_parameters(motions.B, logs[1])
     too_small = screw_B.angle < math.radians(min_rotation_deg)

@@ -16,12 +16,30 @@ from numpy.typing import NDArray
 from handeye_opt.errors import DegenerateMotionError
 
 from .diagnostics import motion_residuals
-from .motions import Motions
+from .motions import Motions, bounded_number, whole_number
 from .solvers import Solver, solve_park
 
 logger = logging.getLogger(__name__)
 
 _MAX_REFITS = 5
+MIN_THRESHOLD_DEG = 1e-6
+"""The smallest rotation inlier threshold (deg), the bound of the methods' ``ransac_threshold_deg``."""
+MIN_THRESHOLD_MM = 1e-6
+"""The smallest translation inlier threshold (mm), the bound of the methods' ``ransac_threshold_mm``."""
+
+
+def check_ransac_parameters(
+    threshold_deg: float, threshold_m: float, iterations: int, seed: int
+) -> tuple[float, float, int, int]:
+    """The RANSAC parameters as ``(float, float, int, int)`` within the bounds of the methods' ``Param`` s:
+    finite thresholds of at least :data:`MIN_THRESHOLD_DEG` deg and :data:`MIN_THRESHOLD_MM` mm, at least
+    one iteration, a non-negative whole seed; :class:`~handeye_opt.errors.ParameterError` otherwise."""
+    return (
+        bounded_number("ransac_threshold_deg", threshold_deg, MIN_THRESHOLD_DEG, "threshold", "deg"),
+        bounded_number("ransac_threshold_m", threshold_m, 1e-3 * MIN_THRESHOLD_MM, "threshold", "m"),
+        whole_number("ransac_iterations", iterations, 1),
+        whole_number("seed", seed, 0),
+    )
 
 
 def _inliers(motions: Motions, X: NDArray[np.float64], threshold_rad: float, threshold_m: float) -> NDArray[np.bool_]:
@@ -64,7 +82,15 @@ def ransac_motions(
         Motions per sample (2 is the minimum for AX=XB; 3 tolerates one near-parallel pair).
     seed : int
         Seed of the sampler; the same seed gives the same answer.
+
+    Raises
+    ------
+    ParameterError
+        A threshold, the iterations or the seed out of the bounds of :func:`check_ransac_parameters`.
+    DegenerateMotionError
+        Fewer motions than ``sample_size``, or no X that fits two motions within the thresholds.
     """
+    threshold_deg, threshold_m, iterations, seed = check_ransac_parameters(threshold_deg, threshold_m, iterations, seed)
     K = len(motions)
     if K < sample_size:
         raise DegenerateMotionError(

@@ -15,7 +15,9 @@ numpy products (no Python loop over motions) and reduces it to a small normal ma
 Degenerate configurations (all solvers): fewer than two motions with non-parallel rotation axes leave
 X undetermined (one-axis motion leaves a rotation about that axis and a translation along it free);
 motions near 180 degrees have an ambiguous axis sign. :func:`baselines.axxb.api.calibrate_hand_eye`
-gates and diagnoses these before calling a solver; the solvers themselves do not check.
+gates and diagnoses these before calling a solver; the solvers themselves do not check, except that
+Tsai-Lenz gives each near-half-turn motion the quaternion sign its solution agrees with (see
+:func:`solve_tsai`).
 """
 
 from __future__ import annotations
@@ -103,47 +105,161 @@ def solve_tsai(
 
         skew(P_A + P_B) P' = P_B - P_A,    P_X = 2 P' / sqrt(1 + |P'|^2)
 
-    and ``R_X`` from ``P_X``. The canonical sign keeps ``P_A`` and ``P_B`` on the same side for every
-    motion under 180 degrees; a sign mismatch there is what broke OpenCV's Tsai (its issue 24871).
-    ``P' = 2 tan(theta_X / 2) n_X`` is unbounded as ``R_X`` nears 180 degrees (the dVRK camera is
-    rolled 180 degrees from the ECM), where the system is ill-conditioned. There the same system is also
-    solved for ``R_X C^T`` with ``C`` each half turn about x, y, z and ``B``'s axes rotated by ``C``
-    (``A X = X B`` iff ``A (X C^T) = (X C^T) (C B C^T)``); a conjugated solution replaces Tsai's own
-    when its rotation misfit ``sum |R_A R_X - R_X R_B|^2`` is below 0.8 of Tsai's.
+    and ``R_X`` from ``P_X``. The equation is the vector part of ``q_A q_X = q_X q_B`` with
+    ``q_X = [1, P']`` (unnormalised, so ``P' = tan(theta_X / 2) n_X``) and the real parts of ``q_A`` and
+    ``q_B`` taken equal: both quaternions must carry the same sign. The canonical sign gives that for
+    every motion under 180 degrees (a sign mismatch there is what broke OpenCV's Tsai, its issue 24871).
+
+    *Near a half-turn R_X.* ``P'`` is unbounded as ``R_X`` nears 180 degrees (the dVRK camera is rolled
+    180 degrees from the ECM): the system is ill-conditioned there and its solution can come back flipped
+    by a half turn about the dominant motion axis, which still fits the rotations to a few degrees. So
+    the same system is always also solved for ``R_X C^T`` with ``C`` each half turn about x, y and z and
+    ``B``'s axes rotated by ``C`` (``A X = X B`` iff ``A (X C^T) = (X C^T) (C B C^T)``), one of which is
+    far from 180 degrees, and the conjugated solution with the least rotation misfit
+    ``sum |R_A R_X - R_X R_B|_F^2`` replaces Tsai's own when that misfit is below 0.8 of Tsai's (all four
+    from one O(K) Gram matrix, so they cost little; see ``docs/methods/axxb.md`` for the measured misfits).
+
+    *Near-half-turn motions.* When noise takes one of ``A``, ``B`` past 180 degrees and not the other,
+    their canonical quaternions have opposite signs and that motion's equation is wrong (with
+    ``max_rotation_deg=180`` this put Tsai degrees off). For the motions within 10 degrees of 180, where
+    both real parts are near zero and so either sign meets the equal-real-parts assumption, ``P_A`` takes
+    the sign that agrees with ``R_X P_B`` and the rotation is solved again until no sign changes (one
+    pass in every case measured).
     """
-    P_A, P_B = 2.0 * half_angle_sine_vector(rotation_logs(A, B) if logs is None else logs)
-    R_X, conditioning = _tsai_rotation(P_A, P_B)
-    if conditioning < _TSAI_ILL_CONDITIONED:
-        conjugates = [_tsai_rotation(P_A, P_B @ C.T)[0] @ C for C in _HALF_TURNS]
-        misfits = [_rotation_misfit(A, B, R) for R in (R_X, *conjugates)]
-        best = int(np.argmin(misfits[1:]))
-        if misfits[1 + best] < _TSAI_FALLBACK_RATIO * misfits[0]:
-            R_X = conjugates[best]
+    P = 2.0 * half_angle_sine_vector(rotation_logs(A, B) if logs is None else logs)
+    P_A, P_B = P
+    R_X = _tsai_best_rotation(A, B, P_A, P_B)
+    # |P|^2 = 4 sin^2(theta / 2): the motions with theta_A or theta_B within the margin of 180 degrees
+    P_squared = np.einsum("skd,skd->sk", P, P)
+    if P_squared.max() > _TSAI_SIGN_MARGIN_P2:
+        near_half_turn = P_squared.max(axis=0) > _TSAI_SIGN_MARGIN_P2
+        for _ in range(_TSAI_SIGN_PASSES):
+            opposite = near_half_turn & (np.einsum("ki,ki->k", P_A, P_B @ R_X.T) < 0.0)
+            if not opposite.any():
+                break
+            P_A = np.where(opposite[:, None], -P_A, P_A)
+            R_X = _tsai_best_rotation(A, B, P_A, P_B)
     return make_transform(R_X, solve_translation(A, B, R_X))
 
 
-# Tsai's system with its smallest singular value below this fraction of its largest is near a
-# half-turn R_X (or one rotation axis): measured 0.003-0.024 on RCM sessions of the dVRK camera,
-# 0.57-0.83 on random rigs. The half turns about x, y, z then conjugate R_X away from 180 degrees, and
-# one replaces Tsai's own solution when it fits the rotations clearly better (noise moves them by %).
-_TSAI_ILL_CONDITIONED = 0.1
+# Tsai's system and its three conjugates: C = I, then the half turns about x, y and z.
 _HALF_TURNS = (np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0]))
+_TSAI_SYSTEMS = (_IDENTITY_3, *_HALF_TURNS)
+_TSAI_COLUMN_SIGNS = tuple(tuple(np.diag(C).tolist()) for C in _TSAI_SYSTEMS)
+
+
+def _tsai_normal_map() -> NDArray[np.float64]:
+    """The linear map ``(4 * 12, 36)`` from ``G_P``, the Gram matrix (6, 6) of ``[P_A, P_B]``, to the
+    normal equations ``[N | r]`` (3, 4) of the four systems of :data:`_TSAI_SYSTEMS`.
+
+    For each ``C``, ``s = P_A + C P_B`` and ``d = C P_B - P_A`` (``C`` is diagonal) are ``L [P_A; P_B]``
+    and ``M [P_A; P_B]``; ``skew(s) P' = d`` in least squares is ``N P' = r`` with
+    ``N = sum |s|^2 I - sum s s^T = tr(L G_P L^T) I - L G_P L^T`` and ``r = sum d x s``, whose component
+    ``i`` is ``eps_ijk (M G_P L^T)_jk``. All linear in ``G_P``: the map is built on its 36 unit matrices.
+    """
+    levi_civita = np.zeros((3, 3, 3))
+    levi_civita[[0, 1, 2], [1, 2, 0], [2, 0, 1]], levi_civita[[0, 1, 2], [2, 0, 1], [1, 2, 0]] = 1.0, -1.0
+    L = np.array([np.hstack([_IDENTITY_3, C]) for C in _TSAI_SYSTEMS])
+    M = np.array([np.hstack([-_IDENTITY_3, C]) for C in _TSAI_SYSTEMS])
+    units = np.eye(36).reshape(36, 1, 6, 6)
+    ss, ds = L @ units @ L.transpose(0, 2, 1), M @ units @ L.transpose(0, 2, 1)  # (36, 4, 3, 3)
+    N = np.einsum("unii->un", ss)[..., None, None] * _IDENTITY_3 - ss
+    r = np.einsum("ijk,unjk->uni", levi_civita, ds)
+    return np.concatenate([N, r[..., None]], axis=-1).reshape(36, -1).T.copy()
+
+
+_TSAI_NORMAL_MAP = _tsai_normal_map()
+_TSAI_NORMAL_MAP.setflags(write=False)
+# A conjugated solution replaces Tsai's own when its rotation misfit is below this fraction of Tsai's.
+# Measured on noisy sessions and random rigs (docs/methods/axxb.md): a Tsai solution 17-179 deg off
+# (flipped by a half turn, or noise) fits 3-140 times worse than its best conjugate (ratio 0.007-0.31),
+# one 0.5-4.3 deg off on an ill-conditioned system 1.3-5 times worse (0.19-0.75); where the system is
+# well conditioned (smallest over largest singular value above 0.1) the best conjugate's ratio is 0.90
+# or more, a different estimate within the noise, and Tsai's own (which OpenCV's Tsai computes) is kept.
 _TSAI_FALLBACK_RATIO = 0.8
+# Misfit differences below this fraction of sum |R_A|^2 + |R_B|^2 (= 6 K) are rounding, not fit: RMS
+# residuals of 1e-4 deg. The misfits are that sum minus twice a sum of inner products.
+_TSAI_MISFIT_ROUNDING = 1e-12
+# Motions whose camera or hand rotation is within this of 180 degrees may have opposite canonical
+# quaternion signs (board-pose noise of tenths of a degree takes one of them across 180); their real
+# parts cos(theta / 2) are below 0.09 there, so the other sign meets Tsai's equation as well.
+_TSAI_SIGN_MARGIN_DEG = 10.0
+_TSAI_SIGN_MARGIN_P2 = 4.0 * math.sin(math.radians(180.0 - _TSAI_SIGN_MARGIN_DEG) / 2.0) ** 2
+_TSAI_SIGN_PASSES = 3
 
 
-def _tsai_rotation(P_A: NDArray[np.float64], P_B: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
-    """Tsai's ``R_X`` (3, 3) from the modified Rodrigues vectors ``(K, 3)`` of A and B, and its system's
-    smallest over largest singular value."""
+def _solve3(rows: list[list[float]]) -> tuple[float, float, float] | None:
+    """``x`` with ``N x = r`` for ``rows = [N | r]`` (3 rows of 4), by Cramer's rule; None if ``N`` is singular."""
+    (a, b, c, r0), (d, e, f, r1), (g, h, i, r2) = rows
+    minor_0, minor_1, minor_2 = e * i - f * h, d * i - f * g, d * h - e * g
+    det = a * minor_0 - b * minor_1 + c * minor_2
+    if det == 0.0:
+        return None
+    return (
+        (r0 * minor_0 - b * (r1 * i - f * r2) + c * (r1 * h - e * r2)) / det,
+        (a * (r1 * i - f * r2) - r0 * minor_1 + c * (d * r2 - r1 * g)) / det,
+        (a * (e * r2 - r1 * h) - b * (d * r2 - r1 * g) + r0 * minor_2) / det,
+    )
+
+
+def _tsai_candidates(P_prime: list[tuple[float, float, float]]) -> NDArray[np.float64]:
+    """The rotations ``R' C`` (4, 3, 3) of the solutions ``P'`` of the four systems of :data:`_TSAI_SYSTEMS`.
+
+    ``R'`` is the rotation of the quaternion ``[1, P']`` normalised (as in :func:`_tsai_rotation` and
+    :func:`~baselines.axxb._quaternion.matrix_from_quat`), and ``R' C`` scales its columns by ``C``'s
+    diagonal; four small matrices, so in Python floats and one array.
+    """
+    rows = []
+    for (x, y, z), (c0, c1, c2) in zip(P_prime, _TSAI_COLUMN_SIGNS, strict=True):
+        s = 2.0 / (1.0 + x * x + y * y + z * z)  # 2 / |q|^2 with w = 1
+        rows.append(
+            [
+                [c0 * (1.0 - s * (y * y + z * z)), c1 * s * (x * y - z), c2 * s * (x * z + y)],
+                [c0 * s * (x * y + z), c1 * (1.0 - s * (x * x + z * z)), c2 * s * (y * z - x)],
+                [c0 * s * (x * z - y), c1 * s * (y * z + x), c2 * (1.0 - s * (x * x + y * y))],
+            ]
+        )
+    return np.array(rows)
+
+
+def _tsai_best_rotation(
+    A: NDArray[np.float64], B: NDArray[np.float64], P_A: NDArray[np.float64], P_B: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Tsai's ``R_X`` (3, 3), or the half-turn-conjugated one if it fits the rotations clearly better.
+
+    All four systems of :data:`_TSAI_SYSTEMS` are solved on every call, so no conditioning threshold
+    decides whether the better answer is looked at, and from one Gram matrix ``G`` of
+    ``[P_A, P_B, vec R_A, vec R_B]`` (K, 24): beyond that O(K) product each costs O(1). Its first 6x6
+    block gives the normal equations (:func:`_tsai_normal_map`); for rotations
+    ``sum |R_A R - R R_B|^2 = sum (|R_A|^2 + |R_B|^2) - 2 sum <R_A R, R R_B>``, the last sum bilinear in
+    ``R`` through ``sum R_A (x) R_B``, another block of ``G``. The normal equations square the condition
+    number (1/0.003 at worst on RCM sessions: about 1e-11 relative in ``P'``); a singular system falls
+    back to the SVD of the stacked one, :func:`_tsai_rotation`.
+    """
+    K = P_A.shape[0]
+    stacked = np.concatenate([P_A, P_B, A[:, :3, :3].reshape(K, 9), B[:, :3, :3].reshape(K, 9)], axis=1)
+    G = stacked.T @ stacked
+    normal = (_TSAI_NORMAL_MAP @ G[:6, :6].reshape(36)).reshape(4, 3, 4).tolist()
+    P_prime = [_solve3(rows) for rows in normal]
+    if None in P_prime:  # every s parallel (one motion axis)
+        return _tsai_rotation(P_A, P_B)
+    R = _tsai_candidates(P_prime)
+    inner = np.einsum("ijml,njl,nim->n", G[6:15, 15:24].reshape(3, 3, 3, 3), R, R).tolist()
+    norms = G[6:, 6:].trace()
+    misfits = [norms - 2.0 * x for x in inner]
+    best = min((1, 2, 3), key=misfits.__getitem__)
+    # on noise-free motions every misfit is rounding (|misfit| ~ 1e-15 norms): keep Tsai's own there
+    clearly_better = misfits[best] < _TSAI_FALLBACK_RATIO * misfits[0] - _TSAI_MISFIT_ROUNDING * norms
+    return R[best] if clearly_better else R[0]
+
+
+def _tsai_rotation(P_A: NDArray[np.float64], P_B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Tsai's ``R_X`` (3, 3) from the modified Rodrigues vectors ``(K, 3)`` of A and B."""
     U, sigma, Vt = np.linalg.svd(skew(P_A + P_B).reshape(-1, 3), full_matrices=False)
     P_prime = Vt.T @ ((U.T @ (P_B - P_A).reshape(-1)) / sigma)
     # P_X / 2 is the quaternion's vector part and its real part 1 / sqrt(1 + |P'|^2): the quaternion
     # is [1, P'] normalised, which matrix_from_quat does.
-    return matrix_from_quat([1.0, *P_prime.tolist()]), float(sigma[-1] / sigma[0])
-
-
-def _rotation_misfit(A: NDArray[np.float64], B: NDArray[np.float64], R_X: NDArray[np.float64]) -> float:
-    """``sum_k |R_A R_X - R_X R_B|_F^2`` over the motions ``(K, 4, 4)``."""
-    return float(((A[:, :3, :3] @ R_X - R_X @ B[:, :3, :3]) ** 2).sum())
+    return matrix_from_quat([1.0, *P_prime.tolist()])
 
 
 def park_rotation(logs: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -34,19 +34,27 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.axxb.diagnostics import check_excitation, motion_residuals
+from baselines.axxb.diagnostics import (
+    check_excitation,
+    inconsistent_median_deg,
+    motion_residuals,
+    translation_residual_warnings,
+    unit_warnings,
+)
 from baselines.axxb.motions import (
     PAIR_SCHEMES,
     Motions,
     PairScheme,
+    as_float_array,
+    check_motion_memory,
     gate_motions,
     relative_motions,
     screw_parameters,
 )
-from handeye_opt.errors import ParameterError
-from handeye_opt.geometry import inverse, make_transform, se3_log, skew, transform_points
+from handeye_opt.errors import ParameterError, ValidationError
+from handeye_opt.geometry import check_transforms, inverse, make_transform, se3_log, skew, transform_points
 
-from .inputs import check_axis, check_not_inverted, check_poses
+from .inputs import POSE_NAMES, check_axis, check_not_inverted, check_poses
 from .result import RcmResult, axis_angle_deg
 
 logger = logging.getLogger(__name__)
@@ -54,6 +62,9 @@ logger = logging.getLogger(__name__)
 ANGLE_FLOOR_DEG = 0.01
 PITCH_FLOOR_MM = 0.01
 _E_Z = np.array([0.0, 0.0, 1.0])
+BYTES_PER_MOTION = 2300
+"""Peak memory per motion of a solve (measured: 2.3 kB at N = 500 and N = 1000, all pairs; 1000 views took
+10 s and 1.5 GB), so the motion budget admits all pairs of up to 1674 views."""
 
 
 @dataclass(frozen=True)
@@ -81,9 +92,19 @@ def _robust_tolerance(diff: NDArray[np.float64], k: float, floor: float) -> floa
     return max(k * 1.4826 * float(np.median(np.abs(diff))), floor)
 
 
+def _check_congruence_parameters(
+    angle_tol_deg: float | None, pitch_tol_mm: float | None, k: float, k_name: str
+) -> None:
+    for name, value in (("angle_tol_deg", angle_tol_deg), ("pitch_tol_mm", pitch_tol_mm)):
+        if value is not None and not value > 0.0:
+            raise ParameterError(f"{name}={value}: expected a positive tolerance (or None for automatic)")
+    if not k > 0.0:
+        raise ParameterError(f"{k_name}={k}: expected a positive number of deviations")
+
+
 def select_congruent_pairs(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
+    A: ArrayLike,
+    B: ArrayLike,
     *,
     angle_tol_deg: float | None = None,
     pitch_tol_mm: float | None = None,
@@ -93,14 +114,33 @@ def select_congruent_pairs(
 
     Parameters
     ----------
-    A, B : ndarray, shape (K, 4, 4)
-        Camera and hand motions.
+    A, B : array-like, shape (K, 4, 4)
+        Camera and hand motions, paired row by row.
     angle_tol_deg, pitch_tol_mm : float, optional
-        Fixed tolerances on ``|theta_A - theta_B|`` (degrees) and ``|d_A - d_B|`` (millimetres);
+        Fixed positive tolerances on ``|theta_A - theta_B|`` (degrees) and ``|d_A - d_B|`` (millimetres);
         ``None`` sets each from the data (``k`` robust standard deviations).
     k : float
-        Robust standard deviations in an automatic tolerance.
+        Robust standard deviations in an automatic tolerance, positive.
+
+    Raises
+    ------
+    ValidationError
+        ``A`` or ``B`` not rigid transforms ``(K, 4, 4)`` (``geometry.check_transforms``), or of different lengths.
+    ParameterError
+        A tolerance or ``k`` not positive.
     """
+    A = check_transforms(as_float_array(A, "A", "(K, 4, 4)"), "A")
+    B = check_transforms(as_float_array(B, "B", "(K, 4, 4)"), "B")
+    if A.shape[0] != B.shape[0]:
+        raise ValidationError(f"A has {A.shape[0]} motions and B {B.shape[0]}; they must be paired row by row")
+    _check_congruence_parameters(angle_tol_deg, pitch_tol_mm, k, "k")
+    return _select_congruent_pairs(A, B, angle_tol_deg, pitch_tol_mm, k)
+
+
+def _select_congruent_pairs(
+    A: NDArray[np.float64], B: NDArray[np.float64], angle_tol_deg: float | None, pitch_tol_mm: float | None, k: float
+) -> CongruenceSelection:
+    """:func:`select_congruent_pairs` on validated motions and parameters."""
     screw_A, screw_B = screw_parameters(A), screw_parameters(B)
     angle_diff = np.degrees(screw_A.angle - screw_B.angle)
     # the sign of d follows the axis, which is undefined without rotation: compare |t| there
@@ -225,11 +265,18 @@ def solve_rcm_adjoint(
     Raises
     ------
     ValidationError
-        Bad poses or scope axis, or inputs that look inverted.
+        Bad poses or scope axis, inputs that look inverted, or poses no X explains (median rotation
+        residual above ``INCONSISTENT_RESIDUAL_DEG``: shuffled pairing, a time offset, a moved board).
     ParameterError
-        Bad ``pairs`` or tolerances.
+        Bad ``pairs`` or tolerances, or all pairs of more views than fit in memory.
     DegenerateMotionError
         Pure translation, fewer than two informative congruent motions, or one rotation axis.
+
+    Notes
+    -----
+    ``warnings`` include the AX=XB solvers' unit hints: a median translation above 20 m (millimetres),
+    or a median translation residual above ``IMPLAUSIBLE_TRANSLATION_RESIDUAL_MM`` (e.g. board poses in
+    centimetres).
     """
     T_base_ecm, T_cam_target = check_poses(T_base_ecm, T_cam_target)
     axis = None if scope_axis_ecm is None else check_axis(scope_axis_ecm)
@@ -237,24 +284,20 @@ def solve_rcm_adjoint(
         raise ParameterError(f"pairs={pairs!r}: expected one of {', '.join(PAIR_SCHEMES)}")
     if not 0.0 < axis_tol_deg < 90.0:
         raise ParameterError(f"axis_tol_deg={axis_tol_deg}: expected an angle in (0, 90) degrees")
-    for name, value in (("angle_tol_deg", angle_tol_deg), ("pitch_tol_mm", pitch_tol_mm)):
-        if value is not None and not value > 0.0:
-            raise ParameterError(f"{name}={value}: expected a positive tolerance (or None for automatic)")
-    if not congruence_k > 0.0:
-        raise ParameterError(f"congruence_k={congruence_k}: expected a positive number of deviations")
+    _check_congruence_parameters(angle_tol_deg, pitch_tol_mm, congruence_k, "congruence_k")
+    check_motion_memory(T_base_ecm.shape[0], pairs, bytes_per_motion=BYTES_PER_MOTION, who="rcm-adjoint")
+    units = unit_warnings(T_base_ecm, T_cam_target, POSE_NAMES)
 
     motions = relative_motions(T_base_ecm, T_cam_target, "eye-in-hand", pairs)
     gates = gate_motions(motions, min_rotation_deg=min_rotation_deg, max_rotation_deg=max_rotation_deg)
     gated = motions.subset(gates.keep)
     if len(gated) < 2:
         check_excitation(motions, gates, min_rotation_deg=min_rotation_deg)  # raises, naming the missing motion
-    selection = select_congruent_pairs(
-        gated.A, gated.B, angle_tol_deg=angle_tol_deg, pitch_tol_mm=pitch_tol_mm, k=congruence_k
-    )
+    selection = _select_congruent_pairs(gated.A, gated.B, angle_tol_deg, pitch_tol_mm, congruence_k)
     keep = gates.keep.copy()
     keep[gates.keep] = selection.keep
     congruent = dataclasses.replace(gates, keep=keep, not_congruent=gates.not_congruent | (gates.keep & ~keep))
-    warnings = check_excitation(motions, congruent, min_rotation_deg=min_rotation_deg)
+    warnings = units + check_excitation(motions, congruent, min_rotation_deg=min_rotation_deg)
     used = motions.subset(keep)
     X_first, _ = solve_adjoint(used, axis, axis_tol_deg, n_poses=T_base_ecm.shape[0])
     # re-centre the motions at the working point (the board's mean position, camera side, and its image
@@ -268,6 +311,16 @@ def solve_rcm_adjoint(
     if check_inversion:
         check_not_inverted(T_base_ecm, T_cam_target, pairs, motions, keep, X)
     rot, trans = motion_residuals(used.A, used.B, X)
+    median_deg = inconsistent_median_deg(rot)
+    if median_deg is not None:
+        raise ValidationError(
+            f"rcm-adjoint: no hand-eye explains these poses: the median rotation residual of AX=XB is "
+            f"{median_deg:.3g} deg over {len(used)} motions (board-pose noise gives tenths of a degree). Check that "
+            "T_base_ecm[i] and T_cam_target[i] are from the same instant (pairing, time offset) and that the board "
+            "stayed put"
+        )
+    if not units:  # the millimetre hint explains a large residual already
+        warnings += translation_residual_warnings(trans, POSE_NAMES)
     diagnostics: dict[str, Any] = {
         "n_poses": int(T_base_ecm.shape[0]),
         "n_motions": len(motions),

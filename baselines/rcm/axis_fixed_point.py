@@ -49,13 +49,27 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from baselines.axxb.diagnostics import INCONSISTENT_RESIDUAL_DEG, check_excitation, motion_residuals
-from baselines.axxb.motions import PAIR_SCHEMES, Motions, PairScheme, gate_motions, relative_motions
+from baselines.axxb.diagnostics import (
+    check_excitation,
+    inconsistent_median_deg,
+    motion_residuals,
+    translation_residual_warnings,
+    unit_warnings,
+)
+from baselines.axxb.motions import (
+    PAIR_SCHEMES,
+    Motions,
+    PairScheme,
+    check_motion_memory,
+    gate_motions,
+    relative_motions,
+    whole_number,
+)
 from baselines.axxb.solvers import solve_park, solve_translation
 from handeye_opt.errors import ParameterError, SolverError, ValidationError
 from handeye_opt.geometry import inverse, make_transform, skew, so3_exp, transform_points
 
-from .inputs import check_axis, check_not_inverted, check_poses, rotation_aligning
+from .inputs import POSE_NAMES, check_axis, check_not_inverted, check_poses, rotation_aligning
 from .pivot import PivotPoint, pivot_point
 from .result import RcmResult, axis_angle_deg
 
@@ -69,6 +83,10 @@ _FLOOR_LENGTH = 3.0 * (1e-7) ** 2
 _HARD_PRIOR_INFORMATION = 1e12
 # IPOPT ends an exact fit with a search direction too small to take: that is convergence too
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Direction_Becomes_Too_Small")
+BYTES_PER_MOTION = 6800
+"""Peak memory per motion of a solve: the residual blocks ``(K, 12, n_z + 1)``, their whitened copies and
+the QR (measured: 6.8 kB at N = 500 and N = 1000, all pairs; 1000 views took 27 s and 3.7 GB), so the
+motion budget admits all pairs of up to 973 views."""
 
 
 @dataclass(frozen=True)
@@ -309,9 +327,9 @@ def solve_rcm_axis(
         Motions whose ECM rotation is smaller do not count as rotation for the degeneracy check and
         Park's start (the programme still uses them: their translations constrain the rotation).
     n_starts : int
-        Starts at the scope axis, spread over the rotation about the optical axis.
+        Starts at the scope axis, spread over the rotation about the optical axis (at least 1).
     max_iter : int
-        IPOPT iterations per solve.
+        IPOPT iterations per solve (at least 1).
     check_inversion : bool
         Raise if the ECM poses inverted fit AX=XB far better (base-to-ECM given for ECM-to-base).
 
@@ -330,11 +348,19 @@ def solve_rcm_axis(
         Bad poses or scope axis, inputs that look inverted, or poses no X with the axis constraint fits
         (median rotation residual above ``INCONSISTENT_RESIDUAL_DEG``: a wrong scope axis).
     ParameterError
-        Unknown ``axis_mode`` or ``pairs``, or a tolerance outside (0, 90) degrees.
+        Unknown ``axis_mode`` or ``pairs``, a tolerance outside (0, 90) degrees, ``min_rotation_deg``
+        outside [0, 180), ``n_starts`` or ``max_iter`` not a whole number of at least 1, or all pairs of
+        more views than fit in memory.
     DegenerateMotionError
         Pure translation, fewer than two rotating motions, or one rotation axis.
     SolverError
         IPOPT failed from every start.
+
+    Notes
+    -----
+    ``warnings`` include the AX=XB solvers' unit hints: a median translation above 20 m (millimetres),
+    or a median translation residual above ``IMPLAUSIBLE_TRANSLATION_RESIDUAL_MM`` (e.g. board poses in
+    centimetres); with either, the 1-sigma warning (in the wrong unit) is left out.
     """
     T_base_ecm, T_cam_target = check_poses(T_base_ecm, T_cam_target)
     axis = check_axis(scope_axis_ecm)
@@ -344,13 +370,17 @@ def solve_rcm_axis(
         raise ParameterError(f"pairs={pairs!r}: expected one of {', '.join(PAIR_SCHEMES)}")
     if not 0.0 < axis_tol_deg < 90.0:
         raise ParameterError(f"axis_tol_deg={axis_tol_deg}: expected an angle in (0, 90) degrees")
-    if int(n_starts) < 1:
-        raise ParameterError(f"n_starts={n_starts}: expected at least 1")
+    if not 0.0 <= min_rotation_deg < 180.0:
+        raise ParameterError(f"min_rotation_deg={min_rotation_deg}: expected 0 <= min_rotation_deg < 180")
+    n_starts = whole_number("n_starts", n_starts, 1)
+    max_iter = whole_number("max_iter", max_iter, 1)
     tol_rad = float(np.deg2rad(axis_tol_deg))
+    check_motion_memory(T_base_ecm.shape[0], pairs, bytes_per_motion=BYTES_PER_MOTION, who="rcm-axis")
+    units = unit_warnings(T_base_ecm, T_cam_target, POSE_NAMES)
 
     motions = relative_motions(T_base_ecm, T_cam_target, "eye-in-hand", pairs)
     gates = gate_motions(motions, min_rotation_deg=min_rotation_deg, max_rotation_deg=180.0)
-    warnings = check_excitation(motions, gates, min_rotation_deg=min_rotation_deg)
+    warnings = units + check_excitation(motions, gates, min_rotation_deg=min_rotation_deg)
     pivot = pivot_point(T_base_ecm) if fixed_point else None
     # the working point: where the board is, in the ECM frame of Park's answer (informative motions exist)
     X_park = solve_park(motions.A[gates.keep], motions.B[gates.keep])
@@ -407,8 +437,8 @@ def solve_rcm_axis(
     std_translation_mm = float(1e3 * np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:])[-1]))
     rot, trans = motion_residuals(motions.A, motions.B, X)
     angle = axis_angle_deg(X, axis)
-    median_deg = float(np.degrees(np.median(rot)))
-    if median_deg > INCONSISTENT_RESIDUAL_DEG:
+    median_deg = inconsistent_median_deg(rot)
+    if median_deg is not None:
         raise ValidationError(
             f"rcm-axis: no hand-eye with the optical axis within {axis_tol_deg:g} deg of the scope axis "
             f"{np.round(axis, 3).tolist()} fits these poses (median rotation residual {median_deg:.3g} deg; "
@@ -441,7 +471,11 @@ def solve_rcm_axis(
         diagnostics["rcm_base_m"] = pivot.p_base.tolist()
         diagnostics["rcm_spread_mm"] = pivot.spread_mm
         diagnostics["fixed_point_residual_mm_rms"] = float(1e3 * np.sqrt(np.mean(np.sum(fp**2, axis=1))))
-    if std_rotation_deg > 5.0 or std_translation_mm > 10.0:
+    if not units:  # the millimetre hint explains a large residual already
+        units = translation_residual_warnings(trans, POSE_NAMES)
+        warnings += units
+    # in a wrong unit the 1-sigma is too: widening the motion would not help
+    if not units and (std_rotation_deg > 5.0 or std_translation_mm > 10.0):
         warnings.append(
             f"rcm-axis: X is poorly determined (1-sigma {std_rotation_deg:.2g} deg, {std_translation_mm:.2g} mm); "
             "widen the ECM yaw/pitch range or add views"

@@ -6,11 +6,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.axxb.diagnostics import inversion_check
-from baselines.axxb.motions import Motions, PairScheme, relative_motions
+from baselines.axxb.motions import Motions, PairScheme, as_float_array, check_pose_stack, relative_motions
 from handeye_opt.errors import ValidationError
-from handeye_opt.geometry import check_transforms, inverse
+from handeye_opt.geometry import inverse
 
 MIN_POSES = 3
+POSE_NAMES = ("T_base_ecm", "T_cam_target")
+"""The RCM solvers' pose arguments, as the unit warnings of :mod:`baselines.axxb.diagnostics` name them."""
 
 
 def check_poses(T_base_ecm: ArrayLike, T_cam_target: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -19,10 +21,10 @@ def check_poses(T_base_ecm: ArrayLike, T_cam_target: ArrayLike) -> tuple[NDArray
     Raises
     ------
     ValidationError
-        Bad shape, NaN, a non-rigid transform, mismatched lengths or fewer than three poses.
+        Not numbers, bad shape, NaN, a non-rigid transform, mismatched lengths or fewer than three poses.
     """
-    T_base_ecm = check_transforms(T_base_ecm, "T_base_ecm")
-    T_cam_target = check_transforms(T_cam_target, "T_cam_target")
+    T_base_ecm = check_pose_stack(T_base_ecm, "T_base_ecm")
+    T_cam_target = check_pose_stack(T_cam_target, "T_cam_target")
     if T_base_ecm.shape[0] != T_cam_target.shape[0]:
         raise ValidationError(
             f"T_base_ecm has {T_base_ecm.shape[0]} poses and T_cam_target {T_cam_target.shape[0]}; "
@@ -37,12 +39,13 @@ def check_poses(T_base_ecm: ArrayLike, T_cam_target: ArrayLike) -> tuple[NDArray
 
 def check_axis(scope_axis_ecm: ArrayLike) -> NDArray[np.float64]:
     """The scope axis as a unit ``(3,)`` vector; ``ValidationError`` if it is not a finite non-zero 3-vector."""
-    axis = np.asarray(scope_axis_ecm, dtype=np.float64)
+    message = "expected a non-zero direction (3,) in the ECM frame (+z for a straight scope)"
+    try:
+        axis = as_float_array(scope_axis_ecm, "scope_axis_ecm", "(3,)")
+    except ValidationError:
+        raise ValidationError(f"scope_axis_ecm: {scope_axis_ecm!r}, {message}") from None
     if axis.shape != (3,) or not np.isfinite(axis).all() or np.linalg.norm(axis) < 1e-9:
-        raise ValidationError(
-            f"scope_axis_ecm: {axis.tolist()}, expected a non-zero direction (3,) in the ECM frame "
-            "(+z for a straight scope)"
-        )
+        raise ValidationError(f"scope_axis_ecm: {axis.tolist()}, {message}")
     return axis / np.linalg.norm(axis)
 
 
@@ -76,4 +79,4 @@ def check_not_inverted(
     ``motions`` are all the motions of ``pairs``; ``used`` (K,) marks those the solver used; ``X`` its answer.
     """
     inverted = relative_motions(inverse(T_base_ecm), T_cam_target, "eye-in-hand", pairs)
-    inversion_check(motions.A[used], motions.B[used], X, inverted.B[used], "eye-in-hand")
+    inversion_check(motions.A[used], motions.B[used], X, inverted.B[used], None, hand="T_base_ecm", frame="ECM")

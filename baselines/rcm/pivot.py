@@ -13,8 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from baselines.axxb.motions import check_pose_stack
+from handeye_opt.errors import ValidationError
 from handeye_opt.geometry import inverse, transform_points
 
 
@@ -38,12 +40,21 @@ class PivotPoint:
     spread_mm: float
 
 
-def pivot_point(T_base_ecm: NDArray[np.float64]) -> PivotPoint:
-    """The ECM's pivot (its remote centre of motion) from validated poses ``(N, 4, 4)``.
+def pivot_point(T_base_ecm: ArrayLike) -> PivotPoint:
+    """The ECM's pivot (its remote centre of motion) from poses ``(N, 4, 4)``.
 
     Without rotation the pivot is undetermined and ``lstsq``'s minimum-norm answer is returned; it
     is still fixed in the base frame, which is all the fixed-point equations need.
+
+    Raises
+    ------
+    ValidationError
+        ``T_base_ecm`` is not a stack of rigid transforms ``(N, 4, 4)`` with ``N >= 1``
+        (``geometry.check_transforms``).
     """
+    T_base_ecm = check_pose_stack(T_base_ecm, "T_base_ecm")
+    if T_base_ecm.shape[0] == 0:
+        raise ValidationError("T_base_ecm: no poses; the pivot needs poses that rotate about it (at least two)")
     n = T_base_ecm.shape[0]
     design = np.concatenate([np.tile(np.eye(3), (n, 1, 1)), -T_base_ecm[:, :3, :3]], axis=2).reshape(3 * n, 6)
     # centre the translations so the minimum-norm answer is the pivot nearest the ECM tips
