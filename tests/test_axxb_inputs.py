@@ -7,6 +7,7 @@ translations are in the wrong unit.
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -190,3 +191,20 @@ def test_millimetres_warn_once() -> None:
     T_cam_target[:, :3, 3] *= 1e3
     warnings = calibrate_hand_eye(T_base_hand, T_cam_target).warnings
     assert [w for w in warnings if "millimetres" in w] and not [w for w in warnings if "translation residual" in w]
+
+
+def test_a_rotation_the_motions_barely_determine_is_warned_of() -> None:
+    # three views of an RCM session (hand rotations of a few degrees): Park was 11 deg off, with no warning
+    from handeye_opt.geometry import rotation_error
+    from handeye_opt.sim import simulate
+
+    rec = simulate("calibration-rcm", seed=0)
+    valid = rec.target.valid
+    T_base_ecm, T_cam_target = rec.T_base_ecm[valid], rec.target.T_cam_target[valid]
+    few = calibrate_hand_eye(T_base_ecm[:3], T_cam_target[:3], "park")
+    (warning,) = [w for w in few.warnings if "rotation's 1-sigma" in w]
+    sigma_deg = float(re.search(r"1-sigma is about ([\d.]+) deg", warning).group(1))
+    # the first-order 1-sigma against the error: within 4 sigma (the error's largest axis, first order)
+    assert sigma_deg > 1.0 and np.degrees(rotation_error(few.X, rec.truth.T_cam_ecm[0])) < 4 * sigma_deg
+    many = calibrate_hand_eye(T_base_ecm, T_cam_target, "park")
+    assert not [w for w in many.warnings if "rotation's 1-sigma" in w]

@@ -22,12 +22,14 @@ from handeye_opt.errors import DegenerateMotionError, ParameterError, Validation
 from handeye_opt.geometry import check_transforms
 
 from .diagnostics import (
+    POORLY_DETERMINED_DEG,
     MotionDiagnostics,
     axis_singular_values,
     check_excitation,
     inconsistent_median_deg,
     inversion_check,
     motion_residuals,
+    rotation_uncertainty_deg,
     summarise_motions,
     translation_residual_warnings,
     unit_warnings,
@@ -266,6 +268,15 @@ def calibrate_hand_eye(
         )
     if not units:  # the millimetre hint explains a large residual already
         warnings += translation_residual_warnings(residuals[1], _POSE_NAMES)
+    # with consecutive pairs the motions' errors anticorrelate (each pose enters two with opposite signs),
+    # which the independent-motion estimate does not see: it overstated the error 3-15x on RCM sessions
+    std_deg = rotation_uncertainty_deg(X, used) if pairs == "all" else 0.0
+    if std_deg > POORLY_DETERMINED_DEG:
+        warnings.append(
+            f"X is poorly determined: its rotation's 1-sigma is about {std_deg:.2g} deg (first order, from the "
+            f"{len(used.A)} motions' residuals and hand rotations of at most {diagnostics.rotation_range_deg[1]:.3g} "
+            "deg); record larger rotations, tens of degrees about at least two axes"
+        )
     for message in warnings:
         logger.warning(message)
     logger.info(

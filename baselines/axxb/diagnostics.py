@@ -56,6 +56,14 @@ centimetre case.
 """
 
 
+POORLY_DETERMINED_DEG = 1.0
+"""A 1-sigma rotation uncertainty of X beyond this (deg) is warned of (:func:`rotation_uncertainty_deg`,
+all pairs): on the first 3 views of an RCM session (hand rotations 1.7-3.6 deg) Park's answer was 11 deg
+off, with no warning. Measured on calibration-rcm (seeds 0-5, 5, 10 and 40 views, both noise levels),
+Park's error over this 1-sigma: median 0.87, 90th percentile 1.6; 40 views give 0.11-0.17 deg (low
+noise) and 0.7-0.9 deg (high)."""
+
+
 class InvertedPosesError(ValidationError):
     """The hand poses fit AX=XB far better inverted: base-to-hand given for hand-to-base, or another setup."""
 
@@ -225,6 +233,34 @@ def translation_residual_warnings(translation_residuals: NDArray[np.float64], na
         f"(real sessions give at most tens of mm): check that {names[0]} and {names[1]} are both in metres "
         "(board poses in centimetres give this), and paired row by row"
     ]
+
+
+def rotation_uncertainty_deg(X: NDArray[np.float64], motions: Motions) -> float:
+    """The largest 1-sigma (deg) of X's rotation, to first order, from the used ``motions``' rotations.
+
+    Their logs ``alpha_k = log R_A``, ``beta_k = log R_B`` satisfy ``alpha_k = R_X beta_k``;
+    a perturbation ``R_X Exp(delta)`` changes the residual by ``R_X [beta_k]x delta``, so
+    ``Cov(delta) = s^2 (sum_k |beta_k|^2 I - beta_k beta_k^T)^-1`` with ``s^2`` the residual variance per
+    component across ``R_X beta_k`` (a residual along it is the angles' noise, which no rotation of X
+    changes). Motions ``(i, j)`` that share poses (all pairs) are not independent: the covariance is
+    inflated by the motions' count over the independent ones (poses used - 1). Inf when undetermined.
+    """
+    alpha, beta = rotation_logs(motions.A, motions.B) if motions.logs is None else motions.logs
+    K = len(beta)
+    if K < 2:
+        return math.inf
+    predicted = beta @ X[:3, :3].T
+    residual = alpha - predicted
+    # only the residual across R_X beta_k tells of delta (along it, the rotation angles' noise): 2 per motion
+    along = np.einsum("ki,ki->k", residual, predicted) / np.maximum(np.einsum("ki,ki->k", predicted, predicted), 1e-300)
+    across = residual - along[:, None] * predicted
+    variance = float((across * across).sum()) / (2 * K - 3)
+    information = float((beta * beta).sum()) * np.eye(3) - beta.T @ beta
+    smallest = float(np.linalg.eigvalsh(information)[0])
+    if smallest <= 0.0:
+        return math.inf
+    independent = max(len(np.union1d(motions.i, motions.j)) - 1, 1)
+    return math.degrees(math.sqrt(variance * max(K / independent, 1.0) / smallest))
 
 
 def inconsistent_median_deg(rotation_residuals: NDArray[np.float64]) -> float | None:
