@@ -208,3 +208,21 @@ def test_a_rotation_the_motions_barely_determine_is_warned_of() -> None:
     assert sigma_deg > 1.0 and np.degrees(rotation_error(few.X, rec.truth.T_cam_ecm[0])) < 4 * sigma_deg
     many = calibrate_hand_eye(T_base_ecm, T_cam_target, "park")
     assert not [w for w in many.warnings if "rotation's 1-sigma" in w]
+
+
+def test_residuals_beyond_the_noise_are_warned_of() -> None:
+    # the ECM rotation blocks transposed (row- against column-major): 47 deg off, residual 5.9 deg RMS,
+    # under the 10 deg refusal, and no warning; the clean session's residuals are 0.1 deg
+    from handeye_opt.sim import simulate
+
+    rec = simulate("calibration-rcm", seed=0)
+    valid = rec.target.valid
+    T_base_ecm, T_cam_target = rec.T_base_ecm[valid], rec.target.T_cam_target[valid]
+    transposed = T_base_ecm.copy()
+    transposed[:, :3, :3] = T_base_ecm[:, :3, :3].transpose(0, 2, 1)
+    result = calibrate_hand_eye(transposed, T_cam_target, "park")
+    (warning,) = [w for w in result.warnings if "median rotation residual" in w]
+    assert "rotation blocks are not transposed" in warning
+    assert not [w for w in result.warnings if "rotation's 1-sigma" in w], "the residuals explain it, not the motion"
+    clean = calibrate_hand_eye(T_base_ecm, T_cam_target, "park")
+    assert not [w for w in clean.warnings if "median rotation residual" in w]

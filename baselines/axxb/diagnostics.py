@@ -56,6 +56,11 @@ centimetre case.
 """
 
 
+LARGE_RESIDUAL_DEG = 3.0
+"""A median rotation residual of AX=XB beyond this (deg), below :data:`INCONSISTENT_RESIDUAL_DEG`, is warned
+of: measured medians 0.09-0.14 deg on the simulated sessions, 0.42-1.01 deg with the high-noise sensor,
+RMS 0.13-0.87 deg on the real data; rotation blocks transposed (row- against column-major) gave 5.9 deg
+RMS and an answer 47 deg off."""
 POORLY_DETERMINED_DEG = 1.0
 """A 1-sigma rotation uncertainty of X beyond this (deg) is warned of (:func:`rotation_uncertainty_deg`,
 all pairs): on the first 3 views of an RCM session (hand rotations 1.7-3.6 deg) Park's answer was 11 deg
