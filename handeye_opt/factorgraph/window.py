@@ -1028,7 +1028,7 @@ def _frame_arrays(
     if not isinstance(frame, Frame):
         raise ValidationError(
             f"update takes a handeye_opt.Frame, not {type(frame).__name__}: iterate Recording.frames(), or build "
-            "Frame(index, time, T_ecm_psm, keypoint_names, points_ecm, pixels, confidence) per video frame"
+            "each video frame's with spec.frame(index, time, T_ecm_psm, pixels, confidence)"
         )
     if not isinstance(frame.index, (int, np.integer)) or isinstance(frame.index, bool):
         raise ValidationError(f"frame index {frame.index!r}: expected the video frame's number (an int)")
