@@ -76,6 +76,20 @@ def test_selection_repairs_the_estimate():
     assert err_all > 10.0 * err_selected
 
 
+def test_consecutive_pairs_are_not_gated_unless_tolerances_are_given():
+    # each consecutive motion is the only link between its views: on clean simulated sessions the
+    # automatic gate dropped 16 % of them, costing 0.63 against 0.24 deg RMS (seeds 0-3)
+    scene = synthetic_rcm_scene(20, seed=5, range_deg=10.0, noise_rot_deg=0.05, noise_trans_mm=0.1)
+    plain = solve_rcm_adjoint(scene.T_base_ecm, scene.T_cam_target, None, pairs="consecutive")
+    assert plain.diagnostics["n_not_congruent"] == 0 and plain.diagnostics["angle_tol_deg"] is None
+    motions = relative_motions(scene.T_base_ecm, scene.T_cam_target, pairs="consecutive")
+    median_deg = float(np.median(np.abs(select_congruent_pairs(motions.A, motions.B).angle_diff_deg)))
+    given = dict(pairs="consecutive", angle_tol_deg=median_deg)  # a tolerance given is applied: half go
+    gated = solve_rcm_adjoint(scene.T_base_ecm, scene.T_cam_target, None, **given)
+    assert gated.diagnostics["angle_tol_deg"] == median_deg and gated.diagnostics["n_not_congruent"] >= 9
+    assert solve_rcm_adjoint(scene.T_base_ecm, scene.T_cam_target, None).diagnostics["angle_tol_deg"] > 0
+
+
 def test_fixed_tolerances_are_applied():
     scene = synthetic_rcm_scene(10, seed=4, range_deg=10.0)
     motions = relative_motions(scene.T_base_ecm, scene.T_cam_target)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -249,7 +250,9 @@ def solve_rcm_adjoint(
     min_rotation_deg, max_rotation_deg : float
         ECM rotation gate: smaller motions carry a noise-dominated axis, larger ones an ill-defined twist.
     angle_tol_deg, pitch_tol_mm : float, optional
-        Screw-congruence tolerances (``None``: from the data, ``congruence_k`` robust deviations).
+        Screw-congruence tolerances (``None``: from the data, ``congruence_k`` robust deviations; with
+        ``pairs="consecutive"`` and neither given, no congruence gate: each motion is the only link
+        between its two views, and the gate's drops of clean ones cost more than its outliers).
     congruence_k : float
     check_inversion : bool
         Raise if the ECM poses inverted fit AX=XB far better (base-to-ECM given for ECM-to-base).
@@ -293,6 +296,11 @@ def solve_rcm_adjoint(
     gated = motions.subset(gates.keep)
     if len(gated) < 2:
         check_excitation(motions, gates, min_rotation_deg=min_rotation_deg)  # raises, naming the missing motion
+    # with consecutive pairs each motion is the only link between its two views: the automatic gate dropped
+    # 16 % of clean ones and cost accuracy (0.63 against 0.24 deg RMS; 3.6 against 1.1 with a noisy sensor)
+    congruence_gate = pairs == "all" or angle_tol_deg is not None or pitch_tol_mm is not None
+    if not congruence_gate:
+        angle_tol_deg = pitch_tol_mm = math.inf
     selection = _select_congruent_pairs(gated.A, gated.B, angle_tol_deg, pitch_tol_mm, congruence_k)
     keep = gates.keep.copy()
     keep[gates.keep] = selection.keep
@@ -327,8 +335,8 @@ def solve_rcm_adjoint(
         "n_gated": int((~gates.keep).sum()),
         "n_not_congruent": int((~selection.keep).sum()),
         "n_used": len(used),
-        "angle_tol_deg": selection.angle_tol_deg,
-        "pitch_tol_mm": selection.pitch_tol_mm,
+        "angle_tol_deg": selection.angle_tol_deg if congruence_gate else None,  # None: no gate
+        "pitch_tol_mm": selection.pitch_tol_mm if congruence_gate else None,
         "axis_prior": axis is not None,
         "axis_tol_deg": float(axis_tol_deg),
         "prior_share": info["prior_share"],

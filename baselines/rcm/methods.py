@@ -67,7 +67,10 @@ class RcmAdjointMethod(Method):
         "pitch_tol_mm": Param(
             None, "screw congruence: tolerance along the axis (mm; default from the data)", float, minimum=1e-9
         ),
-        "congruence_k": Param(3.0, "automatic tolerances: robust standard deviations", float, minimum=1e-3),
+        "congruence_k": Param(
+            3.0, "automatic tolerances: robust standard deviations (all pairs; consecutive ones are not gated)", float,
+            minimum=1e-3,
+        ),
     }
 
     def fit(self, recording: Recording, params: dict[str, Any]) -> Estimate:
