@@ -27,9 +27,9 @@ from .diagnostics import (
     MotionDiagnostics,
     axis_singular_values,
     check_excitation,
-    inconsistent_median_deg,
     inversion_check,
     motion_residuals,
+    refuse_inconsistent,
     rotation_uncertainty_deg,
     summarise_motions,
     translation_residual_warnings,
@@ -259,19 +259,11 @@ def calibrate_hand_eye(
     else:
         residuals, s = gated_residuals, gated_axes_s
     diagnostics = summarise_motions(n_poses, len(motions), gates, used, used_index, n_outliers, s, residuals)
-    median_deg = inconsistent_median_deg(residuals[0])
-    if median_deg is not None:
-        raise ValidationError(
-            f"no hand-eye explains these poses: the median rotation residual of AX=XB is {median_deg:.3g} deg over "
-            f"{len(residuals[0])} motions (board-pose noise gives tenths of a degree). Check that T_base_hand[i] and "
-            "T_cam_target[i] are from the same instant (pairing, time offset) and that the board stayed put"
-            + ("" if ransac else ", or select the consistent views with ransac=True")
-        )
+    median_residual_deg = refuse_inconsistent(
+        residuals[0], _POSE_NAMES, advice="" if ransac else ", or select the consistent views with ransac=True"
+    )
     if not units:  # the millimetre hint explains a large residual already
         warnings += translation_residual_warnings(residuals[1], _POSE_NAMES)
-    # with consecutive pairs the motions' errors anticorrelate (each pose enters two with opposite signs),
-    # which the independent-motion estimate does not see: it overstated the error 3-15x on RCM sessions
-    median_residual_deg = float(np.degrees(np.median(residuals[0])))
     if median_residual_deg > LARGE_RESIDUAL_DEG:
         warnings.append(
             f"the median rotation residual of AX=XB is {median_residual_deg:.3g} deg, more than board-pose noise "
@@ -279,6 +271,8 @@ def calibrate_hand_eye(
             "paired in time, that the board stayed put, and that the rotation blocks are not transposed "
             "(row- against column-major)"
         )
+    # with consecutive pairs the motions' errors anticorrelate (each pose enters two with opposite signs),
+    # which the independent-motion estimate does not see: it overstated the error 3-15x on RCM sessions
     std_deg = rotation_uncertainty_deg(X, used) if pairs == "all" else 0.0
     if std_deg > POORLY_DETERMINED_DEG and median_residual_deg <= LARGE_RESIDUAL_DEG:
         warnings.append(

@@ -268,11 +268,26 @@ def rotation_uncertainty_deg(X: NDArray[np.float64], motions: Motions) -> float:
     return math.degrees(math.sqrt(variance * max(K / independent, 1.0) / smallest))
 
 
-def inconsistent_median_deg(rotation_residuals: NDArray[np.float64]) -> float | None:
-    """The median rotation residual (deg) of ``A_k X = X B_k`` over motions ``(K,)`` (rad) if it exceeds
-    :data:`INCONSISTENT_RESIDUAL_DEG`, the poses fitting no X; ``None`` if it does not."""
-    median_deg = math.degrees(float(median_rows(rotation_residuals[None])[0]))
-    return median_deg if median_deg > INCONSISTENT_RESIDUAL_DEG else None
+def median_residual_deg(rotation_residuals: NDArray[np.float64]) -> float:
+    """The median rotation residual (deg) of ``A_k X = X B_k`` over motions ``(K,)`` (rad)."""
+    return math.degrees(float(median_rows(rotation_residuals[None])[0]))
+
+
+def refuse_inconsistent(
+    rotation_residuals: NDArray[np.float64], names: tuple[str, str], *, who: str = "", advice: str = ""
+) -> float:
+    """The median rotation residual (deg) of the used motions ``(K,)`` (rad); :class:`ValidationError` if it
+    exceeds :data:`INCONSISTENT_RESIDUAL_DEG`, the poses fitting no X. ``names`` are the two pose stacks'
+    argument names, ``who`` prefixes the message (``"rcm-adjoint: "``) and ``advice`` ends it."""
+    median_deg = median_residual_deg(rotation_residuals)
+    if median_deg > INCONSISTENT_RESIDUAL_DEG:
+        raise ValidationError(
+            f"{who}no hand-eye explains these poses: the median rotation residual of AX=XB is {median_deg:.3g} deg "
+            f"over {len(rotation_residuals)} motions (board-pose noise gives tenths of a degree). Check that "
+            f"{names[0]}[i] and {names[1]}[i] are from the same instant (pairing, time offset) and that the board "
+            f"stayed put{advice}"
+        )
+    return median_deg
 
 
 def median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:

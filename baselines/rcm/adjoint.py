@@ -37,8 +37,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.axxb.diagnostics import (
     check_excitation,
-    inconsistent_median_deg,
     motion_residuals,
+    refuse_inconsistent,
     translation_residual_warnings,
     unit_warnings,
 )
@@ -319,14 +319,7 @@ def solve_rcm_adjoint(
     if check_inversion:
         check_not_inverted(T_base_ecm, T_cam_target, pairs, motions, keep, X)
     rot, trans = motion_residuals(used.A, used.B, X)
-    median_deg = inconsistent_median_deg(rot)
-    if median_deg is not None:
-        raise ValidationError(
-            f"rcm-adjoint: no hand-eye explains these poses: the median rotation residual of AX=XB is "
-            f"{median_deg:.3g} deg over {len(used)} motions (board-pose noise gives tenths of a degree). Check that "
-            "T_base_ecm[i] and T_cam_target[i] are from the same instant (pairing, time offset) and that the board "
-            "stayed put"
-        )
+    refuse_inconsistent(rot, POSE_NAMES, who="rcm-adjoint: ")
     if not units:  # the millimetre hint explains a large residual already
         warnings += translation_residual_warnings(trans, POSE_NAMES)
     diagnostics: dict[str, Any] = {

@@ -50,8 +50,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from baselines.axxb.diagnostics import (
+    INCONSISTENT_RESIDUAL_DEG,
     check_excitation,
-    inconsistent_median_deg,
+    median_residual_deg,
     motion_residuals,
     translation_residual_warnings,
     unit_warnings,
@@ -437,8 +438,8 @@ def solve_rcm_axis(
     std_translation_mm = float(1e3 * np.sqrt(np.linalg.eigvalsh(covariance[3:, 3:])[-1]))
     rot, trans = motion_residuals(motions.A, motions.B, X)
     angle = axis_angle_deg(X, axis)
-    median_deg = inconsistent_median_deg(rot)
-    if median_deg is not None:
+    median_deg = median_residual_deg(rot)
+    if median_deg > INCONSISTENT_RESIDUAL_DEG:
         raise ValidationError(
             f"rcm-axis: no hand-eye with the optical axis within {axis_tol_deg:g} deg of the scope axis "
             f"{np.round(axis, 3).tolist()} fits these poses (median rotation residual {median_deg:.3g} deg; "

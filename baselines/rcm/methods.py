@@ -68,7 +68,9 @@ class RcmAdjointMethod(Method):
             None, "screw congruence: tolerance along the axis (mm; default from the data)", float, minimum=1e-9
         ),
         "congruence_k": Param(
-            3.0, "automatic tolerances: robust standard deviations (all pairs; consecutive ones are not gated)", float,
+            3.0,
+            "automatic tolerances: robust standard deviations (all pairs; consecutive ones are not gated)",
+            float,
             minimum=1e-3,
         ),
     }
