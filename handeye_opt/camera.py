@@ -53,6 +53,17 @@ def _check_no_fold(K: NDArray[np.float64], dist: NDArray[np.float64], image_size
 _FOLD_SEARCH_RADIUS = 4.0
 
 
+def _size_px(image_size: Any) -> tuple[int, int]:
+    """``image_size`` as ``(width, height)`` whole pixels > 0 (``1920.0`` is whole); else an error."""
+    try:
+        values = np.asarray(image_size, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        values = np.empty(0)
+    if values.size != 2 or not (np.isfinite(values).all() and (values == np.round(values)).all() and values.min() > 0):
+        raise ValidationError(f"camera/image_size: {image_size!r}, expected (width, height) in whole pixels > 0")
+    return int(values[0]), int(values[1])
+
+
 @dataclass(frozen=True, eq=False)
 class Camera:
     """Intrinsics ``K`` (3, 3), distortion ``dist`` (D,), ``image_size`` (width, height) px."""
@@ -79,9 +90,7 @@ class Camera:
             )
         if not np.isfinite(dist).all():
             raise ValidationError(f"camera/dist: {dist.tolist()} is not finite")
-        size = tuple(int(v) for v in np.asarray(self.image_size).reshape(-1))
-        if len(size) != 2 or min(size) <= 0:
-            raise ValidationError(f"camera/image_size: {self.image_size!r}, expected (width, height) > 0 px")
+        size = _size_px(self.image_size)
         _check_no_fold(K, dist, size)
         K.setflags(write=False)
         dist.setflags(write=False)
@@ -169,7 +178,7 @@ class Camera:
 
     def resized(self, image_size: tuple[int, int]) -> Camera:
         """The same camera for frames resized to ``image_size`` (width, height), pixel centres kept."""
-        w, h = (int(v) for v in image_size)
+        w, h = _size_px(image_size)
         sx, sy = w / self.width, h / self.height
         K = self.K.copy()
         K[0, 0] *= sx

@@ -63,6 +63,12 @@ def test_undistort_inverts_projection():
     assert np.abs(normalised - P[:, :2] / P[:, 2:]).max() < 1e-9
 
 
+def test_whole_sizes_given_as_floats_are_accepted_and_fractional_resizes_refused():
+    assert Camera(K, DIST5, (640.0, np.float32(480))).image_size == (640, 480)
+    with pytest.raises(ValidationError, match="whole pixels"):
+        Camera(K, DIST5, (1920, 1080)).resized((640.5, 360))
+
+
 def test_resized_keeps_pixel_centres():
     cam = Camera(K, DIST5, (1920, 1080))
     small = cam.resized((640, 360))
@@ -79,6 +85,11 @@ def test_resized_keeps_pixel_centres():
         (K + np.array([[0, 1.0, 0], [0, 0, 0], [0, 0, 0]]), DIST5, (640, 480), "no skew"),
         (K, np.zeros(6), (640, 480), "camera/dist: 6 coefficients"),
         (K, DIST5, (0, 480), "camera/image_size"),
+        # a fractional size was truncated to 640x479, shifting the image's border tests by a pixel row
+        (K, DIST5, (640, 479.5), r"camera/image_size: \(640, 479.5\), expected \(width, height\) in whole pixels"),
+        (K, DIST5, (640, np.nan), "camera/image_size"),
+        (K, DIST5, (640,), "camera/image_size"),
+        (K, DIST5, "640x480", "camera/image_size"),
         (K, [-0.4, np.nan, 0.0, 0.0, 0.0], (1920, 1080), r"camera/dist: \[-0.4, nan, .* is not finite"),
         # k1 = -2 folds back 447 px from the centre, well inside the image: undistortion came back 1100 px off
         (K, [-2.0, 0.0, 0.0, 0.0, 0.0], (1920, 1080), r"folds back at 447 px .* inside the 1920x1080 image"),

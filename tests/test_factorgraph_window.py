@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import pickle
 
 import numpy as np
 import pytest
@@ -80,6 +82,25 @@ def test_streaming_session_gives_the_same_estimates_as_solve(constant) -> None:
     assert sorted(still_in) == list(range(130, 150)) and leaving[-1][0] == 130
     for index, smoothed in still_in.items():
         np.testing.assert_array_equal(estimate.T_cam_ecm_smoothed[index], smoothed)
+
+
+def test_a_session_is_deep_copied_before_it_starts_and_refuses_copies_after(constant) -> None:
+    # a shallow copy shared the smoother and counters; a started one failed inside pickle on gtsam's ISAM2
+    recording, _ = constant
+    frames = list(recording.slice(0, 80).frames())
+    session = GtsamWindowMethod().open_session(StreamSpec.from_recording(recording), window=20, sigma_px=SIGMA_PX)
+    session.update(frames[0])
+    twin = copy.deepcopy(session)  # the start buffer: plain Python state
+    for frame in frames[1:]:
+        out, twin_out = session.update(frame), twin.update(frame)
+        np.testing.assert_array_equal(out.T_cam_ecm, twin_out.T_cam_ecm)
+    assert session.diagnostics()["init_frame"] is not None
+    with pytest.raises(TypeError, match="started gtsam-window session cannot be pickled or copied"):
+        pickle.dumps(session)
+    with pytest.raises(TypeError, match="started gtsam-window session"):
+        copy.deepcopy(session)
+    with pytest.raises(TypeError, match=r"copy\.copy\(session\) would share the smoother"):
+        copy.copy(twin)
 
 
 def _with_pixels(recording, pixels_by_name):

@@ -225,6 +225,24 @@ class WindowSession:
             "static_choice": self._static is not None, "frames_static_output": 0, "static_resets": 0,
         }  # fmt: skip
 
+    def __getstate__(self) -> dict[str, Any]:
+        """The state to pickle or ``copy.deepcopy``: only before the smoother starts (GTSAM's iSAM2 does
+        not pickle)."""
+        if self._smoother is not None:
+            raise TypeError(
+                "a started gtsam-window session cannot be pickled or copied: its iSAM2 smoother is a C++ "
+                "object without a serialised form; keep the session in its process, or open a new session "
+                "and feed it the frames again (before the window starts, copy.deepcopy(session) works)"
+            )
+        return self.__dict__
+
+    def __copy__(self) -> WindowSession:
+        raise TypeError(
+            "copy.copy(session) would share the smoother and counters of the original, so each copy's "
+            "frames would change the other; use copy.deepcopy(session) before the window starts, or open "
+            "a new session"
+        )
+
     # ------------------------------------------------------------------ public API
     def update(self, frame: Frame) -> FrameEstimate:
         """Add one frame; return the prediction, the causal estimate, its covariance, a smoothed frame, and
