@@ -16,8 +16,8 @@ Degenerate configurations (all solvers): fewer than two motions with non-paralle
 X undetermined (one-axis motion leaves a rotation about that axis and a translation along it free);
 motions near 180 degrees have an ambiguous axis sign. :func:`baselines.axxb.api.calibrate_hand_eye`
 gates and diagnoses these before calling a solver; the solvers themselves do not check, except that
-Tsai-Lenz gives each near-half-turn motion the quaternion sign its solution agrees with (see
-:func:`solve_tsai`).
+Tsai-Lenz and Daniilidis give each near-half-turn motion the quaternion sign their solution agrees with
+(see :func:`solve_tsai` and :func:`solve_daniilidis`).
 """
 
 from __future__ import annotations
@@ -182,7 +182,7 @@ _TSAI_FALLBACK_RATIO = 0.8
 _TSAI_MISFIT_ROUNDING = 1e-12
 # Motions whose camera or hand rotation is within this of 180 degrees may have opposite canonical
 # quaternion signs (board-pose noise of tenths of a degree takes one of them across 180); their real
-# parts cos(theta / 2) are below 0.09 there, so the other sign meets Tsai's equation as well.
+# parts cos(theta / 2) are below 0.09 there, so the other sign meets Tsai's equation (and Daniilidis') as well.
 _TSAI_SIGN_MARGIN_DEG = 10.0
 _TSAI_SIGN_MARGIN_P2 = 4.0 * math.sin(math.radians(180.0 - _TSAI_SIGN_MARGIN_DEG) / 2.0) ** 2
 _TSAI_SIGN_PASSES = 3
@@ -363,6 +363,10 @@ def _daniilidis_combination(V_real: NDArray[np.float64], V_dual: NDArray[np.floa
     return np.array(max(candidates, key=rotation_part))
 
 
+# The real part cos(theta / 2) of a rotation at Tsai's sign margin from 180 degrees (cos 85 deg = 0.087).
+_DANIILIDIS_SIGN_MARGIN_W = math.cos(math.radians(180.0 - _TSAI_SIGN_MARGIN_DEG) / 2.0)
+
+
 def solve_daniilidis(
     A: NDArray[np.float64], B: NDArray[np.float64], logs: NDArray[np.float64] | None = None
 ) -> NDArray[np.float64]:
@@ -378,18 +382,45 @@ def solve_daniilidis(
 
     The two smallest right singular vectors span the solutions; the unit dual quaternion in their span
     (``|q| = 1``, ``q . q' = 0``) is ``X``.
+
+    *Near-half-turn motions.* The rows are the vector part of ``a X = X b`` with the real parts of ``a``
+    and ``b`` taken equal, so both must carry the same sign. When noise takes one of ``A``, ``B`` past
+    180 degrees and not the other, their canonical signs differ and that motion's rows are wrong (with
+    ``max_rotation_deg=180`` this put Daniilidis up to 0.8 deg and 5 mm off). For the motions within 10
+    degrees of 180 (real parts below 0.09, so either sign meets the equal-real-parts assumption),
+    ``b + eps b'`` takes the sign for which ``a`` agrees with ``R_X b``, and if that changes any sign the
+    system is solved once more.
     """
     q = quat_from_rotvec(rotation_logs(A, B) if logs is None else logs)
-    dual_A, dual_B = dual_vector_part(np.stack([A[:, :3, 3], B[:, :3, 3]]), q)
-    T = daniilidis_rows(q[0, :, 1:], q[1, :, 1:], dual_A, dual_B).reshape(-1, 8)
+    a, b = q[0, :, 1:], q[1, :, 1:]
+    a_dual, b_dual = dual_vector_part(np.stack([A[:, :3, 3], B[:, :3, 3]]), q)
+    q_X, q_X_dual = _daniilidis_dual_quat(a, b, a_dual, b_dual)
+    # cos(theta / 2): the motions with theta_A or theta_B within the margin of 180 degrees
+    near_half_turn = q[:, :, 0].min(axis=0) < _DANIILIDIS_SIGN_MARGIN_W
+    if near_half_turn.any():
+        opposite = near_half_turn & (np.einsum("ki,ki->k", a, b @ matrix_from_quat(q_X).T) < 0.0)
+        if opposite.any():
+            sign = np.where(opposite, -1.0, 1.0)[:, None]
+            q_X, q_X_dual = _daniilidis_dual_quat(a, sign * b, a_dual, sign * b_dual)
+    return transform_from_dual_quat(q_X, q_X_dual)
+
+
+def _daniilidis_dual_quat(
+    a: NDArray[np.float64], b: NDArray[np.float64], a_dual: NDArray[np.float64], b_dual: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Daniilidis' unit dual quaternion ``(q, q')`` ((4,), (4,); ``|q| = 1``, ``q . q' = 0``) of ``X``.
+
+    ``a``, ``b``, ``a_dual``, ``b_dual`` ``(K, 3)`` are the vector parts of A's and B's quaternions and of
+    their dual parts (``q'`` in metres), as in :func:`~baselines.axxb._quaternion.daniilidis_rows`.
+    """
+    T = daniilidis_rows(a, b, a_dual, b_dual).reshape(-1, 8)
     S = T.T @ T
     V = _smallest_eigenvectors(S, 2)
     lam = _daniilidis_combination(V[:4], V[4:])
     q, q_dual = V[:4] @ lam, V[4:] @ lam
     scale = _norm(q)
     q, q_dual = q / scale, q_dual / scale
-    q_dual = q_dual - (q @ q_dual) * q
-    return transform_from_dual_quat(q, q_dual)
+    return q, q_dual - (q @ q_dual) * q
 
 
 SOLVERS: dict[str, Solver] = {
