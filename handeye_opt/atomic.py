@@ -74,8 +74,17 @@ def check_writable(path: str | os.PathLike, *, inputs: Iterable[str | os.PathLik
                 f"output {str(path)!r} is the input {str(source)!r}: writing it would replace what is read; "
                 "choose another output path"
             )
-    _, tmp = _temporary(path, "")
-    tmp.unlink()
+    target = _target(path)
+    if target.parent.exists():
+        _, tmp = _temporary(path, "")
+        tmp.unlink()
+        return
+    # the folders are made when the file is written, not now: a command that fails first leaves none
+    existing = next(folder for folder in target.parents if folder.exists())
+    if not existing.is_dir():
+        raise _cannot_write(target, OSError("not a folder"))
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise _cannot_write(target, PermissionError(13, f"{str(existing)!r} is not writable"))
 
 
 def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
@@ -85,11 +94,18 @@ def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
         return False
 
 
-def _temporary(path: str | os.PathLike, suffix: str) -> tuple[Path, Path]:
-    """The target and a new empty temporary file beside it (its folder made), or :class:`OutputError`."""
+def _target(path: str | os.PathLike) -> Path:
+    """The file to replace for ``path``: the file a symbolic link points to (the link is kept), else ``path``;
+    :class:`OutputError` for a folder."""
     target = Path(path)
     if not str(path) or target.is_dir():
         raise OutputError(f"output {str(path)!r}: is a folder, not a file; name the file to write")
+    return Path(os.path.realpath(target)) if target.is_symlink() else target
+
+
+def _temporary(path: str | os.PathLike, suffix: str) -> tuple[Path, Path]:
+    """The target and a new empty temporary file beside it (its folder made), or :class:`OutputError`."""
+    target = _target(path)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f"{suffix}.tmp", dir=target.parent)

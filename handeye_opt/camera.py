@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .atomic import atomic_write
 from .errors import RecordingFormatError, ValidationError
+from .filestorage import write_yaml
 
 _DIST_LENGTHS = (0, 4, 5, 8, 12)
 
@@ -257,7 +258,7 @@ def load_opencv_yaml(path: str | os.PathLike) -> Camera:
     YAML or XML)."""
     text = _read_text(path)
     try:
-        K, dist, size = _read_opencv_yaml(path)
+        K, dist, size = _read_opencv_yaml(text, path)
     except (cv2.error, SystemError, ValueError, TypeError, OverflowError) as exc:
         if text.startswith(UTF8_BOM):
             raise RecordingFormatError(
@@ -277,8 +278,8 @@ def camera_from_file(path: str | os.PathLike, K: ArrayLike, dist: ArrayLike | No
         raise ValidationError(f"{path}: {' '.join(str(exc).split())}") from None
 
 
-def _read_opencv_yaml(path: str | os.PathLike) -> tuple[NDArray, NDArray | None, tuple[int, int]]:
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+def _read_opencv_yaml(text: str, path: str | os.PathLike) -> tuple[NDArray, NDArray | None, tuple[int, int]]:
+    fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
     if not fs.isOpened():
         raise RecordingFormatError(f"{path}: OpenCV cannot open it as FileStorage")
     try:
@@ -319,13 +320,10 @@ def _read_opencv_yaml(path: str | os.PathLike) -> tuple[NDArray, NDArray | None,
 
 def save_opencv_yaml(camera: Camera, path: str | os.PathLike) -> None:
     """Write the camera as OpenCV FileStorage YAML (the names OpenCV's calibration sample uses)."""
-    with atomic_write(path, suffix=".yaml") as tmp:
-        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
-        fs.write("image_width", camera.width)
-        fs.write("image_height", camera.height)
-        fs.write("camera_matrix", camera.K)
-        fs.write("distortion_coefficients", camera.dist.reshape(1, -1))
-        fs.release()
+    write_yaml(path, [
+        ("image_width", camera.width), ("image_height", camera.height),
+        ("camera_matrix", camera.K), ("distortion_coefficients", camera.dist.reshape(1, -1)),
+    ])  # fmt: skip
 
 
 def load_ros_yaml(path: str | os.PathLike) -> Camera:

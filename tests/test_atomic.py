@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from handeye_opt.atomic import atomic_write, output_folder
+from handeye_opt.atomic import atomic_write, check_writable, output_folder
 from handeye_opt.errors import OutputError
 
 
@@ -58,3 +58,24 @@ def test_an_interrupt_a_library_swallowed_during_the_write_still_stops_it(tmp_pa
     assert (tmp_path / "a.h5").read_text() == "old" and os.listdir(tmp_path) == ["a.h5"]
     write(tmp_path / "a.h5", "new")  # an uninterrupted write is unaffected
     assert (tmp_path / "a.h5").read_text() == "new"
+
+
+def test_a_symbolic_link_keeps_pointing_at_the_file_it_names_which_is_replaced(tmp_path):
+    # the link used to be replaced by a regular file, leaving the file it pointed to (a dVRK config) stale
+    (tmp_path / "real").mkdir()
+    (tmp_path / "real" / "console.json").write_text("old")
+    (tmp_path / "link.json").symlink_to("real/console.json")
+    write(tmp_path / "link.json", "new")
+    assert (tmp_path / "link.json").is_symlink() and (tmp_path / "real" / "console.json").read_text() == "new"
+    assert sorted(p.name for p in (tmp_path / "real").iterdir()) == ["console.json"]
+
+
+def test_checking_an_output_in_new_folders_makes_none_and_names_a_file_in_the_way(tmp_path):
+    # a command that failed after the check (a missing input) left the empty folders behind
+    check_writable(tmp_path / "a" / "b" / "out.csv")
+    assert not (tmp_path / "a").exists()
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(OutputError, match=r"'.*f' is a file, not a folder"):
+        check_writable(tmp_path / "f" / "b" / "out.csv")
+    write(tmp_path / "a" / "b" / "out.csv")  # the write itself makes them
+    assert (tmp_path / "a" / "b" / "out.csv").read_text() == "x"

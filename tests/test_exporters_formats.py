@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from handeye_opt.camera import Camera, load_camera, save_opencv_yaml
 from handeye_opt.errors import ParameterError, RecordingFormatError
 from handeye_opt.estimate import Estimate, save_estimate
 from handeye_opt.exporters import (
@@ -302,3 +303,58 @@ def test_cli_export(tmp_path, capsys):
     assert args.run(args) == 0
     out = capsys.readouterr().out
     assert "corrects the arms' kinematics (last frame, ECM frame: psm1 [1.00, -2.50, 0.00] mm); a ros-yaml" in out
+
+
+def test_a_question_mark_in_the_path_names_the_file_written_and_read(tmp_path):
+    # OpenCV took everything after '?' as options: run?2/calib.yaml was written to run (overwriting it)
+    (tmp_path / "run").write_text("precious")
+    (tmp_path / "run?2").mkdir()
+    path = tmp_path / "run?2" / "calib.yaml"
+    est = estimate()
+    export_estimate(est, path, "opencv-yaml")
+    assert (tmp_path / "run").read_text() == "precious"
+    np.testing.assert_array_equal(read_opencv_yaml(path), est.T_cam_ecm[-1])
+    camera = Camera(np.array([[1000.0, 0, 640], [0, 1000, 360], [0, 0, 1]]), np.zeros(5), (1280, 720))
+    save_opencv_yaml(camera, tmp_path / "cam?.yaml")
+    assert load_camera(tmp_path / "cam?.yaml") == camera
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cam?.yaml", "run", "run?2"]
+
+
+def test_csv_quaternions_keep_their_side_from_row_to_row(tmp_path):
+    # a hand-eye near a half turn has w ~ 0: w >= 0 on every row flipped q to -q for a 0.2 deg change
+    half_turn = make_transform(so3_exp([0.0, 0.0, np.pi - 0.002]), [0.0, 0.0, 0.01])
+    T = half_turn[None] @ np.stack([make_transform(so3_exp([0.0, 0.0, a]), [0, 0, 0]) for a in (0, 0.004, -0.004)])
+    est = Estimate(method="pnp", T_cam_ecm=T, latency_s=np.zeros(3), online=False)
+    export_estimate(est, tmp_path / "q.csv", "csv")
+    rows = [line.split(",") for line in (tmp_path / "q.csv").read_text().splitlines() if line[0].isdigit()]
+    q = np.array([[float(v) for v in row[5:9]] for row in rows])
+    assert q[0, 3] >= 0 and (np.einsum("ij,ij->i", q[1:], q[:-1]) > 0).all()
+    assert max(rotation_error(a, b) for a, b in zip(read_csv(tmp_path / "q.csv")[2], T, strict=True)) < 1e-12
+
+
+def test_ros_yaml_names_the_isi_frame_camera_and_quotes_the_command_lines(tmp_path):
+    write_ros_static_yaml(T_TRUE, tmp_path / "isi.yaml", convention="isi")
+    assert read_ros_static_yaml(tmp_path / "isi.yaml")[2] == "camera"  # not an *_optical (OpenCV) frame
+    write_ros_static_yaml(T_TRUE, tmp_path / "cam.yaml", child_frame="my cam")
+    ros2, ros1 = (tmp_path / "cam.yaml").read_text().splitlines()[1:3]
+    assert ros2.endswith("--frame-id ECM --child-frame-id 'my cam'") and ros1.endswith(" ECM 'my cam'")
+    assert ros1.startswith("# rosrun tf2_ros static_transform_publisher ")
+
+
+@pytest.mark.parametrize(
+    "fmt, option, message",
+    [
+        ("dvrk-json", ["--parent-frame", "foo"], "--parent-frame is for ros-yaml only, not dvrk-json"),
+        ("csv", ["--statistic", "mean"], "--statistic is for dvrk-json, ros-yaml, opencv-yaml only, not csv"),
+        ("opencv-yaml", ["--recording", "r.h5"], "--recording is for csv only, not opencv-yaml"),
+        ("ros-yaml", ["--reference-frame", "camera"], "--reference-frame is for dvrk-json only, not ros-yaml"),
+    ],
+)
+def test_cli_export_refuses_options_its_format_would_ignore(tmp_path, fmt, option, message):
+    save_estimate(estimate(), tmp_path / "est.h5")
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["export", str(tmp_path / "est.h5"), "-f", fmt, "-o", str(tmp_path / "o"), *option])
+    with pytest.raises(ParameterError, match=message):
+        args.run(args)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["est.h5"]

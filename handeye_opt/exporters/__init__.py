@@ -13,7 +13,7 @@ from .formats import (
     write_opencv_yaml,
     write_ros_static_yaml,
 )
-from .readers import read_csv, read_dvrk_json, read_opencv_yaml, read_ros_static_yaml
+from .readers import read_csv, read_dvrk_json, read_opencv_yaml, read_psm_base, read_ros_static_yaml
 
 __all__ = [
     "CONVENTIONS",
@@ -24,6 +24,7 @@ __all__ = [
     "read_csv",
     "read_dvrk_json",
     "read_opencv_yaml",
+    "read_psm_base",
     "read_ros_static_yaml",
     "rotation_geodesic_median",
     "static_transform",

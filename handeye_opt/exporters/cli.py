@@ -6,11 +6,11 @@ import argparse
 import logging
 
 from ..atomic import check_writable
-from ..errors import ValidationError
+from ..errors import ParameterError, ValidationError
 from ..estimate import load_estimate
 from ..recording_io import load_recording
 from .formats import CONVENTIONS, FORMATS, STATISTICS, export_estimate
-from .readers import read_dvrk_json
+from .readers import read_psm_base
 
 logger = logging.getLogger(__name__)
 
@@ -29,7 +29,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("estimate", help="estimate file (.h5) written by `handeye-opt solve` or save_estimate")
     parser.add_argument("--format", "-f", required=True, choices=FORMATS, dest="fmt")
     parser.add_argument("-o", "--output", required=True, help="file to write (replaced atomically)")
-    parser.add_argument("--statistic", choices=STATISTICS, default="last", help="static value over frames")
+    parser.add_argument("--statistic", choices=STATISTICS, help="static formats: the value over frames (default last)")
     parser.add_argument(
         "--which",
         choices=("estimate", "predicted", "smoothed"),
@@ -37,10 +37,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="per-frame series: the estimate, an online method's one-step-ahead prediction, or the smoothed value",
     )
     parser.add_argument("--convention", choices=CONVENTIONS, help="camera frame convention (default per format)")
-    parser.add_argument("--recording", help="the recording the estimate was made on (fills the CSV time column)")
-    parser.add_argument("--reference-frame", default="camera", help="dvrk-json reference-frame name")
-    parser.add_argument("--parent-frame", default="ECM", help="ros-yaml parent frame id")
-    parser.add_argument("--child-frame", default="camera_optical", help="ros-yaml child frame id")
+    parser.add_argument("--recording", help="csv: the recording the estimate was made on (fills the time column)")
+    parser.add_argument("--reference-frame", help="dvrk-json: reference-frame name (default camera)")
+    parser.add_argument("--parent-frame", help="ros-yaml: parent frame id (default ECM)")
+    parser.add_argument(
+        "--child-frame", help="ros-yaml: child frame id (default camera_optical; camera with --convention isi)"
+    )
     parser.add_argument(
         "--psm-base",
         metavar="FILE.json",
@@ -49,7 +51,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
+# the options that apply to some formats only, by their argparse names, and those formats
+_FORMAT_OPTIONS = {
+    "statistic": ("dvrk-json", "ros-yaml", "opencv-yaml"),
+    "recording": ("csv",),
+    "reference_frame": ("dvrk-json",),
+    "psm_base": ("dvrk-json",),
+    "parent_frame": ("ros-yaml",),
+    "child_frame": ("ros-yaml",),
+}
+
+
 def run(args: argparse.Namespace) -> int:
+    for option, formats in _FORMAT_OPTIONS.items():
+        if getattr(args, option) is not None and args.fmt not in formats:
+            flag = "--" + option.replace("_", "-")
+            raise ParameterError(f"export: {flag} is for {', '.join(formats)} only, not {args.fmt}; leave it out")
     check_writable(args.output, inputs=[args.estimate, args.recording, args.psm_base])
     estimate = load_estimate(args.estimate)
     time = None
@@ -66,23 +83,24 @@ def run(args: argparse.Namespace) -> int:
                 args.recording, recording.name, estimate.recording, args.recording,
             )  # fmt: skip
         time = recording.time
-    T_ecm_base = read_dvrk_json(args.psm_base)[0] if args.psm_base else None
+    T_ecm_base = read_psm_base(args.psm_base) if args.psm_base else None
+    statistic = args.statistic or "last"
     path = export_estimate(
         estimate,
         args.output,
         args.fmt,
-        statistic=args.statistic,
+        statistic=statistic,
         convention=args.convention,
         time=time,
-        reference_frame=args.reference_frame,
-        parent_frame=args.parent_frame,
+        reference_frame=args.reference_frame if args.reference_frame is not None else "camera",
+        parent_frame=args.parent_frame or "ECM",
         child_frame=args.child_frame,
         T_ecm_base=T_ecm_base,
         which=args.which,
     )
-    start = estimate.start_frame if args.statistic != "last" else 0
+    start = estimate.start_frame if statistic != "last" else 0
     started = f", from frame {start}, where the method started" if start else ""
-    what = "per-frame" if args.fmt == "csv" else f"{args.statistic} of {estimate.n_frames - start} frames{started}"
+    what = "per-frame" if args.fmt == "csv" else f"{statistic} of {estimate.n_frames - start} frames{started}"
     print(f"wrote {path} ({args.fmt}, {what}, method {estimate.method})")
     if estimate.psm_correction_m and args.fmt == "csv":
         print("the CSV also holds the arms' kinematic shifts (columns PSM_bx, PSM_by, PSM_bz; m, ECM frame)")

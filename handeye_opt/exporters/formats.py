@@ -1,19 +1,20 @@
 """Writers for a hand-eye estimate: dVRK registration JSON, ROS static transform YAML, OpenCV YAML, per-frame CSV.
 
-Every writer takes ``T_cam_ecm`` (OpenCV optical camera frame <- ECM tip frame, metres) and states in
-the file which transform and which camera convention it holds. The dVRK's camera frame is the ISI
-one (x left, y up, z forward); ``T_isi_opencv = diag(-1, -1, 1, 1)`` converts (it is its own inverse).
+Every writer takes ``T_cam_ecm`` (OpenCV optical camera frame <- ECM tip frame, metres). The YAML and CSV
+files state which transform and which camera convention they hold; the dVRK's JSON has no field for it,
+and holds the ISI convention unless written with ``convention="opencv"``. The dVRK's camera frame is the
+ISI one (x left, y up, z forward); ``T_isi_opencv = diag(-1, -1, 1, 1)`` converts (it is its own inverse).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shlex
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Literal
 
-import cv2
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..atomic import atomic_write
 from ..errors import ParameterError, ValidationError
 from ..estimate import Estimate
+from ..filestorage import write_yaml
 from ..geometry import T_CAM_ISI, check_transforms, inverse, make_transform, project_to_so3, so3_exp, so3_log
 from ..importers.poses import xyz_quat_from_transforms
 
@@ -105,6 +107,8 @@ def write_dvrk_json(
     in the camera, ready for the dVRK console. Numbers are written with ``repr`` precision, so they
     read back bit-exactly.
     """
+    if not reference_frame.strip():
+        raise ParameterError("dvrk-json reference frame is empty; name the frame the transform is in (e.g. camera)")
     T = camera_convention(check_transforms(np.asarray(T_cam_ecm, dtype=np.float64)[None], "T_cam_ecm")[0], convention)
     if T_ecm_base is not None:
         T = T @ check_transforms(np.asarray(T_ecm_base, dtype=np.float64)[None], "T_ecm_base")[0]
@@ -119,17 +123,20 @@ def write_ros_static_yaml(
     path: str | os.PathLike,
     *,
     parent_frame: str = "ECM",
-    child_frame: str = "camera_optical",
+    child_frame: str | None = None,
     convention: Convention = "opencv",
 ) -> Path:
     """Write a ``geometry_msgs/TransformStamped`` YAML for a tf2 static transform: the camera in the ECM.
 
     tf2 publishes ``child`` in ``parent``: the file holds ``T_ecm_camera = inverse(T_camera_ecm)`` as
     ``translation {x, y, z}`` m and ``rotation {x, y, z, w}`` (unit quaternion, w >= 0). ROS optical
-    frames (``*_optical``) follow the OpenCV convention (x right, y down, z forward), the default;
-    ``convention="isi"`` writes the ISI camera frame instead. A comment gives the equivalent
-    ``static_transform_publisher`` command line.
+    frames (``*_optical``) follow the OpenCV convention (x right, y down, z forward), the default, whose
+    child frame is ``camera_optical``; ``convention="isi"`` writes the ISI camera frame instead, as
+    ``camera`` by default. Comments give the equivalent ``static_transform_publisher`` command lines
+    (ROS 2, then ROS 1).
     """
+    if child_frame is None:
+        child_frame = "camera_optical" if convention == "opencv" else "camera"
     for flag, frame in (("parent", parent_frame), ("child", child_frame)):
         if not frame.strip() or frame != frame.strip() or frame.startswith("/"):
             raise ParameterError(
@@ -150,9 +157,11 @@ def write_ros_static_yaml(
             "rotation": {"x": qx, "y": qy, "z": qz, "w": qw},
         },
     }
+    parent, child = shlex.quote(parent_frame), shlex.quote(child_frame)
     command = (
         f"# ros2 run tf2_ros static_transform_publisher --x {x!r} --y {y!r} --z {z!r} --qx {qx!r} --qy {qy!r} "
-        f"--qz {qz!r} --qw {qw!r} --frame-id {parent_frame} --child-frame-id {child_frame}\n"
+        f"--qz {qz!r} --qw {qw!r} --frame-id {parent} --child-frame-id {child}\n"
+        f"# rosrun tf2_ros static_transform_publisher {x!r} {y!r} {z!r} {qx!r} {qy!r} {qz!r} {qw!r} {parent} {child}\n"
     )
     header = f"# handeye-opt: {child_frame} ({convention} camera convention) in {parent_frame}, metres\n"
     with atomic_write(path, suffix=".yaml") as tmp:
@@ -169,17 +178,10 @@ def write_opencv_yaml(
     ``camera_convention`` string says which camera frame (default OpenCV optical).
     """
     T = camera_convention(check_transforms(np.asarray(T_cam_ecm, dtype=np.float64)[None], "T_cam_ecm")[0], convention)
-    with atomic_write(path, suffix=".yaml") as tmp:
-        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
-        try:
-            fs.write("camera_convention", convention)
-            fs.write("method", method)
-            fs.write("units", "metres")
-            fs.write("T_cam_ecm", T)
-            fs.write("R_cam_ecm", np.ascontiguousarray(T[:3, :3]))
-            fs.write("t_cam_ecm", np.ascontiguousarray(T[:3, 3:4]))
-        finally:
-            fs.release()
+    write_yaml(path, [
+        ("camera_convention", convention), ("method", method), ("units", "metres"), ("T_cam_ecm", T),
+        ("R_cam_ecm", np.ascontiguousarray(T[:3, :3])), ("t_cam_ecm", np.ascontiguousarray(T[:3, 3:4])),
+    ])  # fmt: skip
     return Path(path)
 
 
@@ -204,7 +206,9 @@ def write_csv(
 ) -> Path:
     """Write one row per frame: ``frame, time, x, y, z, qx, qy, qz, qw`` (+ covariance diagonal, + arm shifts).
 
-    Rows hold ``T_cam_ecm[t]`` (translation m, unit quaternion w >= 0); ``time`` s is empty when not
+    Rows hold ``T_cam_ecm[t]`` (translation m, unit quaternion; the first row's has w >= 0 and each next
+    row's the sign nearer the previous one, so a hand-eye near a half turn does not flip between rows
+    for a tiny rotation); ``time`` s is empty when not
     known. With ``covariance (N, 6, 6)`` the diagonal is appended as ``var_rx .. var_tz`` (rad^2, m^2,
     GTSAM Pose3 tangent order: rotation first). With ``psm_correction_m`` (``{psm: (N, 3)}`` m, ECM
     frame: the method's arm shifts) each arm's shift follows as ``{psm}_bx, {psm}_by, {psm}_bz``; a
@@ -231,6 +235,9 @@ def write_csv(
         if b.shape != (n, 3):
             raise ValidationError(f"psm_correction_m[{psm!r}]: shape {b.shape}, expected ({n}, 3)")
     xyz, q = xyz_quat_from_transforms(T)
+    # each row's quaternion on the side of the previous row's (q and -q are one rotation)
+    flipped = np.cumsum(np.einsum("ij,ij->i", q[1:], q[:-1]) < 0.0) % 2 == 1
+    q[1:][flipped] *= -1.0
     columns = CSV_COLUMNS + (CSV_COVARIANCE_COLUMNS if var is not None else ())
     columns += tuple(c for psm in shifts for c in csv_shift_columns(psm))
     with atomic_write(path, suffix=".csv") as tmp:
@@ -262,7 +269,7 @@ def export_estimate(
     time: ArrayLike | None = None,
     reference_frame: str = "camera",
     parent_frame: str = "ECM",
-    child_frame: str = "camera_optical",
+    child_frame: str | None = None,
     T_ecm_base: ArrayLike | None = None,
     which: str = "estimate",
 ) -> Path:

@@ -197,11 +197,11 @@ def run_dlc(args: argparse.Namespace) -> int:
 
 
 def run_rosbag(args: argparse.Namespace) -> int:
-    from ..exporters.readers import read_dvrk_json
+    from ..exporters.readers import read_psm_base
 
     _check_output(args)
     topics = parse_pairs(args.topic, "--topic")
-    base = {arm.upper(): read_dvrk_json(path)[0] for arm, path in parse_pairs(args.psm_base, "--psm-base").items()}
+    base = {arm.upper(): read_psm_base(path) for arm, path in parse_pairs(args.psm_base, "--psm-base").items()}
     rec, report = import_dvrk_bag(
         args.bag,
         psms=args.arms or ("PSM1", "PSM2"),
