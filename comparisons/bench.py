@@ -106,7 +106,9 @@ def bench_one(
             start = time.perf_counter()
             estimate = method.solve(recording, **dict(params))
             wall = time.perf_counter() - start
-            best = min(best, float(np.median(estimate.latency_s)) if kind == "online" else wall)
+            # an online method's frames before its start are buffered, not estimated: their time is not its latency
+            latency = estimate.latency_s[estimate.start_frame :]
+            best = min(best, float(np.median(latency)) if kind == "online" else wall)
         peak = _maxrss_mb()
         row = BenchRow(
             name,

@@ -216,8 +216,9 @@ class Estimate:
         return np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
 
     def summary(self) -> dict[str, Any]:
-        """Latency statistics and diagnostics, JSON-serialisable."""
-        lat = self.latency_s
+        """Latency statistics (of the frames from :attr:`start_frame`; ``total_s`` of all) and diagnostics,
+        JSON-serialisable."""
+        lat = self.latency_s[self.start_frame :]
         return {
             "method": self.method,
             "recording": self.recording,
@@ -227,7 +228,7 @@ class Estimate:
                 "median": float(np.median(lat) * 1e3),
                 "p95": float(np.percentile(lat, 95) * 1e3),
                 "max": float(lat.max() * 1e3),
-                "total_s": float(lat.sum()),
+                "total_s": float(self.latency_s.sum()),
             },
             "params": self.params,
             "diagnostics": self.diagnostics,

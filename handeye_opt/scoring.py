@@ -16,6 +16,7 @@ hand-eye's own metrics never depend on it.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -26,6 +27,8 @@ from .errors import ValidationError
 from .estimate import Estimate
 from .geometry import inverse, rotation_error, transform_points, translation_error
 from .recording import Recording
+
+logger = logging.getLogger(__name__)
 
 DEFAULT_MIN_CONFIDENCE = 0.5
 _REFERENCE_GRID = (0.2, 0.5, 0.8)
@@ -75,6 +78,11 @@ class Score:
     handeye: dict[str, Stats] = field(default_factory=dict)
     latency_ms: Stats | None = None
     psm_corrected: bool = False
+    behind_camera: dict[str, int] = field(default_factory=dict)
+    """Projections the pixel metrics cannot include: ``keypoint_points`` (a keypoint's point behind the
+    camera under the estimate, in a scored frame: an instrument drawn back may really be) and
+    ``reference_frames`` (scored frames with a reference point behind it: the reference points lie at the
+    tips' depth in front of the true camera, so the hand-eye is grossly wrong in those frames)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -115,14 +123,31 @@ def reference_points_cam(recording: Recording) -> NDArray[np.float64]:
 def reference_errors_px(
     T_cam_ecm: NDArray[np.float64], T_cam_ecm_true: NDArray[np.float64], recording: Recording
 ) -> NDArray[np.float64]:
-    """Per-frame RMS reprojection error ``(N,)`` px of the reference points under ``T_cam_ecm`` vs truth."""
+    """Per-frame RMS reprojection error ``(N,)`` px of the reference points under ``T_cam_ecm`` vs truth
+    (NaN in a frame where one of them falls behind the camera: :func:`reference_behind_camera`)."""
     p_cam = reference_points_cam(recording)
-    p_ecm = transform_points(inverse(T_cam_ecm_true)[:, None], p_cam[None])  # (N, 9, 3)
-    est = transform_points(T_cam_ecm[:, None], p_ecm)
+    est = _reference_points_estimated(T_cam_ecm, T_cam_ecm_true, p_cam)
     cam = recording.camera
     ref_px = cam.project(p_cam)
     est_px = cam.project(est.reshape(-1, 3)).reshape(est.shape[0], -1, 2)
     return np.sqrt(np.mean(np.sum((est_px - ref_px[None]) ** 2, axis=-1), axis=1))
+
+
+def reference_behind_camera(
+    T_cam_ecm: NDArray[np.float64], T_cam_ecm_true: NDArray[np.float64], recording: Recording
+) -> NDArray[np.bool_]:
+    """Frames ``(N,)`` where ``T_cam_ecm`` puts a reference point behind the camera (no pixel to compare)."""
+    est = _reference_points_estimated(T_cam_ecm, T_cam_ecm_true, reference_points_cam(recording))
+    return (est[..., 2] <= 0).any(axis=1)
+
+
+def _reference_points_estimated(
+    T_cam_ecm: NDArray[np.float64], T_cam_ecm_true: NDArray[np.float64], p_cam: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The reference points ``p_cam (R, 3)`` (true camera frame) where ``T_cam_ecm (N, 4, 4)`` puts them
+    ``(N, R, 3)`` m."""
+    p_ecm = transform_points(inverse(T_cam_ecm_true)[:, None], p_cam[None])  # (N, R, 3)
+    return transform_points(T_cam_ecm[:, None], p_ecm)
 
 
 def frame_errors(
@@ -137,7 +162,8 @@ def frame_errors(
 
     Returns ``{"causal": bool, "psm_corrected": bool, "keypoints": {name: {"reproj_px", "reproj_clean_px",
     "tip_error_mm", "low_confidence"}}, "handeye": {"rotation_deg", "translation_mm", "reference_px"}}``,
-    arrays ``(N,)``.
+    arrays ``(N,)``; with truth also ``"reference_behind_camera" (N,)``. An estimate made on a recording of
+    another name is scored with a warning.
     """
     if not isinstance(estimate, Estimate) or not isinstance(recording, Recording):
         raise ValidationError(
@@ -152,6 +178,11 @@ def frame_errors(
             f"estimate {estimate.method!r} has {estimate.n_frames} frames but recording {recording.name!r} has "
             f"{recording.n_frames}; score an estimate on the recording it was computed on"
         )
+    if estimate.recording and estimate.recording != recording.name:
+        logger.warning(
+            "estimate %r was made on recording %r, scored here on %r: score an estimate on the recording it "
+            "was computed on", estimate.method, estimate.recording, recording.name,
+        )  # fmt: skip
     T, causal = scoring_transforms(estimate, causal=causal)
     correction = psm_correction(estimate, recording) if use_psm_correction else {}
     cam = recording.camera
@@ -184,6 +215,7 @@ def frame_errors(
             "translation_mm": np.where(scored, translation_error(T_safe, truth.T_cam_ecm) * 1e3, np.nan),
             "reference_px": np.where(scored, reference_errors_px(T_safe, truth.T_cam_ecm, recording), np.nan),
         }
+        out["reference_behind_camera"] = scored & reference_behind_camera(T_safe, truth.T_cam_ecm, recording)
     out["frames_scored"] = int(scored.sum())
     return out
 
@@ -223,7 +255,9 @@ def score(
 
     Detections with confidence below ``min_confidence`` are excluded from the detection metric and
     counted. Metrics with truth need ``recording.truth``; without it they are absent. The keypoint
-    metrics include the method's arm correction unless ``use_psm_correction`` is False.
+    metrics include the method's arm correction unless ``use_psm_correction`` is False. The latency is
+    that of the frames from the method's start (:attr:`~handeye_opt.estimate.Estimate.start_frame`): an
+    online method's frames before it are buffered, not estimated.
     """
     errors = frame_errors(
         estimate, recording, min_confidence=min_confidence, causal=causal, use_psm_correction=use_psm_correction
@@ -245,6 +279,9 @@ def score(
         keypoints[name] = summary
     overall = {metric: Stats.of(np.concatenate(arrays)) for metric, arrays in pooled.items()}
     handeye = {metric: Stats.of(values) for metric, values in errors["handeye"].items()}
+    behind = {"keypoint_points": sum(summary["behind_camera"] for summary in keypoints.values())}
+    if "reference_behind_camera" in errors:
+        behind["reference_frames"] = int(errors["reference_behind_camera"].sum())
     return Score(
         method=estimate.method,
         recording=recording.name,
@@ -254,6 +291,7 @@ def score(
         keypoints=keypoints,
         overall=overall,
         handeye=handeye,
-        latency_ms=Stats.of(estimate.latency_s * 1e3),
+        latency_ms=Stats.of(estimate.latency_s[estimate.start_frame :] * 1e3),
         psm_corrected=errors["psm_corrected"],
+        behind_camera=behind,
     )

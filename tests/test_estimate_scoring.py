@@ -226,3 +226,29 @@ def test_score_without_truth_has_detection_metrics_only():
     rec = dataclasses.replace(synthetic_recording(30, seed=7), truth=None)
     s = score(Estimate.static("test", rec, np.eye(4), 0.0), rec)
     assert set(s.overall) == {"reproj_px"} and s.handeye == {}
+
+
+def test_points_behind_the_camera_are_counted_not_silently_left_out(caplog):
+    # the truth flipped half a turn about the camera's x axis in the second half: its reference points and
+    # tips fall behind the camera, and the reference metric used to report 0.00 px over the first half alone
+    rec = synthetic_recording(20, seed=0)
+    T = np.array(rec.truth.T_cam_ecm)
+    T[10:] = make_transform(so3_exp([np.pi, 0.0, 0.0]), [0.0, 0.0, 0.0]) @ T[10:]
+    s = score(Estimate("m", T, np.zeros(20), recording=rec.name), rec)
+    assert s.handeye["reference_px"].n == 10 and s.handeye["reference_px"].max < 1e-9
+    truth = score(Estimate("m", rec.truth.T_cam_ecm, np.zeros(20)), rec)
+    assert s.behind_camera["reference_frames"] == 10 and truth.behind_camera["reference_frames"] == 0
+    # this rig's psm1 tip is behind the true camera (never detected); flipped, psm2's is instead
+    assert s.behind_camera["keypoint_points"] == sum(k["behind_camera"] for k in s.keypoints.values()) == 20
+    assert [k["behind_camera"] for k in truth.keypoints.values()] == [20, 0]
+
+
+def test_latency_counts_the_frames_from_the_start_and_another_recording_is_warned_of(caplog):
+    rec = synthetic_recording(20, seed=0)
+    latency = np.r_[np.full(15, 1e-5), np.full(5, 1e-3)]  # 15 buffered frames, then the estimates
+    est = Estimate("m", rec.truth.T_cam_ecm, latency, online=True, recording="other", diagnostics={"init_frame": 15})
+    s = score(est, rec)
+    assert s.latency_ms.n == 5 and s.latency_ms.median == pytest.approx(1.0)
+    assert est.summary()["latency_ms"]["median"] == pytest.approx(1.0)
+    assert est.summary()["latency_ms"]["total_s"] == pytest.approx(15e-5 + 5e-3)
+    assert f"estimate 'm' was made on recording 'other', scored here on '{rec.name}'" in caplog.text

@@ -91,3 +91,11 @@ def print_score(result: dict[str, Any]) -> None:
         print(f"  hand-eye rotation error {_stats(he['rotation_deg'], 'deg')}")
         print(f"  hand-eye translation error {_stats(he['translation_mm'], 'mm')}")
         print(f"  reference-point reprojection {_stats(he['reference_px'], 'px')}")
+    behind = result.get("behind_camera") or {}
+    if behind.get("reference_frames"):
+        print(
+            f"  in {behind['reference_frames']} frames the estimate puts reference points behind the camera: "
+            "grossly wrong there, and those frames are left out of the reference-point metric"
+        )
+    if behind.get("keypoint_points"):
+        print(f"  {behind['keypoint_points']} keypoint points behind the camera, left out of the pixel metrics")
