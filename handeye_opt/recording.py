@@ -31,7 +31,7 @@ SCOPE_AXES = {"straight": (0.0, 0.0, 1.0)}
 # Median frame intervals beyond these (s) are no video's (keypoints) or calibration session's: not seconds.
 _LONGEST_FRAME_INTERVAL_S = {"video": 10.0, "views": 3600.0}
 # Median translations beyond these (m) are no robot's or board's at hand: such a stream is in millimetres.
-PLAUSIBLE_REACH_M = {"T_ecm_psm": 2.0, "T_base_ecm": 10.0, "T_cam_target": 5.0, "offset": 1.0}
+PLAUSIBLE_REACH_M = {"T_ecm_psm": 2.0, "T_base_ecm": 10.0, "T_cam_target": 5.0, "offset": 1.0, "T_cam_ecm": 1.0}
 
 
 class ImageSource(Protocol):
@@ -347,16 +347,7 @@ class Recording:
             _check_valid_rows(T, valid, "target/T_cam_target")
             check_metres(T[valid, :3, 3], "target/T_cam_target", PLAUSIBLE_REACH_M["T_cam_target"])
         if self.truth is not None:
-            if self.truth.T_cam_ecm is not None:
-                _check_per_frame(self.truth.T_cam_ecm, "truth/T_cam_ecm", n)
-            for psm, T in self.truth.T_ecm_psm.items():
-                _check_per_frame(T, f"truth/T_ecm_psm/{psm}", n)
-                check_metres(T[:, :3, 3], f"truth/T_ecm_psm/{psm}", PLAUSIBLE_REACH_M["T_ecm_psm"])
-            for name, px in self.truth.keypoints.items():
-                if px.shape != (n, 2):
-                    raise ValidationError(f"truth/keypoints/{name}: shape {px.shape}, expected ({n}, 2)")
-                if np.isinf(px).any():
-                    raise ValidationError(f"truth/keypoints/{name}: contains inf; use NaN where not visible")
+            self._validate_truth(self.truth)
         axis = self.scope_axis_ecm
         if axis.shape != (3,) or not np.isfinite(axis).all() or abs(np.linalg.norm(axis) - 1.0) > 1e-6:
             raise ValidationError(f"rig/scope_axis_ecm: {axis.tolist()}, expected a unit vector (3,)")
@@ -365,6 +356,36 @@ class Recording:
         except (TypeError, ValueError) as exc:
             raise ValidationError(f"meta: not JSON-serialisable ({exc})") from None
         return self
+
+    def _validate_truth(self, truth: Truth) -> None:
+        """The truth's fields: per-frame shapes, metres, pixels, and (where the recording has arms and
+        keypoints) only arms and keypoints it has: one renamed would drop out of the scores silently."""
+        n = self.n_frames
+        if truth.T_cam_ecm is not None:
+            _check_per_frame(truth.T_cam_ecm, "truth/T_cam_ecm", n)
+            check_metres(truth.T_cam_ecm[:, :3, 3], "truth/T_cam_ecm", PLAUSIBLE_REACH_M["T_cam_ecm"])
+        for psm, T in truth.T_ecm_psm.items():
+            if self.T_ecm_psm and psm not in self.T_ecm_psm:
+                raise ValidationError(
+                    f"truth/T_ecm_psm/{psm}: the recording has no arm {psm!r} (arms: {sorted(self.T_ecm_psm)}); "
+                    "name the truth's arms as the kinematics'"
+                )
+            _check_per_frame(T, f"truth/T_ecm_psm/{psm}", n)
+            check_metres(T[:, :3, 3], f"truth/T_ecm_psm/{psm}", PLAUSIBLE_REACH_M["T_ecm_psm"])
+        for name, px in truth.keypoints.items():
+            if self.keypoints and name not in self.keypoints:
+                raise ValidationError(
+                    f"truth/keypoints/{name}: the recording has no keypoint {name!r} (keypoints: "
+                    f"{sorted(self.keypoints)}); name the clean pixels as the detections"
+                )
+            if px.shape != (n, 2):
+                raise ValidationError(f"truth/keypoints/{name}: shape {px.shape}, expected ({n}, 2)")
+            if np.isinf(px).any():
+                raise ValidationError(f"truth/keypoints/{name}: contains inf; use NaN where not visible")
+            # clean pixels of a tip out of view lie off the image: only those on it tell normalised coordinates
+            width, height = self.camera.image_size
+            on_image = (px[:, 0] >= -0.5) & (px[:, 0] < width) & (px[:, 1] >= -0.5) & (px[:, 1] < height)
+            check_pixel_scale(f"truth/keypoints/{name}", px[on_image], self.camera.image_size)
 
     def summary(self) -> dict[str, Any]:
         """A JSON-serialisable description: frames, duration, rate, streams, detection rates."""

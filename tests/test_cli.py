@@ -30,11 +30,25 @@ def test_info_validate_methods(capsys, rec_path):
     code, out, _ = run(capsys, "info", str(rec_path), "--json")
     info = json.loads(out)
     assert code == 0 and info["frames"] == 120 and info["streams"] == ["kinematics", "keypoints", "truth"]
+    assert info["valid"] and "not valid" not in run(capsys, "info", str(rec_path))[1]
     code, out, _ = run(capsys, "validate", str(rec_path))
     assert code == 0 and "valid (120 frames" in out
     code, out, _ = run(capsys, "methods", "--json")
     methods = json.loads(out)
     assert code == 0 and methods["pnp"]["requires"] == ["kinematics", "keypoints"]
+
+
+def test_info_describes_a_recording_that_is_not_valid_and_says_why(capsys, monkeypatch):
+    rec = synthetic_recording(20, seed=1)
+    broken = dataclasses.replace(rec, T_ecm_psm={**rec.T_ecm_psm, "psm1": rec.T_ecm_psm["psm1"][:15]})
+    monkeypatch.setattr("handeye_opt.cli.main.load_recording", lambda path, validate: broken)
+    code, out, _ = run(capsys, "info", "broken.h5")
+    assert code == 0 and "frames     20" in out
+    assert out.splitlines()[-1].startswith("not valid: kinematics/T_ecm_psm/psm1: shape (15, 4, 4)")
+    assert "(handeye-opt validate broken.h5 checks it)" in out
+    code, out, _ = run(capsys, "info", "broken.h5", "--json")
+    info = json.loads(out)
+    assert not info["valid"] and info["problem"].startswith("kinematics/T_ecm_psm/psm1: shape (15, 4, 4)")
 
 
 def test_solve_writes_estimate_and_json_score(capsys, rec_path, tmp_path):

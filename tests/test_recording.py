@@ -143,6 +143,20 @@ def test_validation_errors(rec):
     cases.append(
         (dataclasses.replace(rec, truth=Truth(rec.truth.T_cam_ecm[:5])), r"truth/T_cam_ecm: shape \(5, 4, 4\)")
     )
+    # truth the scorer would use wrongly: a hand-eye in mm, clean pixels normalised, arms or keypoints renamed
+    he_mm = rec.truth.T_cam_ecm.copy()
+    he_mm[:, :3, 3] = [3.0, -2.0, 1.5]  # mm
+    cases.append((dataclasses.replace(rec, truth=dataclasses.replace(rec.truth, T_cam_ecm=he_mm)),
+                  r"truth/T_cam_ecm: median translation 3\.905 m, beyond the 1 m .* millimetres"))  # fmt: skip
+    clean = {name: px / np.array([1920.0, 1080.0]) for name, px in rec.truth.keypoints.items()}
+    cases.append((dataclasses.replace(rec, truth=dataclasses.replace(rec.truth, keypoints=clean)),
+                  r"truth/keypoints/psm1_tip: every detection within 1\.5 px of the origin .* normalised"))  # fmt: skip
+    renamed = {"psm7" if psm == "psm2" else psm: T_psm for psm, T_psm in rec.truth.T_ecm_psm.items()}
+    cases.append((dataclasses.replace(rec, truth=dataclasses.replace(rec.truth, T_ecm_psm=renamed)),
+                  r"truth/T_ecm_psm/psm7: the recording has no arm 'psm7'"))  # fmt: skip
+    unknown = {**rec.truth.keypoints, "psm9_tip": rec.truth.keypoints["psm1_tip"]}
+    cases.append((dataclasses.replace(rec, truth=dataclasses.replace(rec.truth, keypoints=unknown)),
+                  r"truth/keypoints/psm9_tip: the recording has no keypoint 'psm9_tip'"))  # fmt: skip
     cases.append((dataclasses.replace(rec, images=np.zeros((n, 4, 4), np.float32)), "images: .* uint8"))
     tgt = T.copy()
     tgt[6, :3, :3] *= 1.01

@@ -16,7 +16,7 @@ from typing import Any
 
 from .. import __version__
 from ..atomic import check_writable
-from ..errors import HandEyeError, ParameterError
+from ..errors import HandEyeError, ParameterError, ValidationError
 from ..estimate import load_estimate, save_estimate
 from ..methods.registry import available_methods, broken_methods, get_method
 from ..recording_io import load_recording
@@ -41,10 +41,20 @@ def parse_params(pairs: Sequence[str]) -> dict[str, str]:
 def cmd_info(args: argparse.Namespace) -> int:
     rec = load_recording(args.recording, validate=False)
     summary = rec.summary()
+    try:
+        rec.validate()
+        problem = None
+    except ValidationError as exc:  # described all the same: info is how a broken file is looked into
+        problem = str(exc)
+    summary["valid"] = problem is None
+    if problem is not None:
+        summary["problem"] = problem
     if args.json:
         print(json.dumps(jsonable(summary), indent=2))
     else:
         print_summary(summary)
+        if problem is not None:
+            print(f"not valid: {problem} (handeye-opt validate {args.recording} checks it)")
     return 0
 
 
