@@ -141,3 +141,29 @@ def test_degenerate_motion_is_named():
     still = synthetic_rcm_scene(12, seed=0, range_deg=0.0, roll_deg=0.0, insertion_m=0.02)
     with pytest.raises(DegenerateMotionError, match="pure translation"):
         solve_rcm_adjoint(still.T_base_ecm, still.T_cam_target, still.scope_axis_ecm)
+
+
+def _transposed_board_rotations(scene):
+    T = scene.T_cam_target.copy()
+    T[:, :3, :3] = np.swapaxes(T[:, :3, :3], 1, 2)  # row- against column-major
+    return T
+
+
+def test_poses_no_hand_eye_fits_well_are_warned_of_as_by_the_axxb_solvers(caplog):
+    # the board's rotation blocks transposed (or, on the simulated session, the views paired one off): the
+    # answer was 56-160 deg (7-17 deg) off with no warning, where the AX=XB solvers warn of the residual
+    # on 5 deg of yaw and pitch the median residual is 5.9-6.6 deg (warned); on 20 deg, 29 deg (refused)
+    scene = synthetic_rcm_scene(20, seed=1, range_deg=5.0, noise_rot_deg=0.05, noise_trans_mm=0.1)
+    clean = solve_rcm_adjoint(scene.T_base_ecm, scene.T_cam_target, scene.scope_axis_ecm)
+    assert clean.warnings == ()
+    result = solve_rcm_adjoint(scene.T_base_ecm, _transposed_board_rotations(scene), scene.scope_axis_ecm)
+    assert rotation_error(result.X, scene.T_cam_ecm) > np.radians(3.0)
+    assert any("X is likely wrong" in w for w in result.warnings), result.warnings
+
+
+def test_an_optical_axis_far_outside_its_prior_is_warned_of():
+    # the recording says a straight scope, the camera looks 30 deg down: the data overrule the 3-deg prior
+    scene = synthetic_rcm_scene(20, seed=2, range_deg=10.0, scope="30down", tilt_in_kinematics=False)
+    result = solve_rcm_adjoint(scene.T_base_ecm, scene.T_cam_target, np.array([0.0, 0.0, 1.0]))
+    assert result.diagnostics["axis_angle_deg"] > 25.0
+    assert any("the optical axis ends" in w and "rig/scope_axis_ecm" in w for w in result.warnings), result.warnings

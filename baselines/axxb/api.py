@@ -22,12 +22,12 @@ from handeye_opt.errors import DegenerateMotionError, ParameterError, Validation
 from handeye_opt.geometry import check_transforms
 
 from .diagnostics import (
-    LARGE_RESIDUAL_DEG,
     POORLY_DETERMINED_DEG,
     MotionDiagnostics,
     axis_singular_values,
     check_excitation,
     inversion_check,
+    large_residual_warning,
     motion_residuals,
     refuse_inconsistent,
     rotation_uncertainty_deg,
@@ -264,17 +264,12 @@ def calibrate_hand_eye(
     )
     if not units:  # the millimetre hint explains a large residual already
         warnings += translation_residual_warnings(residuals[1], _POSE_NAMES)
-    if median_residual_deg > LARGE_RESIDUAL_DEG:
-        warnings.append(
-            f"the median rotation residual of AX=XB is {median_residual_deg:.3g} deg, more than board-pose noise "
-            "gives (tenths of a degree; about 1 with a noisy sensor): X is likely wrong. Check that the poses are "
-            "paired in time, that the board stayed put, and that the rotation blocks are not transposed "
-            "(row- against column-major)"
-        )
+    large = large_residual_warning(median_residual_deg)
+    warnings += [large] if large else []
     # with consecutive pairs the motions' errors anticorrelate (each pose enters two with opposite signs),
     # which the independent-motion estimate does not see: it overstated the error 3-15x on RCM sessions
     std_deg = rotation_uncertainty_deg(X, used) if pairs == "all" else 0.0
-    if std_deg > POORLY_DETERMINED_DEG and median_residual_deg <= LARGE_RESIDUAL_DEG:
+    if std_deg > POORLY_DETERMINED_DEG and large is None:
         warnings.append(
             f"X is poorly determined: its rotation's 1-sigma is about {std_deg:.2g} deg (first order, from the "
             f"{len(used.A)} motions' residuals and hand rotations of at most {diagnostics.rotation_range_deg[1]:.3g} "

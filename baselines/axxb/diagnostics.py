@@ -290,6 +290,19 @@ def refuse_inconsistent(
     return median_deg
 
 
+def large_residual_warning(median_deg: float, who: str = "") -> str | None:
+    """The warning for a median rotation residual ``median_deg`` beyond :data:`LARGE_RESIDUAL_DEG` (X likely
+    wrong, though not refused), prefixed with ``who``; None below it."""
+    if not median_deg > LARGE_RESIDUAL_DEG:
+        return None
+    return (
+        f"{who}the median rotation residual of AX=XB is {median_deg:.3g} deg, more than board-pose noise gives "
+        "(tenths of a degree; about 1 with a noisy sensor): X is likely wrong. Check that the poses are paired in "
+        "time, that the board stayed put, and that the rotation blocks are not transposed (row- against "
+        "column-major)"
+    )
+
+
 def median_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
     """Medians ``(M,)`` of the rows of ``values`` ``(M, K)``, as ``np.median(values, axis=1)`` (NaN if ``K = 0``).
 

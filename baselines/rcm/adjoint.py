@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.axxb.diagnostics import (
     check_excitation,
+    large_residual_warning,
     motion_residuals,
     refuse_inconsistent,
     translation_residual_warnings,
@@ -63,6 +64,10 @@ logger = logging.getLogger(__name__)
 ANGLE_FLOOR_DEG = 0.01
 PITCH_FLOOR_MM = 0.01
 _E_Z = np.array([0.0, 0.0, 1.0])
+AXIS_OFF_FACTOR = 5.0
+"""An optical axis ending more than this many ``axis_tol_deg`` from the scope axis is warned of: on the
+simulated RCM sessions it ends within 1 deg of the truth's tilt (0-3 deg); with the board's rotation
+blocks transposed it ended 150 deg away, the answer 160 deg off and no other warning."""
 BYTES_PER_MOTION = 2300
 """Peak memory per motion of a solve (measured: 2.3 kB at N = 500 and N = 1000, all pairs; 1000 views took
 10 s and 1.5 GB), so the motion budget admits all pairs of up to 1674 views."""
@@ -319,7 +324,8 @@ def solve_rcm_adjoint(
     if check_inversion:
         check_not_inverted(T_base_ecm, T_cam_target, pairs, motions, keep, X)
     rot, trans = motion_residuals(used.A, used.B, X)
-    refuse_inconsistent(rot, POSE_NAMES, who="rcm-adjoint: ")
+    large = large_residual_warning(refuse_inconsistent(rot, POSE_NAMES, who="rcm-adjoint: "), "rcm-adjoint: ")
+    warnings += [large] if large else []
     if not units:  # the millimetre hint explains a large residual already
         warnings += translation_residual_warnings(trans, POSE_NAMES)
     diagnostics: dict[str, Any] = {
@@ -338,6 +344,12 @@ def solve_rcm_adjoint(
         "residual_translation_mm_rms": float(1e3 * np.sqrt(np.mean(trans**2))),
         "translation_conditioning": info["translation_conditioning"],
     }
+    if axis is not None and large is None and diagnostics["axis_angle_deg"] > AXIS_OFF_FACTOR * axis_tol_deg:
+        warnings.append(
+            f"rcm-adjoint: the optical axis ends {diagnostics['axis_angle_deg']:.3g} deg from the scope axis, under a "
+            f"prior of {axis_tol_deg:g} deg: X is likely wrong (poses paired wrongly, rotation blocks transposed) "
+            "or the recording's scope axis is not this scope's (rig/scope_axis_ecm; a 30-degree scope's tilt)"
+        )
     for message in warnings:
         logger.warning(message)
     logger.info(

@@ -52,6 +52,7 @@ from scipy.spatial.transform import Rotation
 from baselines.axxb.diagnostics import (
     INCONSISTENT_RESIDUAL_DEG,
     check_excitation,
+    large_residual_warning,
     median_residual_deg,
     motion_residuals,
     translation_residual_warnings,
@@ -472,11 +473,13 @@ def solve_rcm_axis(
         diagnostics["rcm_base_m"] = pivot.p_base.tolist()
         diagnostics["rcm_spread_mm"] = pivot.spread_mm
         diagnostics["fixed_point_residual_mm_rms"] = float(1e3 * np.sqrt(np.mean(np.sum(fp**2, axis=1))))
+    large = large_residual_warning(median_deg, "rcm-axis: ")
+    warnings += [large] if large else []
     if not units:  # the millimetre hint explains a large residual already
         units = translation_residual_warnings(trans, POSE_NAMES)
         warnings += units
     # in a wrong unit the 1-sigma is too: widening the motion would not help
-    if not units and (std_rotation_deg > 5.0 or std_translation_mm > 10.0):
+    if not units and large is None and (std_rotation_deg > 5.0 or std_translation_mm > 10.0):
         warnings.append(
             f"rcm-axis: X is poorly determined (1-sigma {std_rotation_deg:.2g} deg, {std_translation_mm:.2g} mm); "
             "widen the ECM yaw/pitch range or add views"
