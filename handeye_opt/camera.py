@@ -7,6 +7,7 @@ k5, k6[, s1, s2, s3, s4]]])``; the tilted model (14 coefficients) is not support
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 from dataclasses import dataclass
@@ -21,6 +22,8 @@ from numpy.typing import ArrayLike, NDArray
 from .atomic import atomic_write
 from .errors import RecordingFormatError, ValidationError
 from .filestorage import write_yaml
+
+logger = logging.getLogger(__name__)
 
 _DIST_LENGTHS = (0, 4, 5, 8, 12)
 
@@ -271,11 +274,19 @@ def load_opencv_yaml(path: str | os.PathLike) -> Camera:
 
 
 def camera_from_file(path: str | os.PathLike, K: ArrayLike, dist: ArrayLike | None, size: tuple[int, int]) -> Camera:
-    """The camera a calibration file describes; a :class:`ValidationError` names the file."""
+    """The camera a calibration file describes; a :class:`ValidationError` names the file. A principal point
+    outside the image is warned of: the file is likely of another resolution."""
     try:
-        return Camera(np.asarray(K, dtype=np.float64).reshape(3, 3), np.zeros(0) if dist is None else dist, size)
+        camera = Camera(np.asarray(K, dtype=np.float64).reshape(3, 3), np.zeros(0) if dist is None else dist, size)
     except ValidationError as exc:
         raise ValidationError(f"{path}: {' '.join(str(exc).split())}") from None
+    cx, cy = camera.K[0, 2], camera.K[1, 2]
+    if not (0.0 <= cx <= camera.width and 0.0 <= cy <= camera.height):
+        logger.warning(
+            "%s: principal point (%.1f, %.1f) px lies outside its %dx%d image: the intrinsics are likely of another "
+            "resolution (Camera.resized scales them to the frames' size)", path, cx, cy, camera.width, camera.height,
+        )  # fmt: skip
+    return camera
 
 
 def _read_opencv_yaml(text: str, path: str | os.PathLike) -> tuple[NDArray, NDArray | None, tuple[int, int]]:

@@ -68,3 +68,16 @@ def test_numpy_projection_matches_opencv() -> None:
     ours = CAMERA.project(transform_points(T, board))
     theirs = cv2.projectPoints(board, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], CAMERA.K, CAMERA.dist)[0].reshape(-1, 2)
     assert np.abs(ours - theirs).max() < 1e-9
+
+
+def test_a_camera_for_other_frames_is_warned_of_at_the_start() -> None:
+    # corners found in frames half this camera's size: the start is hundreds of px off (737 px on the
+    # simulated session, where the refinement came back 23 deg off at a plausible 8.7 px, with no warning)
+    scene, board, corners = _observe("eye-in-hand", seed=4)
+    T_cam_target = board_poses_from_corners(corners, board, CAMERA)
+    X = calibrate_hand_eye(scene.T_base_hand, T_cam_target, "park").X
+    doubled = Camera(CAMERA.K * np.array([[2.0], [2.0], [1.0]]), CAMERA.dist, (1280, 960))
+    refined = refine_hand_eye(X, scene.T_base_hand, T_cam_target, corners, board, doubled)
+    assert refined.rms_before_px > 100
+    assert any("check that the camera (1280x960) is that of the images" in w for w in refined.warnings)
+    assert refine_hand_eye(X, scene.T_base_hand, T_cam_target, corners, board, CAMERA).warnings == ()

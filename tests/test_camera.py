@@ -220,3 +220,14 @@ def test_a_camera_file_not_in_utf8_is_said_to_be_so(tmp_path):
     (tmp_path / "u.yaml").write_bytes((tmp_path / "r.yaml").read_text().encode("utf-16"))
     with pytest.raises(RecordingFormatError, match=r"u\.yaml: not UTF-8 text .*re-save it as UTF-8"):
         load_camera(tmp_path / "u.yaml")
+
+
+def test_a_camera_file_with_its_principal_point_off_the_image_is_warned_of(tmp_path, caplog):
+    # intrinsics of 1920x1080 frames under a 640x360 image size: accepted silently before
+    save_opencv_yaml(Camera(np.array([[1400.0, 0, 834], [0, 1400, 658], [0, 0, 1]]), DIST5, (640, 360)),
+                     tmp_path / "c.yaml")  # fmt: skip
+    load_camera(tmp_path / "c.yaml")
+    assert "principal point (834.0, 658.0) px lies outside its 640x360 image" in caplog.text
+    caplog.clear()
+    load_camera(save_opencv_yaml(Camera(K, DIST5, (1920, 1080)), tmp_path / "ok.yaml") or tmp_path / "ok.yaml")
+    assert "principal point" not in caplog.text

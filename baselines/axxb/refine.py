@@ -45,6 +45,9 @@ class RefinementResult:
         refined ``(X, Y)``, pixels.
     n_corners : int
         Corner observations used.
+    warnings : tuple of str
+        A start that reprojects the corners :data:`FAR_START_PX` or more off (a camera for another image
+        size, or an X far off), said here and logged.
     """
 
     X: NDArray[np.float64]
@@ -52,6 +55,7 @@ class RefinementResult:
     rms_before_px: float
     rms_after_px: float
     n_corners: int
+    warnings: tuple[str, ...] = ()
 
 
 def _mean_transform(T: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -60,6 +64,12 @@ def _mean_transform(T: NDArray[np.float64]) -> NDArray[np.float64]:
     out[:3, :3] = project_to_so3(T[:, :3, :3].mean(axis=0))
     out[:3, 3] = T[:, :3, 3].mean(axis=0)
     return out
+
+
+FAR_START_PX = 50.0
+"""A start reprojecting the board corners this far off (px RMS) is warned of: from an AX=XB X of the
+same session it is a few px; with the camera of 1920x1080 frames for corners found in 640x360 ones it
+was 737 px, and the refinement came back 23 deg and 224 mm off at a plausible 8.7 px."""
 
 
 def refine_hand_eye(
@@ -130,6 +140,16 @@ def refine_hand_eye(
 
     start = np.zeros(12)
     rms_before = float(np.sqrt(np.mean(residuals(start) ** 2) * 2))
+    warnings = []
+    if rms_before > FAR_START_PX:
+        span = np.ptp(target, axis=0)
+        warnings.append(
+            f"reprojection refinement: the start reprojects the corners {rms_before:.0f} px RMS off (a few px is "
+            f"usual): check that the camera ({camera.width}x{camera.height}) is that of the images the corners "
+            f"were found in (they span {span[0]:.0f}x{span[1]:.0f} px; Camera.resized for resized frames) and "
+            "that X and the board poses are from the same session"
+        )
+        logger.warning(warnings[-1])
     solution = least_squares(residuals, start, loss=loss, f_scale=f_scale_px, x_scale="jac", method="trf")
     if not solution.success:
         raise SolverError(f"reprojection refinement did not converge: {solution.message}; check the initial X")
@@ -137,5 +157,6 @@ def refine_hand_eye(
     rms_after = float(np.sqrt(np.mean(solution.fun**2) * 2))
     logger.info("reprojection refinement: %.3f px -> %.3f px rms over %d corners", rms_before, rms_after, len(target))
     return RefinementResult(
-        X=X_ref, Y=Y_ref, rms_before_px=rms_before, rms_after_px=rms_after, n_corners=int(len(target))
-    )
+        X=X_ref, Y=Y_ref, rms_before_px=rms_before, rms_after_px=rms_after, n_corners=int(len(target)),
+        warnings=tuple(warnings),
+    )  # fmt: skip
