@@ -158,6 +158,21 @@ def test_streams_that_do_not_align_are_refused():
         pose_recording(hand, CAMERA, target=late, time_offset_s=0.0)
 
 
+def test_sparse_views_are_not_aligned_by_rotation_speed():
+    # views 1 s apart: the speed between them is the interpolation's; stamped together they found a spurious
+    # -0.068 s at correlation 0.999, dropped a view and cost the hand-eye 0.35 mm
+    t = np.arange(0.0, 40.0, 1.0)
+    hand, target = PoseStream(motion(t), t, "base", "hand"), PoseStream(motion(t), t, "cam", "target")
+    rec, report = pose_recording(hand, CAMERA, target=target)
+    assert rec.n_frames == 40 and "time offset 0: both streams have the same stamps" in report.line()
+    later = PoseStream(motion(t), t + 0.01, "cam", "target")
+    with pytest.raises(
+        ValidationError, match=r"poses every 1 s .* too sparse to estimate a time offset .*\(--time-offset; 0 for views"
+    ):
+        pose_recording(hand, CAMERA, target=later)
+    assert pose_recording(hand, CAMERA, target=later, time_offset_s=0.01)[0].n_frames >= 39
+
+
 @needs(REAL / "moveit_calibration" / "pose_samples.json")
 def test_moveit_samples():
     hand, target = load_moveit_samples(REAL / "moveit_calibration" / "pose_samples.json")

@@ -278,6 +278,10 @@ def run_poses(args: argparse.Namespace) -> int:
 
         stream = load_tabb_robot_cali(args.hand)
         hand = PoseStream(inverse(stream.T), None, "base", "hand", stream.report)
+        stream.report.note(
+            "Tabb's file holds the robot's poses only: no AX=XB solve without the board's (detect the board in "
+            "the dataset's images and pass them with pose_recording(..., target=...))"
+        )
     rec, report = pose_recording(
         hand,
         camera,

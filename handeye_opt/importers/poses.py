@@ -326,12 +326,16 @@ def _correlation(x: NDArray, vx: NDArray, y: NDArray, vy: NDArray) -> tuple[floa
     return (float(a @ b / denom) if denom > 0 else -np.inf), count
 
 
+SPEED_WINDOW_S = 0.2
+"""Half-width (s) of the central difference of the rotation speeds :func:`estimate_time_offset` compares."""
+
+
 def estimate_time_offset(
     reference: PoseStream,
     other: PoseStream,
     *,
     max_offset_s: float = 1.0,
-    window_s: float = 0.2,
+    window_s: float = SPEED_WINDOW_S,
     step_s: float | None = None,
     max_gap_s: float | None = None,
 ) -> TimeOffset:
@@ -351,6 +355,15 @@ def estimate_time_offset(
             raise ValidationError(f"{s.report.source or 'pose stream'}: time alignment needs >= 3 stamped poses")
     ref_step = float(np.median(np.diff(reference.time)))  # type: ignore[arg-type]
     other_step = float(np.median(np.diff(other.time)))  # type: ignore[arg-type]
+    if _sparse(reference.time, window_s) or _sparse(other.time, window_s):
+        # the speed between samples is then that of the interpolation: on synchronised 1 Hz streams it
+        # found -0.068 s at correlation 0.999 and cost the hand-eye 0.35 mm
+        raise ValidationError(
+            f"{reference.report.source or 'the reference stream'} and {other.report.source or 'the other stream'}: "
+            f"poses every {max(ref_step, other_step):.3g} s "
+            f"(median) are too sparse to estimate a time offset from their rotation speeds (it needs poses at least "
+            f"every {2.0 * window_s:g} s); give the offset (--time-offset; 0 for views taken at rest)"
+        )
     step = step_s if step_s is not None else 0.5 * min(ref_step, other_step)
     gap = max_gap_s if max_gap_s is not None else 5.0 * max(ref_step, other_step)
     t = reference.time
@@ -382,6 +395,16 @@ def estimate_time_offset(
     offset = float(refined.x) if -refined.fun >= scores[best] else float(candidates[best])
     correlation, count = score(offset)
     return TimeOffset(offset, correlation, float(step), count * float(step))
+
+
+def _sparse(time: NDArray[np.float64], window_s: float = SPEED_WINDOW_S) -> bool:
+    """Whether stamps ``(N,)`` s are too far apart (median) for rotation speeds over ``window_s``."""
+    return float(np.median(np.diff(time))) > 2.0 * window_s
+
+
+def _same_stamps(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+    """Whether two streams' stamps ``(N,)`` are the same instants (to 1 us): paired already, offset 0."""
+    return a.shape == b.shape and bool(np.all(np.abs(a - b) <= 1e-6))
 
 
 def synchronise(
@@ -480,7 +503,10 @@ def pose_recording(
         T_base_hand, T_cam_target, report = hand.T, target.T, target.report
         report.note("unstamped samples paired by index")
     else:
-        if time_offset_s is None:
+        if time_offset_s is None and _same_stamps(hand.time, target.time) and _sparse(hand.time):
+            # views taken at rest, stamped together: no speed to align by, nothing to align
+            time_offset_s, note = 0.0, "time offset 0: both streams have the same stamps, too sparse to estimate one"
+        elif time_offset_s is None:
             found = estimate_time_offset(hand, target, max_offset_s=max_offset_s)
             if found.correlation < WEAKEST_SYNC_CORRELATION:
                 raise ValidationError(
