@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from handeye_opt.errors import DegenerateMotionError, ParameterError, ValidationError
 from handeye_opt.geometry import check_transforms
 
+from .board_moved import moved_board_warning
 from .diagnostics import (
     POORLY_DETERMINED_DEG,
     MotionDiagnostics,
@@ -265,7 +266,8 @@ def calibrate_hand_eye(
     if not units:  # the millimetre hint explains a large residual already
         warnings += translation_residual_warnings(residuals[1], _POSE_NAMES)
     large = large_residual_warning(median_residual_deg)
-    warnings += [large] if large else []
+    moved = None if large or units else moved_board_warning(T_base_hand, T_cam_target, setup)
+    warnings += [message for message in (large, moved) if message]
     # with consecutive pairs the motions' errors anticorrelate (each pose enters two with opposite signs),
     # which the independent-motion estimate does not see: it overstated the error 3-15x on RCM sessions
     std_deg = rotation_uncertainty_deg(X, used) if pairs == "all" else 0.0

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines.axxb.board_moved import moved_board_warning
 from baselines.axxb.diagnostics import (
     check_excitation,
     large_residual_warning,
@@ -325,7 +326,8 @@ def solve_rcm_adjoint(
         check_not_inverted(T_base_ecm, T_cam_target, pairs, motions, keep, X)
     rot, trans = motion_residuals(used.A, used.B, X)
     large = large_residual_warning(refuse_inconsistent(rot, POSE_NAMES, who="rcm-adjoint: "), "rcm-adjoint: ")
-    warnings += [large] if large else []
+    moved = None if large or units else moved_board_warning(T_base_ecm, T_cam_target, "eye-in-hand", "rcm-adjoint: ")
+    warnings += [message for message in (large, moved) if message]
     if not units:  # the millimetre hint explains a large residual already
         warnings += translation_residual_warnings(trans, POSE_NAMES)
     diagnostics: dict[str, Any] = {

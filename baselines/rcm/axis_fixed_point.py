@@ -49,6 +49,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from baselines.axxb.board_moved import moved_board_warning
 from baselines.axxb.diagnostics import (
     INCONSISTENT_RESIDUAL_DEG,
     check_excitation,
@@ -474,7 +475,8 @@ def solve_rcm_axis(
         diagnostics["rcm_spread_mm"] = pivot.spread_mm
         diagnostics["fixed_point_residual_mm_rms"] = float(1e3 * np.sqrt(np.mean(np.sum(fp**2, axis=1))))
     large = large_residual_warning(median_deg, "rcm-axis: ")
-    warnings += [large] if large else []
+    moved = None if large or units else moved_board_warning(T_base_ecm, T_cam_target, "eye-in-hand", "rcm-axis: ")
+    warnings += [message for message in (large, moved) if message]
     if not units:  # the millimetre hint explains a large residual already
         units = translation_residual_warnings(trans, POSE_NAMES)
         warnings += units
