@@ -28,10 +28,10 @@ def positive_int(text: str) -> int:
 
 
 def method_names(text: str | None) -> tuple[str, ...] | None:
-    """``--methods a,b`` as a tuple of names; None without ``--methods`` (every method)."""
+    """``--methods a,b`` as a tuple of names, each once, in order; None without ``--methods`` (every method)."""
     if text is None:
         return None
-    names = tuple(m.strip() for m in text.split(",") if m.strip())
+    names = tuple(dict.fromkeys(m.strip() for m in text.split(",") if m.strip()))
     if not names:
         raise ValidationError(
             f"--methods {text!r} names no method; give names, e.g. --methods pnp,gtsam-window, or omit it for all"

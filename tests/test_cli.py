@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 import subprocess
 import sys
 
@@ -193,3 +194,15 @@ def test_solve_scores_a_calibration_recording_against_its_truth(capsys, tmp_path
     code, out, _ = run(capsys, "solve", str(path), "-m", "tsai", "--json")
     handeye = json.loads(out)["score"]["handeye"]
     assert code == 0 and handeye["rotation_deg"]["mean"] < 1e-6 and handeye["translation_mm"]["mean"] < 1e-6
+
+
+def test_a_calibration_solve_prints_its_fit_and_a_score_without_truth_says_there_is_nothing(capsys, tmp_path):
+    from handeye_opt.sim.calibration import CalibrationConfig, simulate_calibration
+
+    rec = simulate_calibration(CalibrationConfig(motion="free", n_views=12), seed=0, images=False)
+    save_recording(rec, tmp_path / "cal.h5")
+    code, out, _ = run(capsys, "solve", str(tmp_path / "cal.h5"), "-m", "park", "-o", str(tmp_path / "est.h5"))
+    assert code == 0 and re.search(r"AX=XB residual [0-9.]+ deg / [0-9.]+ mm RMS over 66 motions", out), out
+    save_recording(dataclasses.replace(rec, truth=None), tmp_path / "real.h5")
+    code, out, _ = run(capsys, "score", str(tmp_path / "est.h5"), str(tmp_path / "real.h5"))
+    assert code == 0 and "nothing to score against" in out and "detections with confidence" not in out

@@ -161,3 +161,9 @@ def test_an_interrupted_compare_says_how_to_continue(files, tmp_path, capsys, mo
     err = capsys.readouterr().err
     assert f"saved in {tmp_path}; the same command again continues from them" in err
     assert err.rstrip().endswith("handeye-opt compare: interrupted")
+
+
+def test_methods_named_twice_run_once():
+    from comparisons.cli import method_names
+
+    assert method_names("pnp, gtsam-window,pnp") == ("pnp", "gtsam-window")

@@ -71,10 +71,8 @@ def _stats(stats: dict[str, Any] | None, unit: str) -> str:
 def print_score(result: dict[str, Any]) -> None:
     """Print a score (``Score.to_dict()``) as text, saying which metric is which."""
     mode = "causal (one-step-ahead)" if result["causal"] else "non-causal"
-    print(
-        f"score of {result['method']} on {result['recording']}: {mode}, {result['frames_scored']} frames, "
-        f"detections with confidence >= {result['min_confidence']}"
-    )
+    detections = f", detections with confidence >= {result['min_confidence']}" if result["keypoints"] else ""
+    print(f"score of {result['method']} on {result['recording']}: {mode}, {result['frames_scored']} frames{detections}")
     if result.get("psm_corrected"):
         print("  keypoints placed with the method's arm correction (psm_correction_mm) added to the kinematics")
     for name, kp in result["keypoints"].items():

@@ -101,9 +101,22 @@ def cmd_solve(args: argparse.Namespace) -> int:
             f"{estimate.method} on {rec.name}: {estimate.n_frames} frames, latency median {lat['median']:.3f} ms, "
             f"p95 {lat['p95']:.3f} ms" + (f"; wrote {args.output}" if args.output else "")
         )
+        fit = _fit_line(estimate.diagnostics)
+        if fit:
+            print(fit)
         if "score" in result:
             print_score(result["score"])
     return 0
+
+
+def _fit_line(diagnostics: dict[str, Any]) -> str | None:
+    """How well a calibration method's X fits its motions (a real session has no truth to score against)."""
+    rotation, translation = diagnostics.get("residual_rotation_deg_rms"), diagnostics.get("residual_translation_mm_rms")
+    if rotation is None or translation is None:
+        return None
+    used = diagnostics.get("n_used", diagnostics.get("n_motions"))
+    motions = f" over {used} motions" if used is not None else ""
+    return f"  AX=XB residual {rotation:.3g} deg / {translation:.3g} mm RMS{motions}"
 
 
 def cmd_score(args: argparse.Namespace) -> int:
@@ -116,6 +129,11 @@ def cmd_score(args: argparse.Namespace) -> int:
         print(json.dumps(jsonable(result), indent=2))
     else:
         print_score(result)
+        if not (result["keypoints"] or result["handeye"]):
+            print(
+                f"  nothing to score against: {args.recording} has no truth and no detections (a real calibration "
+                "session; `handeye-opt solve` prints its AX=XB residuals)"
+            )
     return 0
 
 
