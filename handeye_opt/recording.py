@@ -358,26 +358,21 @@ class Recording:
         return self
 
     def _validate_truth(self, truth: Truth) -> None:
-        """The truth's fields: per-frame shapes, metres, pixels, and (where the recording has arms and
-        keypoints) only arms and keypoints it has: one renamed would drop out of the scores silently."""
+        """The truth's fields: per-frame shapes, metres, pixels, and truth for every arm and keypoint of the
+        recording once it has some (one renamed would drop out of the scores silently; extra ones, of arms
+        or keypoints left out of the recording, are kept)."""
         n = self.n_frames
         if truth.T_cam_ecm is not None:
             _check_per_frame(truth.T_cam_ecm, "truth/T_cam_ecm", n)
             check_metres(truth.T_cam_ecm[:, :3, 3], "truth/T_cam_ecm", PLAUSIBLE_REACH_M["T_cam_ecm"])
+        _check_truth_names("T_ecm_psm", truth.T_ecm_psm, self.T_ecm_psm, "arm", "the truth's arms as the kinematics'")
+        _check_truth_names(
+            "keypoints", truth.keypoints, self.keypoints, "keypoint", "the clean pixels as the detections"
+        )
         for psm, T in truth.T_ecm_psm.items():
-            if self.T_ecm_psm and psm not in self.T_ecm_psm:
-                raise ValidationError(
-                    f"truth/T_ecm_psm/{psm}: the recording has no arm {psm!r} (arms: {sorted(self.T_ecm_psm)}); "
-                    "name the truth's arms as the kinematics'"
-                )
             _check_per_frame(T, f"truth/T_ecm_psm/{psm}", n)
             check_metres(T[:, :3, 3], f"truth/T_ecm_psm/{psm}", PLAUSIBLE_REACH_M["T_ecm_psm"])
         for name, px in truth.keypoints.items():
-            if self.keypoints and name not in self.keypoints:
-                raise ValidationError(
-                    f"truth/keypoints/{name}: the recording has no keypoint {name!r} (keypoints: "
-                    f"{sorted(self.keypoints)}); name the clean pixels as the detections"
-                )
             if px.shape != (n, 2):
                 raise ValidationError(f"truth/keypoints/{name}: shape {px.shape}, expected ({n}, 2)")
             if np.isinf(px).any():
@@ -428,6 +423,16 @@ def _check_per_frame(T: NDArray, name: str, n: int) -> None:
             f"{name}: shape {T.shape}, expected ({n}, 4, 4) (one transform per frame; `time` has {n} frames)"
         )
     check_transforms(T, name, tol=ORTHONORMAL_TOL)
+
+
+def _check_truth_names(field: str, truth: Mapping[str, Any], recorded: Mapping[str, Any], what: str, fix: str) -> None:
+    """Truth ``field`` names each of the recording's ``recorded`` (arms or keypoints) once it names any."""
+    missing = sorted(set(recorded) - set(truth)) if truth else []
+    if missing:
+        raise ValidationError(
+            f"truth/{field}: no truth for {what} {missing[0]!r} of the recording (truth has {sorted(truth)}); "
+            f"name {fix}"
+        )
 
 
 def check_metres(translations_m: NDArray, name: str, reach_m: float) -> None:

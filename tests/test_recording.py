@@ -153,10 +153,10 @@ def test_validation_errors(rec):
                   r"truth/keypoints/psm1_tip: every detection within 1\.5 px of the origin .* normalised"))  # fmt: skip
     renamed = {"psm7" if psm == "psm2" else psm: T_psm for psm, T_psm in rec.truth.T_ecm_psm.items()}
     cases.append((dataclasses.replace(rec, truth=dataclasses.replace(rec.truth, T_ecm_psm=renamed)),
-                  r"truth/T_ecm_psm/psm7: the recording has no arm 'psm7'"))  # fmt: skip
-    unknown = {**rec.truth.keypoints, "psm9_tip": rec.truth.keypoints["psm1_tip"]}
-    cases.append((dataclasses.replace(rec, truth=dataclasses.replace(rec.truth, keypoints=unknown)),
-                  r"truth/keypoints/psm9_tip: the recording has no keypoint 'psm9_tip'"))  # fmt: skip
+                  r"truth/T_ecm_psm: no truth for arm 'psm2' of the recording \(truth has "))  # fmt: skip
+    renamed = {"psm9_tip" if name == "psm1_tip" else name: px for name, px in rec.truth.keypoints.items()}
+    cases.append((dataclasses.replace(rec, truth=dataclasses.replace(rec.truth, keypoints=renamed)),
+                  r"truth/keypoints: no truth for keypoint 'psm1_tip' of the recording"))  # fmt: skip
     cases.append((dataclasses.replace(rec, images=np.zeros((n, 4, 4), np.float32)), "images: .* uint8"))
     tgt = T.copy()
     tgt[6, :3, :3] *= 1.01
