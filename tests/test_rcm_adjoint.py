@@ -167,3 +167,12 @@ def test_an_optical_axis_far_outside_its_prior_is_warned_of():
     result = solve_rcm_adjoint(scene.T_base_ecm, scene.T_cam_target, np.array([0.0, 0.0, 1.0]))
     assert result.diagnostics["axis_angle_deg"] > 25.0
     assert any("the optical axis ends" in w and "rig/scope_axis_ecm" in w for w in result.warnings), result.warnings
+
+
+def test_too_few_views_are_warned_of_as_poorly_determined():
+    # 3 views of the simulated session: 4.7 deg off, with no warning; the first-order 1-sigma said 5.2 deg
+    scene = synthetic_rcm_scene(3, seed=1, range_deg=3.0, noise_rot_deg=0.1, noise_trans_mm=0.2)
+    result = solve_rcm_adjoint(scene.T_base_ecm, scene.T_cam_target, scene.scope_axis_ecm)
+    assert any("rcm-adjoint: X is poorly determined" in w for w in result.warnings), result.warnings
+    many = synthetic_rcm_scene(30, seed=1, range_deg=15.0, noise_rot_deg=0.1, noise_trans_mm=0.2)
+    assert solve_rcm_adjoint(many.T_base_ecm, many.T_cam_target, many.scope_axis_ecm).warnings == ()

@@ -37,10 +37,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.axxb.board_moved import moved_board_warning
 from baselines.axxb.diagnostics import (
+    POORLY_DETERMINED_DEG,
     check_excitation,
     large_residual_warning,
     motion_residuals,
     refuse_inconsistent,
+    rotation_uncertainty_deg,
     translation_residual_warnings,
     unit_warnings,
 )
@@ -328,6 +330,15 @@ def solve_rcm_adjoint(
     large = large_residual_warning(refuse_inconsistent(rot, POSE_NAMES, who="rcm-adjoint: "), "rcm-adjoint: ")
     moved = None if large or units else moved_board_warning(T_base_ecm, T_cam_target, "eye-in-hand", "rcm-adjoint: ")
     warnings += [message for message in (large, moved) if message]
+    # as for the AX=XB solvers, with all pairs only (consecutive ones anticorrelate); the axis prior is left
+    # out, which overstates it a little: on 3 views of calibration-rcm 5.2 deg (the answer 4.7 deg off),
+    # 40 views 0.13-0.17 deg
+    std_deg = rotation_uncertainty_deg(X, used) if pairs == "all" and not (large or moved) else 0.0
+    if std_deg > POORLY_DETERMINED_DEG:
+        warnings.append(
+            f"rcm-adjoint: X is poorly determined: its rotation's 1-sigma is about {std_deg:.2g} deg (first order, "
+            f"from the {len(used)} motions' residuals); add views, with the ECM's yaw and pitch spread over their range"
+        )
     if not units:  # the millimetre hint explains a large residual already
         warnings += translation_residual_warnings(trans, POSE_NAMES)
     diagnostics: dict[str, Any] = {
