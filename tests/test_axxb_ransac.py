@@ -55,3 +55,15 @@ def test_ransac_is_seeded() -> None:
     a = calibrate_hand_eye(scene.T_base_hand, T_cam_target, ransac=True, seed=7)
     b = calibrate_hand_eye(scene.T_base_hand, T_cam_target, ransac=True, seed=7)
     assert np.array_equal(a.X, b.X)
+
+
+def test_ransac_keeping_few_motions_names_their_disagreement_not_small_rotations(caplog):
+    # views paired one off: RANSAC kept 84 of 780 motions and the warning said "record larger rotations",
+    # though the hand rotations reached 80 deg
+    from handeye_opt.sim.calibration import CalibrationConfig, simulate_calibration
+
+    rec = simulate_calibration(CalibrationConfig(motion="rcm", n_views=40), seed=1, images=False)
+    T_cam_target = rec.target.T_cam_target
+    result = calibrate_hand_eye(rec.T_base_ecm[1:], T_cam_target[:-1], "park", ransac=True)
+    poorly = [w for w in result.warnings if "poorly determined" in w]
+    assert poorly and all("RANSAC kept 84 of 741" in w and "larger rotations" not in w for w in poorly), poorly

@@ -272,10 +272,17 @@ def calibrate_hand_eye(
     # which the independent-motion estimate does not see: it overstated the error 3-15x on RCM sessions
     std_deg = rotation_uncertainty_deg(X, used) if pairs == "all" else 0.0
     if std_deg > POORLY_DETERMINED_DEG and large is None:
+        # RANSAC keeping a few of many motions: the rest disagree, which more rotation would not mend
+        advice = (
+            f"RANSAC kept {len(used.A)} of {n_outliers + len(used.A)} motions: check the others' pairing and that "
+            "the board stayed put"
+            if ransac and n_outliers > len(used.A)
+            else "record larger rotations, tens of degrees about at least two axes"
+        )
         warnings.append(
             f"X is poorly determined: its rotation's 1-sigma is about {std_deg:.2g} deg (first order, from the "
             f"{len(used.A)} motions' residuals and hand rotations of at most {diagnostics.rotation_range_deg[1]:.3g} "
-            "deg); record larger rotations, tens of degrees about at least two axes"
+            f"deg); {advice}"
         )
     for message in warnings:
         logger.warning(message)

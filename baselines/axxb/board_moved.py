@@ -20,11 +20,12 @@ from .diagnostics import translation_residuals
 from .motions import Setup, relative_motions
 from .solvers import solve_park
 
-MOVED_RATIO = 2.5
+MOVED_RATIO = 3.0
 """Across/within translation-residual ratio beyond which the board is said to have moved. The largest
 ratio over the splits: 1.03-1.66 on simulated sessions without a change (calibration-rcm and -free,
-seeds 1-3), 1.13-1.48 on the real moveit, ethz-asl and Tabb sessions; a slide of 1 mm after view 20
-of 40 gave 2.7-4.7, 2 mm 5.4-9.3, 5 mm 14-23."""
+seeds 1-3), 1.13-1.48 on the real moveit, ethz-asl and Tabb sessions, 2.6 on views paired one off
+(another fault, which the residual warning names without RANSAC); a slide of 1 mm after view 20 of 40
+gave 2.7-4.7, 2 mm 5.4-9.3, 5 mm 14-23."""
 MAX_VIEWS = 60
 """Sessions of more views are checked on this many, evenly spaced (a split between two of them still
 shows); the check solves X once per split, on all pairs of the views."""
