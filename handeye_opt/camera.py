@@ -7,7 +7,9 @@ k5, k6[, s1, s2, s3, s4]]])``; the tilted model (14 coefficients) is not support
 
 from __future__ import annotations
 
+import functools
 import logging
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -28,23 +30,31 @@ logger = logging.getLogger(__name__)
 _DIST_LENGTHS = (0, 4, 5, 8, 12)
 
 
+def _fold(dist: NDArray[np.float64]) -> tuple[float, float] | None:
+    """Where the radial distortion folds back: the normalised radius of the ray (tan of its angle) and the
+    distorted radius at which the distorted radius stops growing; None if it grows out to 76 deg off-axis."""
+    k = np.zeros(8)
+    k[: min(dist.size, 8)] = dist[:8]
+    r = np.linspace(0.0, _FOLD_SEARCH_RADIUS, 4001)
+    r2 = r**2
+    radial = (1 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]))) / (1 + r2 * (k[5] + r2 * (k[6] + r2 * k[7])))
+    distorted = r * radial
+    falls = np.flatnonzero((np.diff(distorted) <= 0) | ~np.isfinite(distorted[1:]))
+    return (float(r[falls[0]]), float(distorted[falls[0]])) if falls.size else None
+
+
 def _check_no_fold(K: NDArray[np.float64], dist: NDArray[np.float64], image_size: tuple[int, int]) -> None:
     """Raise if the radial distortion folds back inside the image: the distorted radius of a ray must grow
     with its angle until it reaches the farthest image corner, or two rays meet at one pixel and
     undistortion cannot invert the model (a calibration fitted beyond its data)."""
-    k = np.zeros(8)
-    k[: min(dist.size, 8)] = dist[:8]
-    r2 = np.linspace(0.0, _FOLD_SEARCH_RADIUS, 4001) ** 2
-    radial = (1 + r2 * (k[0] + r2 * (k[1] + r2 * k[4]))) / (1 + r2 * (k[5] + r2 * (k[6] + r2 * k[7])))
-    distorted = np.sqrt(r2) * radial
-    falls = np.flatnonzero((np.diff(distorted) <= 0) | ~np.isfinite(distorted[1:]))
-    if not falls.size:
+    fold = _fold(dist)
+    if fold is None:
         return
     width, height = image_size
     corners_x = (np.array([0.0, width - 1.0]) - K[0, 2]) / K[0, 0]
     corners_y = (np.array([0.0, height - 1.0]) - K[1, 2]) / K[1, 1]
     corner = float(np.hypot(np.abs(corners_x).max(), np.abs(corners_y).max()))
-    reach = float(distorted[falls[0]])
+    reach = fold[1]
     if reach < corner:
         raise ValidationError(
             f"camera/dist: {dist.tolist()} folds back at {reach * K[0, 0]:.0f} px from the principal point, inside "
@@ -167,6 +177,21 @@ class Camera:
         P = None if normalized else self.K
         out = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.dist, R=None, P=P, criteria=criteria)
         return out.reshape(-1, 2)
+
+    @functools.cached_property
+    def model_radius(self) -> float:
+        """The normalised radius (tan of a ray's angle off the optical axis) out to which the distortion
+        model holds: where it folds back (beyond it the polynomial is extrapolated, and a point projects
+        anywhere, 1e24 px away included); inf if it holds out to 76 deg."""
+        fold = _fold(self.dist)
+        return math.inf if fold is None else fold[0]
+
+    def in_model_range(self, points_cam: ArrayLike) -> NDArray[np.bool_]:
+        """Whether camera-frame points ``(N, 3)`` m are in front of the camera and within
+        :attr:`model_radius` of its axis: their projections mean something."""
+        p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return (p[:, 2] > 0) & (np.hypot(p[:, 0], p[:, 1]) <= self.model_radius * p[:, 2])
 
     def in_image(self, pixels: ArrayLike, margin_px: float = 0.0) -> NDArray[np.bool_]:
         """Whether pixels ``(N, 2)`` lie inside the image (``margin_px`` in from each edge)."""

@@ -78,11 +78,12 @@ class Score:
     handeye: dict[str, Stats] = field(default_factory=dict)
     latency_ms: Stats | None = None
     psm_corrected: bool = False
-    behind_camera: dict[str, int] = field(default_factory=dict)
-    """Projections the pixel metrics cannot include: ``keypoint_points`` (a keypoint's point behind the
-    camera under the estimate, in a scored frame: an instrument drawn back may really be) and
-    ``reference_frames`` (scored frames with a reference point behind it: the reference points lie at the
-    tips' depth in front of the true camera, so the hand-eye is grossly wrong in those frames)."""
+    unprojected: dict[str, int] = field(default_factory=dict)
+    """Points the pixel metrics leave out, in scored frames, because the estimate puts them behind the
+    camera or beyond the distortion model's range (:attr:`~handeye_opt.camera.Camera.model_radius`):
+    ``keypoint_points`` (an instrument drawn back or far out of view may really be there) and
+    ``reference_frames`` (frames with such a reference point: the reference points lie at the tips' depth
+    in the true view, so the hand-eye is grossly wrong in those frames)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -124,21 +125,22 @@ def reference_errors_px(
     T_cam_ecm: NDArray[np.float64], T_cam_ecm_true: NDArray[np.float64], recording: Recording
 ) -> NDArray[np.float64]:
     """Per-frame RMS reprojection error ``(N,)`` px of the reference points under ``T_cam_ecm`` vs truth
-    (NaN in a frame where one of them falls behind the camera: :func:`reference_behind_camera`)."""
+    (NaN in a frame where one of them cannot be projected: :func:`reference_unprojected`)."""
     p_cam = reference_points_cam(recording)
-    est = _reference_points_estimated(T_cam_ecm, T_cam_ecm_true, p_cam)
+    est = _reference_points_estimated(T_cam_ecm, T_cam_ecm_true, p_cam).reshape(-1, 3)
     cam = recording.camera
     ref_px = cam.project(p_cam)
-    est_px = cam.project(est.reshape(-1, 3)).reshape(est.shape[0], -1, 2)
+    est_px = cam.project(np.where(cam.in_model_range(est)[:, None], est, np.nan)).reshape(len(T_cam_ecm), -1, 2)
     return np.sqrt(np.mean(np.sum((est_px - ref_px[None]) ** 2, axis=-1), axis=1))
 
 
-def reference_behind_camera(
+def reference_unprojected(
     T_cam_ecm: NDArray[np.float64], T_cam_ecm_true: NDArray[np.float64], recording: Recording
 ) -> NDArray[np.bool_]:
-    """Frames ``(N,)`` where ``T_cam_ecm`` puts a reference point behind the camera (no pixel to compare)."""
+    """Frames ``(N,)`` where ``T_cam_ecm`` puts a reference point behind the camera or beyond the distortion
+    model's range (no pixel to compare)."""
     est = _reference_points_estimated(T_cam_ecm, T_cam_ecm_true, reference_points_cam(recording))
-    return (est[..., 2] <= 0).any(axis=1)
+    return ~recording.camera.in_model_range(est.reshape(-1, 3)).reshape(est.shape[:2]).all(axis=1)
 
 
 def _reference_points_estimated(
@@ -162,7 +164,7 @@ def frame_errors(
 
     Returns ``{"causal": bool, "psm_corrected": bool, "keypoints": {name: {"reproj_px", "reproj_clean_px",
     "tip_error_mm", "low_confidence"}}, "handeye": {"rotation_deg", "translation_mm", "reference_px"}}``,
-    arrays ``(N,)``; with truth also ``"reference_behind_camera" (N,)``. An estimate made on a recording of
+    arrays ``(N,)``; with truth also ``"reference_unprojected" (N,)``. An estimate made on a recording of
     another name is scored with a warning.
     """
     if not isinstance(estimate, Estimate) or not isinstance(recording, Recording):
@@ -192,21 +194,26 @@ def frame_errors(
     scored = np.isfinite(T).all(axis=(1, 2))
     for name, kp in recording.keypoints.items():
         p_cam = transform_points(T, placed_points_ecm(recording, name, correction))
-        pixels = cam.project(np.where(scored[:, None], p_cam, np.nan))
+        # beyond the distortion model's range a projection means nothing (1e24 px for a tip 100 mm off)
+        in_range = scored & cam.in_model_range(p_cam)
+        pixels = cam.project(np.where(in_range[:, None], p_cam, np.nan))
         low = kp.detected & (kp.confidence < min_confidence)
-        use = kp.detected & ~low & scored
+        use = kp.detected & ~low & in_range
         err = np.linalg.norm(pixels - kp.pixels, axis=1)
         entry = {
             "reproj_px": np.where(use, err, np.nan),
             "low_confidence": low,
             "behind_camera": scored & (p_cam[:, 2] <= 0),
+            "outside_model": scored & (p_cam[:, 2] > 0) & ~in_range,
         }
-        if has_truth and name in truth.keypoints:
-            clean = truth.keypoints[name]
-            entry["reproj_clean_px"] = np.where(scored, np.linalg.norm(pixels - clean, axis=1), np.nan)
+        p_true = None
         if has_truth and kp.psm in truth.T_ecm_psm:
             p_true = transform_points(truth.T_cam_ecm, recording.points_ecm(name, truth=True))
             entry["tip_error_mm"] = np.where(scored, np.linalg.norm(p_cam - p_true, axis=1) * 1e3, np.nan)
+        if has_truth and name in truth.keypoints:
+            clean_valid = in_range if p_true is None else in_range & cam.in_model_range(p_true)
+            clean = np.linalg.norm(pixels - truth.keypoints[name], axis=1)
+            entry["reproj_clean_px"] = np.where(clean_valid, clean, np.nan)
         out["keypoints"][name] = entry
     if has_truth:
         T_safe = np.where(scored[:, None, None], T, np.eye(4))
@@ -215,7 +222,7 @@ def frame_errors(
             "translation_mm": np.where(scored, translation_error(T_safe, truth.T_cam_ecm) * 1e3, np.nan),
             "reference_px": np.where(scored, reference_errors_px(T_safe, truth.T_cam_ecm, recording), np.nan),
         }
-        out["reference_behind_camera"] = scored & reference_behind_camera(T_safe, truth.T_cam_ecm, recording)
+        out["reference_unprojected"] = scored & reference_unprojected(T_safe, truth.T_cam_ecm, recording)
     out["frames_scored"] = int(scored.sum())
     return out
 
@@ -271,6 +278,7 @@ def score(
             "low_confidence_excluded": int(entry["low_confidence"].sum()),
             "not_detected": int((~kp.detected).sum()),
             "behind_camera": int(entry["behind_camera"].sum()),
+            "outside_model": int(entry["outside_model"].sum()),
         }
         for metric in ("reproj_px", "reproj_clean_px", "tip_error_mm"):
             if metric in entry:
@@ -279,9 +287,9 @@ def score(
         keypoints[name] = summary
     overall = {metric: Stats.of(np.concatenate(arrays)) for metric, arrays in pooled.items()}
     handeye = {metric: Stats.of(values) for metric, values in errors["handeye"].items()}
-    behind = {"keypoint_points": sum(summary["behind_camera"] for summary in keypoints.values())}
-    if "reference_behind_camera" in errors:
-        behind["reference_frames"] = int(errors["reference_behind_camera"].sum())
+    unprojected = {"keypoint_points": sum(k["behind_camera"] + k["outside_model"] for k in keypoints.values())}
+    if "reference_unprojected" in errors:
+        unprojected["reference_frames"] = int(errors["reference_unprojected"].sum())
     return Score(
         method=estimate.method,
         recording=recording.name,
@@ -293,5 +301,5 @@ def score(
         handeye=handeye,
         latency_ms=Stats.of(estimate.latency_s[estimate.start_frame :] * 1e3),
         psm_corrected=errors["psm_corrected"],
-        behind_camera=behind,
+        unprojected=unprojected,
     )

@@ -237,9 +237,11 @@ def test_points_behind_the_camera_are_counted_not_silently_left_out(caplog):
     s = score(Estimate("m", T, np.zeros(20), recording=rec.name), rec)
     assert s.handeye["reference_px"].n == 10 and s.handeye["reference_px"].max < 1e-9
     truth = score(Estimate("m", rec.truth.T_cam_ecm, np.zeros(20)), rec)
-    assert s.behind_camera["reference_frames"] == 10 and truth.behind_camera["reference_frames"] == 0
-    # this rig's psm1 tip is behind the true camera (never detected); flipped, psm2's is instead
-    assert s.behind_camera["keypoint_points"] == sum(k["behind_camera"] for k in s.keypoints.values()) == 20
+    assert s.unprojected["reference_frames"] == 10 and truth.unprojected["reference_frames"] == 0
+    # this rig's psm1 tip is behind the true camera (never detected); flipped, psm2's is instead, and
+    # psm1's lands far out of view (beyond the distortion model's range) in the flipped frames
+    assert [(k["behind_camera"], k["outside_model"]) for k in s.keypoints.values()] == [(10, 10), (10, 1)]
+    assert s.unprojected["keypoint_points"] == 31
     assert [k["behind_camera"] for k in truth.keypoints.values()] == [20, 0]
 
 
@@ -252,3 +254,18 @@ def test_latency_counts_the_frames_from_the_start_and_another_recording_is_warne
     assert est.summary()["latency_ms"]["median"] == pytest.approx(1.0)
     assert est.summary()["latency_ms"]["total_s"] == pytest.approx(15e-5 + 5e-3)
     assert f"estimate 'm' was made on recording 'other', scored here on '{rec.name}'" in caplog.text
+
+
+def test_projections_beyond_the_distortion_models_range_are_left_out_and_counted():
+    # a tip 100 mm off along -z under a barrel-distorted camera: its pixel error came out 1.5e24 px, one frame
+    # dominating any mean; beyond the model's fold the polynomial means nothing
+    rec = synthetic_recording(20, seed=0)
+    camera = dataclasses.replace(rec.camera, dist=np.array([-0.4044, 0.5816, 0.0, 0.0, -0.2155]))
+    rec = dataclasses.replace(rec, camera=camera)
+    T = np.array(rec.truth.T_cam_ecm)
+    T[:, 2, 3] -= 0.115
+    s = score(Estimate("m", T, np.zeros(20)), rec)
+    finite = [k["reproj_clean_px"].max for k in s.keypoints.values() if k["reproj_clean_px"].n]
+    assert all(v < 1e5 for v in finite), finite
+    assert s.unprojected["keypoint_points"] > 0 and s.unprojected["reference_frames"] > 0
+    assert camera.model_radius == pytest.approx(1.298, abs=2e-3)

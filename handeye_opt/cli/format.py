@@ -89,11 +89,14 @@ def print_score(result: dict[str, Any]) -> None:
         print(f"  hand-eye rotation error {_stats(he['rotation_deg'], 'deg')}")
         print(f"  hand-eye translation error {_stats(he['translation_mm'], 'mm')}")
         print(f"  reference-point reprojection {_stats(he['reference_px'], 'px')}")
-    behind = result.get("behind_camera") or {}
-    if behind.get("reference_frames"):
+    unprojected = result.get("unprojected") or {}
+    if unprojected.get("reference_frames"):
         print(
-            f"  in {behind['reference_frames']} frames the estimate puts reference points behind the camera: "
-            "grossly wrong there, and those frames are left out of the reference-point metric"
+            f"  in {unprojected['reference_frames']} frames the estimate puts reference points behind the camera or "
+            "far out of view: grossly wrong there, and those frames are left out of the reference-point metric"
         )
-    if behind.get("keypoint_points"):
-        print(f"  {behind['keypoint_points']} keypoint points behind the camera, left out of the pixel metrics")
+    if unprojected.get("keypoint_points"):
+        print(
+            f"  {unprojected['keypoint_points']} keypoint points behind the camera or beyond the distortion model's "
+            "range, left out of the pixel metrics"
+        )
