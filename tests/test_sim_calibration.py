@@ -143,7 +143,7 @@ def test_free_motion_is_well_conditioned_rcm_motion_is_not() -> None:
         ({"rcm_pitch_deg": 50.0}, "calibration.rcm_pitch_deg.*pitch range"),
         ({"rcm_roll_deg": 95.0}, "calibration.rcm_roll_deg"),
         ({"ecm_insertion_m": 0.25}, "calibration.ecm_insertion_m.*insertion range"),
-        ({"free_translation_m": 0.08}, "calibration.free_translation_m"),
+        ({"motion": "free", "free_translation_m": 0.08}, "calibration.free_translation_m"),
         ({"image_size": (0, 360)}, "calibration.image_size"),
         ({"board_distance_m": float("nan")}, "calibration.board_distance_m"),
         ({"min_corners": 3}, "calibration.min_corners"),
@@ -152,6 +152,13 @@ def test_free_motion_is_well_conditioned_rcm_motion_is_not() -> None:
 def test_bad_config_is_rejected_naming_the_field(kwargs: dict, message: str) -> None:
     with pytest.raises(ValidationError, match=message):
         CalibrationConfig(**kwargs)
+
+
+def test_a_near_board_is_refused_for_free_motion_only_the_one_it_would_reach() -> None:
+    # the rcm motion has no free translation: a 3 cm board was refused over free_translation_m's limit
+    assert CalibrationConfig(motion="rcm", board_distance_m=0.03).board_distance_m == 0.03
+    with pytest.raises(ValidationError, match=r"calibration.free_translation_m: 0.02 must be <= 0.015"):
+        CalibrationConfig(motion="free", board_distance_m=0.03)
 
 
 def test_bad_sources_are_rejected() -> None:

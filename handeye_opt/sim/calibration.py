@@ -134,7 +134,9 @@ class CalibrationConfig:
         for name in ("rcm_yaw_deg", "rcm_pitch_deg", "rcm_roll_deg", "rcm_insertion_m", "free_roll_deg"):
             checks.number(field(name), getattr(self, name), 0.0)
         checks.number(field("free_rotation_deg"), self.free_rotation_deg, 0.0, 80.0)
-        checks.number(field("free_translation_m"), self.free_translation_m, 0.0, self.board_distance_m / 2)
+        # the free motion's translation must keep the board in front of the camera; the rcm motion has none
+        free_limit = self.board_distance_m / 2 if self.motion == "free" else math.inf
+        checks.number(field("free_translation_m"), self.free_translation_m, 0.0, free_limit)
         checks.number(field("image_noise"), self.image_noise, 0.0, 64.0)
         checks.number(field("blur_px"), self.blur_px, 0.0, 20.0)
         self._check_joint_ranges()
