@@ -435,14 +435,26 @@ def _check_truth_names(field: str, truth: Mapping[str, Any], recorded: Mapping[s
         )
 
 
+CENTIMETRE_SPAN = 20.0
+"""A median length within this many ``reach_m`` may be centimetres as well as millimetres (board poses at
+30 cm read 30 m, six times a 5 m reach; in millimetres 60 times)."""
+
+
 def check_metres(translations_m: NDArray, name: str, reach_m: float) -> None:
-    """Raise when the median length of ``translations_m (M, 3)`` is beyond ``reach_m``: millimetres."""
+    """Raise when the median length of ``translations_m (M, 3)`` is beyond ``reach_m``: millimetres (or,
+    within :data:`CENTIMETRE_SPAN` of the reach, centimetres)."""
     lengths = np.linalg.norm(translations_m, axis=1)
     lengths = lengths[np.isfinite(lengths)]
-    if lengths.size and float(np.median(lengths)) > reach_m:
+    median = float(np.median(lengths)) if lengths.size else 0.0
+    if median > reach_m:
+        unit = (
+            "millimetres or centimetres: convert them to metres (divide by 1000, or by 100)"
+            if median < CENTIMETRE_SPAN * reach_m
+            else "millimetres: convert them to metres (divide by 1000)"
+        )
         raise ValidationError(
-            f"{name}: median translation {float(np.median(lengths)):.4g} m, beyond the {reach_m:g} m any "
-            "robot or board here spans; these look like millimetres: convert them to metres (divide by 1000)"
+            f"{name}: median translation {median:.4g} m, beyond the {reach_m:g} m any robot or board here "
+            f"spans; these look like {unit}"
         )
 
 

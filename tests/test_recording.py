@@ -176,8 +176,15 @@ def test_validation_errors(rec):
     target_mm = np.repeat(np.eye(4)[None], n, axis=0)
     target_mm[:, 2, 3] = 150.0
     cases.append(
-        (dataclasses.replace(rec, target=Target(target_mm, np.ones(n, bool))), "T_cam_target: median translation 150")
-    )
+        (dataclasses.replace(rec, target=Target(target_mm, np.ones(n, bool))),
+         r"T_cam_target: median translation 150 m.* look like millimetres: .*\(divide by 1000\)")
+    )  # fmt: skip
+    target_cm = target_mm.copy()
+    target_cm[:, 2, 3] = 15.0  # a board at 15 cm: the hint named millimetres alone
+    cases.append(
+        (dataclasses.replace(rec, target=Target(target_cm, np.ones(n, bool))),
+         r"T_cam_target: median translation 15 m.* millimetres or centimetres: .*divide by 1000, or by 100")
+    )  # fmt: skip
     cases.append((with_keypoint(rec, "psm1_tip", offset=np.array([0.0, 0.0, 10.2])), "psm1_tip/offset: .*millimetres"))
     size = np.array(rec.camera.image_size, dtype=float)
     px = rec.keypoints["psm1_tip"].pixels
