@@ -47,8 +47,9 @@ def moved_board_split(
     best_ratio, best_split = 0.0, 0
     for split in range(MIN_SIDE, len(views) - MIN_SIDE + 1):
         across = (motions.i < split) != (motions.j < split)
+        within_parts = motions.subset(~across)  # with their rotation logs, taken once for all splits
         try:
-            X = solve_park(motions.A[~across], motions.B[~across])
+            X = solve_park(within_parts.A, within_parts.B, within_parts.logs)
         except (np.linalg.LinAlgError, ValueError):  # a part without two rotation axes: no X from it
             continue
         residual = translation_residuals(motions.A, motions.B, X)
