@@ -106,9 +106,7 @@ def bench_one(
             start = time.perf_counter()
             estimate = method.solve(recording, **dict(params))
             wall = time.perf_counter() - start
-            # an online method's frames before its start are buffered, not estimated: their time is not its latency
-            latency = estimate.latency_s[estimate.start_frame :]
-            best = min(best, float(np.median(latency)) if kind == "online" else wall)
+            best = min(best, float(np.median(estimate.started_latency_s)) if kind == "online" else wall)
         peak = _maxrss_mb()
         row = BenchRow(
             name,

@@ -149,6 +149,12 @@ class Estimate:
         start = self.diagnostics.get("init_frame") if self.online else None
         return start if isinstance(start, int) and 0 <= start < self.n_frames else 0
 
+    @property
+    def started_latency_s(self) -> NDArray[np.float64]:
+        """Per-frame latency ``(N - start_frame,)`` s from :attr:`start_frame` on: an online method's frames
+        before it are buffered, not estimated, and their time is not its latency."""
+        return self.latency_s[self.start_frame :]
+
     def validate(self) -> Estimate:
         """Check shapes and values; raise ValidationError naming the field."""
         n = self.T_cam_ecm.shape[0] if self.T_cam_ecm.ndim == 3 else -1
@@ -216,9 +222,9 @@ class Estimate:
         return np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
 
     def summary(self) -> dict[str, Any]:
-        """Latency statistics (of the frames from :attr:`start_frame`; ``total_s`` of all) and diagnostics,
+        """Latency statistics (of :attr:`started_latency_s`; ``total_s`` of all frames) and diagnostics,
         JSON-serialisable."""
-        lat = self.latency_s[self.start_frame :]
+        lat = self.started_latency_s
         return {
             "method": self.method,
             "recording": self.recording,

@@ -299,7 +299,7 @@ def score(
         keypoints=keypoints,
         overall=overall,
         handeye=handeye,
-        latency_ms=Stats.of(estimate.latency_s[estimate.start_frame :] * 1e3),
+        latency_ms=Stats.of(estimate.started_latency_s * 1e3),
         psm_corrected=errors["psm_corrected"],
         unprojected=unprojected,
     )
