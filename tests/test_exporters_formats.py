@@ -358,3 +358,15 @@ def test_cli_export_refuses_options_its_format_would_ignore(tmp_path, fmt, optio
     with pytest.raises(ParameterError, match=message):
         args.run(args)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["est.h5"]
+
+
+def test_cli_export_passes_an_empty_frame_id_on_to_be_refused(tmp_path):
+    # `--parent-frame ""` was replaced by the default ECM (an `or` on the option) and written silently
+    save_estimate(estimate(), tmp_path / "est.h5")
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(
+        ["export", str(tmp_path / "est.h5"), "-f", "ros-yaml", "--parent-frame", "", "-o", str(tmp_path / "o.yaml")]
+    )
+    with pytest.raises(ParameterError, match="ros-yaml parent frame ''"):
+        args.run(args)

@@ -84,20 +84,14 @@ def run(args: argparse.Namespace) -> int:
             )  # fmt: skip
         time = recording.time
     T_ecm_base = read_psm_base(args.psm_base) if args.psm_base else None
-    statistic = args.statistic or "last"
+    # the options given, each for its format; the others take export_estimate's defaults
+    given = {option: getattr(args, option) for option in _FORMAT_OPTIONS if option not in ("recording", "psm_base")}
+    given = {option: value for option, value in given.items() if value is not None}
     path = export_estimate(
-        estimate,
-        args.output,
-        args.fmt,
-        statistic=statistic,
-        convention=args.convention,
-        time=time,
-        reference_frame=args.reference_frame if args.reference_frame is not None else "camera",
-        parent_frame=args.parent_frame or "ECM",
-        child_frame=args.child_frame,
-        T_ecm_base=T_ecm_base,
-        which=args.which,
-    )
+        estimate, args.output, args.fmt, convention=args.convention, time=time, T_ecm_base=T_ecm_base,
+        which=args.which, **given,
+    )  # fmt: skip
+    statistic = given.get("statistic", "last")
     start = estimate.start_frame if statistic != "last" else 0
     started = f", from frame {start}, where the method started" if start else ""
     what = "per-frame" if args.fmt == "csv" else f"{statistic} of {estimate.n_frames - start} frames{started}"
