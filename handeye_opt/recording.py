@@ -378,9 +378,7 @@ class Recording:
             if np.isinf(px).any():
                 raise ValidationError(f"truth/keypoints/{name}: contains inf; use NaN where not visible")
             # clean pixels of a tip out of view lie off the image: only those on it tell normalised coordinates
-            width, height = self.camera.image_size
-            on_image = (px[:, 0] >= -0.5) & (px[:, 0] < width) & (px[:, 1] >= -0.5) & (px[:, 1] < height)
-            check_pixel_scale(f"truth/keypoints/{name}", px[on_image], self.camera.image_size)
+            check_pixel_scale(f"truth/keypoints/{name}", px[self.camera.in_image(px)], self.camera.image_size)
 
     def summary(self) -> dict[str, Any]:
         """A JSON-serialisable description: frames, duration, rate, streams, detection rates."""
