@@ -125,31 +125,24 @@ def reference_errors_px(
     T_cam_ecm: NDArray[np.float64], T_cam_ecm_true: NDArray[np.float64], recording: Recording
 ) -> NDArray[np.float64]:
     """Per-frame RMS reprojection error ``(N,)`` px of the reference points under ``T_cam_ecm`` vs truth
-    (NaN in a frame where one of them cannot be projected: :func:`reference_unprojected`)."""
-    p_cam = reference_points_cam(recording)
-    est = _reference_points_estimated(T_cam_ecm, T_cam_ecm_true, p_cam).reshape(-1, 3)
-    cam = recording.camera
-    ref_px = cam.project(p_cam)
-    est_px = cam.project(np.where(cam.in_model_range(est)[:, None], est, np.nan)).reshape(len(T_cam_ecm), -1, 2)
-    return np.sqrt(np.mean(np.sum((est_px - ref_px[None]) ** 2, axis=-1), axis=1))
+    (NaN in a frame where one of them cannot be projected: behind the camera or beyond the distortion
+    model's range)."""
+    return _reference_errors(T_cam_ecm, T_cam_ecm_true, recording)[0]
 
 
-def reference_unprojected(
+def _reference_errors(
     T_cam_ecm: NDArray[np.float64], T_cam_ecm_true: NDArray[np.float64], recording: Recording
-) -> NDArray[np.bool_]:
-    """Frames ``(N,)`` where ``T_cam_ecm`` puts a reference point behind the camera or beyond the distortion
-    model's range (no pixel to compare)."""
-    est = _reference_points_estimated(T_cam_ecm, T_cam_ecm_true, reference_points_cam(recording))
-    return ~recording.camera.in_model_range(est.reshape(-1, 3)).reshape(est.shape[:2]).all(axis=1)
-
-
-def _reference_points_estimated(
-    T_cam_ecm: NDArray[np.float64], T_cam_ecm_true: NDArray[np.float64], p_cam: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """The reference points ``p_cam (R, 3)`` (true camera frame) where ``T_cam_ecm (N, 4, 4)`` puts them
-    ``(N, R, 3)`` m."""
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`reference_errors_px` ``(N,)`` and the frames ``(N,)`` where ``T_cam_ecm`` puts a reference point
+    where it cannot be projected."""
+    p_cam = reference_points_cam(recording)
     p_ecm = transform_points(inverse(T_cam_ecm_true)[:, None], p_cam[None])  # (N, R, 3)
-    return transform_points(T_cam_ecm[:, None], p_ecm)
+    est = transform_points(T_cam_ecm[:, None], p_ecm).reshape(-1, 3)
+    cam = recording.camera
+    projectable = cam.in_model_range(est)
+    est_px = cam.project(np.where(projectable[:, None], est, np.nan)).reshape(len(T_cam_ecm), -1, 2)
+    errors = np.sqrt(np.mean(np.sum((est_px - cam.project(p_cam)[None]) ** 2, axis=-1), axis=1))
+    return errors, ~projectable.reshape(len(T_cam_ecm), -1).all(axis=1)
 
 
 def frame_errors(
@@ -217,12 +210,13 @@ def frame_errors(
         out["keypoints"][name] = entry
     if has_truth:
         T_safe = np.where(scored[:, None, None], T, np.eye(4))
+        reference_px, unprojected = _reference_errors(T_safe, truth.T_cam_ecm, recording)
         out["handeye"] = {
             "rotation_deg": np.where(scored, np.degrees(rotation_error(T_safe, truth.T_cam_ecm)), np.nan),
             "translation_mm": np.where(scored, translation_error(T_safe, truth.T_cam_ecm) * 1e3, np.nan),
-            "reference_px": np.where(scored, reference_errors_px(T_safe, truth.T_cam_ecm, recording), np.nan),
+            "reference_px": np.where(scored, reference_px, np.nan),
         }
-        out["reference_unprojected"] = scored & reference_unprojected(T_safe, truth.T_cam_ecm, recording)
+        out["reference_unprojected"] = scored & unprojected
     out["frames_scored"] = int(scored.sum())
     return out
 
