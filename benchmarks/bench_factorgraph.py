@@ -3,7 +3,8 @@
 Prints four tables:
 
 1. per-frame latency of gtsam-window (everything a frame costs: its factors, the update, reading the
-   estimate and its covariance) at L = 30 and L = 100: median, p95, max (ms) and the real-time factor;
+   estimate and its covariance) at L = 30 and L = 100, on the synthetic rig and the presets, in
+   interleaved rounds: median, p95 (and its range over the rounds), max (ms) and the real-time factor;
 2. accuracy per preset and seed (simulator presets, and the synthetic constant / drifting rigs):
    causal clean-pixel reprojection RMS (px), 3-D tip error RMS (mm), reference-point error RMS (px)
    for pnp, gtsam-window (causal) and gtsam-batch (on the presets both also with ``psm_correction_auto=false``),
@@ -16,7 +17,8 @@ Prints four tables:
 4. consistency of the covariances: the fraction of frames whose truth lies inside the 95 % marginal
    ellipsoid and the mean normalised error (ANEES), where the model matches the truth and where not.
 
-Usage: ``python benchmarks/bench_factorgraph.py [--seeds 3] [--frames 2000] [--preset-frames 3000]``
+Usage: ``python benchmarks/bench_factorgraph.py [--seeds 3] [--frames 2000] [--preset-frames 3000]
+[--latency-rounds 3]``
 """
 
 from __future__ import annotations
@@ -59,39 +61,70 @@ def rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.nanmean(np.asarray(values) ** 2)))
 
 
-def latency_table(frames: int) -> None:
-    """Wall time as ``Estimate.latency_s`` records it, and the thread's CPU time (unaffected by other load)."""
-    print(f"\n## 1. gtsam-window per-frame latency (synthetic drifting rig, {frames} frames at 30 Hz)")
+def latency_table(frames: int, preset_frames: int, rounds: int) -> None:
+    """Wall time as ``Estimate.latency_s`` records it, and the thread's CPU time, in interleaved rounds.
+
+    This machine's speed varies by up to 1.6x between runs minutes apart, so every configuration runs once
+    per round, and the table gives the median over the rounds of each run's median and p95, the range of
+    the p95 over the rounds, and the slowest frame of all.
+    """
+    from handeye_opt.sim import simulate
+
+    print(f"\n## 1. gtsam-window per-frame latency ({rounds} interleaved rounds)")
     print(f"load average at start: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores")
-    print("arm correction: on where its tests find the arms apart beyond chance (the presets), never on this")
-    print("rig's exact kinematics; its rows force it (psm_correction_mm=2) to time what it adds")
+    print(f"synthetic: the drifting rig, {frames} frames at 30 Hz, whose exact kinematics never turn the arm")
+    print("correction on; its rows force it (psm_correction_mm=2) to time what it adds")
+    print(f"presets: seed 0, {preset_frames} frames, the defaults, where the arm correction turns itself on")
+    print("frames timed: from the window's first full window (synthetic) or frame 300 (presets)")
+    recordings = {"synthetic": synthetic_recording(frames, seed=0, drift=True)[0]}
+    recordings.update({preset: simulate(preset, frames=preset_frames, seed=0) for preset in PRESETS})
+    cases = [
+        ("synthetic", motion, "on" if correction_mm else "off", window,
+         {**SYNTHETIC_WINDOW, "motion_model": motion, "psm_correction_mm": correction_mm})
+        for motion in ("random-walk", "smooth") for correction_mm in (0.0, 2.0) for window in (30, 100)
+    ] + [
+        (preset, motion, "auto", window, {"motion_model": motion})
+        for preset in PRESETS for motion in ("random-walk", "smooth") for window in (30, 100)
+    ]  # fmt: skip
+    runs: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {i: [] for i in range(len(cases))}
+    for round_ in range(rounds):
+        for i, (name, _, _, window, params) in enumerate(cases):
+            skip = window if name == "synthetic" else 300
+            runs[i].append(_timed_run(recordings[name], {**params, "window": window}, skip))
+        print(f"  round {round_ + 1} of {rounds} done", file=sys.stderr)
     print(
-        "| motion model | arm correction | L | wall median / p95 / max ms | CPU median / p95 / max ms | "
-        "real-time factor (wall, CPU) |"
+        "| recording | motion model | arm correction | L | wall median / p95 (p95 range) / max ms | "
+        "CPU median / p95 (p95 range) / max ms | real-time factor (wall, CPU) |"
     )
-    print("|---|---|---|---|---|---|")
-    recording, _ = synthetic_recording(frames, seed=0, drift=True)
-    method = get_method("gtsam-window")
-    dt_ms = 1e3 * recording.duration_s / (recording.n_frames - 1)
-    for motion, correction_mm in (("random-walk", 0.0), ("random-walk", 2.0), ("smooth", 0.0), ("smooth", 2.0)):
-        for window in (30, 100):
-            params = {**SYNTHETIC_WINDOW, "window": window, "motion_model": motion, "psm_correction_mm": correction_mm}
-            session = method.open_session(StreamSpec.from_recording(recording), **params)
-            wall, cpu = [], []
-            for frame in recording.frames():
-                w0, c0 = time.perf_counter(), time.thread_time()
-                session.update(frame)
-                cpu.append(time.thread_time() - c0)
-                wall.append(time.perf_counter() - w0)
-            wall_ms, cpu_ms = np.array(wall[window:]) * 1e3, np.array(cpu[window:]) * 1e3  # full-window frames
-            print(
-                f"| {motion} | {'on' if correction_mm else 'off'} | {window} | {_stats(wall_ms)} | {_stats(cpu_ms)} | "
-                f"{dt_ms * len(wall_ms) / wall_ms.sum():.0f}x, {dt_ms * len(cpu_ms) / cpu_ms.sum():.0f}x |"
-            )
+    print("|---|---|---|---|---|---|---|")
+    for i, (name, motion, correction, window, _) in enumerate(cases):
+        recording = recordings[name]
+        dt_ms = 1e3 * recording.duration_s / (recording.n_frames - 1)
+        wall, cpu = [run[0] for run in runs[i]], [run[1] for run in runs[i]]
+        factors = ", ".join(f"{dt_ms / np.median([ms.mean() for ms in times]):.0f}x" for times in (wall, cpu))
+        cells = [name, motion, correction, str(window), _round_stats(wall), _round_stats(cpu), factors]
+        print(f"| {' | '.join(cells)} |")
+    print(f"load average at end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 
-def _stats(ms: np.ndarray) -> str:
-    return f"{np.median(ms):.3f} / {np.percentile(ms, 95):.3f} / {ms.max():.2f}"
+def _timed_run(recording: Recording, params: dict[str, Any], skip: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame wall and CPU times (ms) of one session over ``recording``, from frame ``skip``."""
+    session = get_method("gtsam-window").open_session(StreamSpec.from_recording(recording), **params)
+    wall, cpu = [], []
+    for frame in recording.frames():
+        w0, c0 = time.perf_counter(), time.thread_time()
+        session.update(frame)
+        cpu.append(time.thread_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return np.array(wall[skip:]) * 1e3, np.array(cpu[skip:]) * 1e3
+
+
+def _round_stats(runs: list[np.ndarray]) -> str:
+    """Median over the rounds of each run's median and p95, the p95's range, and the slowest frame (ms)."""
+    medians = [np.median(ms) for ms in runs]
+    p95s = [np.percentile(ms, 95) for ms in runs]
+    spread = f" ({min(p95s):.3f}-{max(p95s):.3f})" if len(runs) > 1 else ""
+    return f"{np.median(medians):.3f} / {np.median(p95s):.3f}{spread} / {max(ms.max() for ms in runs):.2f}"
 
 
 def _scores(recording, estimate, use_psm_correction: bool = True) -> tuple[float, float, float, float]:
@@ -415,6 +448,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=2000, help="frames of the synthetic recordings")
     parser.add_argument("--preset-frames", type=int, default=3000, help="frames of the simulator presets")
     parser.add_argument("--suj-frames", type=int, default=1500, help="frames of the setup-joint-error presets")
+    parser.add_argument("--latency-rounds", type=int, default=3, help="interleaved rounds of table 1")
     parser.add_argument("--coverage-seeds", type=int, default=40, help="seeds of the batch's constant-truth row")
     parser.add_argument(
         "--skip", nargs="*", default=[], choices=["latency", "accuracy", "causal", "suj", "bounds", "coverage"]
@@ -422,7 +456,7 @@ def main() -> None:
     parser.add_argument("--cases", nargs="*", default=None, help="accuracy rows to run (default: all)")
     args = parser.parse_args()
     if "latency" not in args.skip:
-        latency_table(args.frames)
+        latency_table(args.frames, args.preset_frames, args.latency_rounds)
     if "accuracy" not in args.skip:
         accuracy_table(args.seeds, args.frames, args.preset_frames, args.cases)
     if "causal" not in args.skip:
