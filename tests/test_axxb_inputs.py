@@ -179,9 +179,11 @@ def test_board_poses_in_centimetres_warn() -> None:
 
 
 def test_clean_and_noisy_sessions_do_not_warn_about_units(scene) -> None:
+    assert calibrate_hand_eye(scene.T_base_hand, scene.T_cam_target).warnings == ()
+    # 10 views with 3 mm of board noise: X is poorly determined (that is warned of), the units are right
     noisy = synthetic_scene(10, seed=23, noise_rot_deg=0.5, noise_trans_m=3e-3, hand_noise_rot_deg=0.1)
-    for s in (scene, noisy):
-        assert calibrate_hand_eye(s.T_base_hand, s.T_cam_target).warnings == ()
+    warnings = calibrate_hand_eye(noisy.T_base_hand, noisy.T_cam_target).warnings
+    assert not [w for w in warnings if "metres" in w], warnings
 
 
 def test_millimetres_warn_once() -> None:
@@ -208,6 +210,40 @@ def test_a_rotation_the_motions_barely_determine_is_warned_of() -> None:
     assert sigma_deg > 1.0 and np.degrees(rotation_error(few.X, rec.truth.T_cam_ecm[0])) < 4 * sigma_deg
     many = calibrate_hand_eye(T_base_ecm, T_cam_target, "park")
     assert not [w for w in many.warnings if "rotation's 1-sigma" in w]
+
+
+def test_a_translation_the_motions_barely_determine_is_warned_of() -> None:
+    # 10 views with 3 mm of board noise: the rotation is within 0.3 deg, the translation 5.6 mm off (RMS over
+    # seeds), and only the rotation was checked. The first-order 1-sigma against the error over the 15 of 20
+    # seeds warned of: measured median ratio 1.3 (the estimate is a little optimistic), so within 0.7-2.5.
+    from baselines.axxb.diagnostics import POORLY_DETERMINED_MM
+
+    ratios, warned = [], 0
+    for seed in range(20):
+        noisy = synthetic_scene(10, seed=seed, noise_rot_deg=0.5, noise_trans_m=3e-3, hand_noise_rot_deg=0.1)
+        result = calibrate_hand_eye(noisy.T_base_hand, noisy.T_cam_target, "park")
+        poorly = [w for w in result.warnings if "poorly determined" in w]
+        if poorly:
+            (warning,) = poorly
+            sigma_mm = float(re.search(r"translation's about ([\d.]+) mm", warning).group(1))
+            # the message rounds to 2 digits
+            assert sigma_mm >= 0.95 * POORLY_DETERMINED_MM and "translations disagree by" in warning, warning
+            assert "refine_hand_eye" in warning and "record larger rotations, tens" not in warning, warning
+            ratios.append(1e3 * np.linalg.norm(result.X[:3, 3] - noisy.X[:3, 3]) / sigma_mm)
+            warned += 1
+    assert warned >= 10 and 0.7 < np.median(ratios) < 2.5, (warned, ratios)
+    # the same views with 0.5 mm of board noise: 1-sigma ~0.5 mm, no warning
+    clean = synthetic_scene(10, seed=0, noise_rot_deg=0.1, noise_trans_m=5e-4)
+    assert calibrate_hand_eye(clean.T_base_hand, clean.T_cam_target, "park").warnings == ()
+
+
+def test_a_translation_in_another_unit_is_not_called_poorly_determined() -> None:
+    # board poses in centimetres: the unit hint says so; a translation 1-sigma in those units would mislead
+    scene = synthetic_scene(10, seed=22, distance_m=0.15, noise_rot_deg=0.1, noise_trans_m=5e-4)
+    T_cam_target = scene.T_cam_target.copy()
+    T_cam_target[:, :3, 3] *= 100.0
+    warnings = calibrate_hand_eye(scene.T_base_hand, T_cam_target).warnings
+    assert [w for w in warnings if "centimetres" in w] and not [w for w in warnings if "translation's about" in w]
 
 
 def test_residuals_beyond_the_noise_are_warned_of() -> None:

@@ -23,15 +23,14 @@ from handeye_opt.geometry import check_transforms
 
 from .board_moved import moved_board_warning
 from .diagnostics import (
-    POORLY_DETERMINED_DEG,
     MotionDiagnostics,
     axis_singular_values,
     check_excitation,
     inversion_check,
     large_residual_warning,
     motion_residuals,
+    poorly_determined_warning,
     refuse_inconsistent,
-    rotation_uncertainty_deg,
     summarise_motions,
     translation_residual_warnings,
     unit_warnings,
@@ -263,27 +262,18 @@ def calibrate_hand_eye(
     median_residual_deg = refuse_inconsistent(
         residuals[0], _POSE_NAMES, advice="" if ransac else ", or select the consistent views with ransac=True"
     )
-    if not units:  # the millimetre hint explains a large residual already
-        warnings += translation_residual_warnings(residuals[1], _POSE_NAMES)
+    # the millimetre hint explains a large residual already
+    residual_hint = [] if units else translation_residual_warnings(residuals[1], _POSE_NAMES)
+    warnings += residual_hint
     large = large_residual_warning(median_residual_deg)
     moved = None if large or units else moved_board_warning(T_base_hand, T_cam_target, setup)
     warnings += [message for message in (large, moved) if message]
     # with consecutive pairs the motions' errors anticorrelate (each pose enters two with opposite signs),
     # which the independent-motion estimate does not see: it overstated the error 3-15x on RCM sessions
-    std_deg = rotation_uncertainty_deg(X, used) if pairs == "all" else 0.0
-    if std_deg > POORLY_DETERMINED_DEG and large is None:
-        # RANSAC keeping a few of many motions: the rest disagree, which more rotation would not mend
-        advice = (
-            f"RANSAC kept {len(used.A)} of {n_outliers + len(used.A)} motions: check the others' pairing and that "
-            "the board stayed put"
-            if ransac and n_outliers > len(used.A)
-            else "record larger rotations, tens of degrees about at least two axes"
-        )
-        warnings.append(
-            f"X is poorly determined: its rotation's 1-sigma is about {std_deg:.2g} deg (first order, from the "
-            f"{len(used.A)} motions' residuals and hand rotations of at most {diagnostics.rotation_range_deg[1]:.3g} "
-            f"deg); {advice}"
-        )
+    if pairs == "all" and large is None:
+        translation = None if units or residual_hint else residuals[1]  # a unit hint explains it
+        poorly = poorly_determined_warning(X, used, translation, diagnostics, n_outliers if ransac else None)
+        warnings += [poorly] if poorly else []
     for message in warnings:
         logger.warning(message)
     logger.info(

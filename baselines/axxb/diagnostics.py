@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_opt.errors import DegenerateMotionError, ValidationError
-from handeye_opt.geometry import make_transform, rotation_angle
+from handeye_opt.geometry import make_transform, rotation_angle, skew
 
 from .motions import GateResult, Motions, Setup
 from .solvers import park_rotation, rotation_logs, solve_translation
@@ -67,6 +67,12 @@ all pairs): on the first 3 views of an RCM session (hand rotations 1.7-3.6 deg) 
 off, with no warning. Measured on calibration-rcm (seeds 0-5, 5, 10 and 40 views, both noise levels),
 Park's error over this 1-sigma: median 0.87, 90th percentile 1.6; 40 views give 0.11-0.17 deg (low
 noise) and 0.7-0.9 deg (high)."""
+POORLY_DETERMINED_MM = 3.0
+"""A 1-sigma translation uncertainty of X beyond this (mm) is warned of (:func:`translation_uncertainty_mm`,
+all pairs). Measured on calibration-rcm (seeds 0-5, both noise levels): 40 views 0.18-0.26 mm (low noise)
+and 1.1-1.6 mm (high); over 5, 10 and 40 views Park's error over it is a median 1.2 (90th percentile
+2.1). On the real data 0.99 mm (moveit), 1.0 mm (ethz-asl) and 13 mm (Tabb's DS1, whose solvers land 41
+mm apart and 46 mm from Tabb's result); 10 views with 3 mm of board noise give 3-5 mm, 5.6 mm off RMS."""
 
 
 class InvertedPosesError(ValidationError):
@@ -240,20 +246,21 @@ def translation_residual_warnings(translation_residuals: NDArray[np.float64], na
     ]
 
 
-def rotation_uncertainty_deg(X: NDArray[np.float64], motions: Motions) -> float:
-    """The largest 1-sigma (deg) of X's rotation, to first order, from the used ``motions``' rotations.
+def rotation_covariance(X: NDArray[np.float64], motions: Motions) -> NDArray[np.float64]:
+    """The covariance ``(3, 3)`` rad^2 of X's rotation ``R_X Exp(delta)``, to first order, from the used
+    ``motions``' rotations; infinite when undetermined.
 
     Their logs ``alpha_k = log R_A``, ``beta_k = log R_B`` satisfy ``alpha_k = R_X beta_k``;
     a perturbation ``R_X Exp(delta)`` changes the residual by ``R_X [beta_k]x delta``, so
     ``Cov(delta) = s^2 (sum_k |beta_k|^2 I - beta_k beta_k^T)^-1`` with ``s^2`` the residual variance per
     component across ``R_X beta_k`` (a residual along it is the angles' noise, which no rotation of X
     changes). Motions ``(i, j)`` that share poses (all pairs) are not independent: the covariance is
-    inflated by the motions' count over the independent ones (poses used - 1). Inf when undetermined.
+    inflated by the motions' count over the independent ones (poses used - 1).
     """
     alpha, beta = rotation_logs(motions.A, motions.B) if motions.logs is None else motions.logs
     K = len(beta)
     if K < 2:
-        return math.inf
+        return np.full((3, 3), math.inf)
     predicted = beta @ X[:3, :3].T
     residual = alpha - predicted
     # only the residual across R_X beta_k tells of delta (along it, the rotation angles' noise): 2 per motion
@@ -261,11 +268,101 @@ def rotation_uncertainty_deg(X: NDArray[np.float64], motions: Motions) -> float:
     across = residual - along[:, None] * predicted
     variance = float((across * across).sum()) / (2 * K - 3)
     information = float((beta * beta).sum()) * np.eye(3) - beta.T @ beta
-    smallest = float(np.linalg.eigvalsh(information)[0])
-    if smallest <= 0.0:
+    if float(np.linalg.eigvalsh(information)[0]) <= 0.0:
+        return np.full((3, 3), math.inf)
+    return variance * _dependence_inflation(motions) * np.linalg.inv(information)
+
+
+def rotation_uncertainty_deg(X: NDArray[np.float64], motions: Motions) -> float:
+    """The largest 1-sigma (deg) of X's rotation (:func:`rotation_covariance`); inf when undetermined."""
+    return _largest_sigma(rotation_covariance(X, motions), math.degrees(1.0))
+
+
+def translation_uncertainty_mm(
+    X: NDArray[np.float64],
+    motions: Motions,
+    translation_residuals: NDArray[np.float64],
+    rotation_cov: NDArray[np.float64],
+) -> float:
+    """The largest 1-sigma (mm) of X's translation, to first order, as the two-step solvers find it.
+
+    Given ``R_X``, ``t_X`` solves ``(R_A - I) t_X = R_X t_B - t_A`` in the least-squares sense, with the
+    design ``C_k = R_A_k - I = R_X (R_B_k - I) R_X^T`` (the hand rotations, as
+    :func:`~baselines.axxb.solvers.solve_translation` uses them). Its covariance is the gaps' variance per
+    component ``s^2`` (``translation_residuals`` (K,) m, 3 per motion) times ``(sum_k C_k^T C_k)^-1``,
+    inflated as the rotation's, plus ``R_X``'s uncertainty ``rotation_cov`` (3, 3) carried through
+    ``R_X t_B``: ``G Cov(delta) G^T`` with ``G = -(sum C^T C)^-1 sum_k C_k^T R_X [t_B_k]x``. Inf when
+    undetermined (rotations about one axis leave a translation along it free).
+    """
+    K = len(motions)
+    R_X = X[:3, :3]
+    if K < 2 or not np.isfinite(rotation_cov).all():
         return math.inf
+    hand = motions.B[:, :3, :3] - np.eye(3)  # R_B - I
+    normal = np.einsum("kji,kjl->il", hand, hand)  # sum (R_B - I)^T (R_B - I): R_X^T (sum C^T C) R_X
+    if float(np.linalg.eigvalsh(normal)[0]) <= 1e-12 * K:
+        return math.inf
+    normal_inv = np.linalg.inv(normal)
+    variance = float(translation_residuals @ translation_residuals) / (3 * K - 3)
+    noise = variance * _dependence_inflation(motions) * normal_inv  # in the hand frame: rotate by R_X
+    # sum_k C_k^T R_X [t_B]x = R_X sum_k (R_B - I)^T [t_B]x, so G = -R_X normal^-1 sum_k (R_B - I)^T [t_B]x
+    G = -R_X @ normal_inv @ np.einsum("kji,kjl->il", hand, skew(motions.B[:, :3, 3]))
+    covariance = R_X @ noise @ R_X.T + G @ rotation_cov @ G.T
+    return _largest_sigma(covariance, 1e3)
+
+
+def _dependence_inflation(motions: Motions) -> float:
+    """The motions' count over the independent ones (poses used - 1), at least 1: all pairs share poses."""
     independent = max(len(np.union1d(motions.i, motions.j)) - 1, 1)
-    return math.degrees(math.sqrt(variance * max(K / independent, 1.0) / smallest))
+    return max(len(motions) / independent, 1.0)
+
+
+def _largest_sigma(covariance: NDArray[np.float64], scale: float) -> float:
+    """``scale`` times the square root of the largest eigenvalue of ``covariance``; inf if not finite."""
+    if not np.isfinite(covariance).all():
+        return math.inf
+    return scale * math.sqrt(max(float(np.linalg.eigvalsh(covariance)[-1]), 0.0))
+
+
+def poorly_determined_warning(
+    X: NDArray[np.float64],
+    used: Motions,
+    translation_residuals: NDArray[np.float64] | None,
+    diagnostics: MotionDiagnostics,
+    ransac_outliers: int | None = None,
+) -> str | None:
+    """The warning when X's first-order 1-sigma exceeds :data:`POORLY_DETERMINED_DEG` in rotation or
+    :data:`POORLY_DETERMINED_MM` in translation (all pairs), with the likely cause: small rotations, large
+    translation residuals, or (with ``ransac_outliers``, the motions RANSAC dropped) the motions RANSAC
+    left out. ``translation_residuals`` (K,) m of the ``used`` motions; None leaves the translation out
+    (poses in another unit, which the unit hint says)."""
+    rotation_cov = rotation_covariance(X, used)
+    std_deg = _largest_sigma(rotation_cov, math.degrees(1.0))
+    std_mm = 0.0
+    if translation_residuals is not None:
+        std_mm = translation_uncertainty_mm(X, used, translation_residuals, rotation_cov)
+    if not (std_deg > POORLY_DETERMINED_DEG or std_mm > POORLY_DETERMINED_MM):
+        return None
+    largest_deg, residual_mm = diagnostics.rotation_range_deg[1], diagnostics.residual_translation_mm_rms
+    if ransac_outliers is not None and ransac_outliers > len(used):
+        # RANSAC keeping a few of many motions: the rest disagree, which more rotation would not mend
+        advice = (
+            f"RANSAC kept {len(used)} of {ransac_outliers + len(used)} motions: check the others' pairing and that "
+            "the board stayed put"
+        )
+    elif std_deg > POORLY_DETERMINED_DEG:
+        advice = "record larger rotations, tens of degrees about at least two axes"
+    else:  # the rotation is fine: the translation residuals over the rotations' lever
+        advice = (
+            f"the motions' translations disagree by {residual_mm:.3g} mm RMS: check the hand's kinematics and "
+            "the board poses, record larger rotations or more views, or refine X by the board's reprojection "
+            "(refine_hand_eye)"
+        )
+    translation = f" and its translation's about {std_mm:.2g} mm" if translation_residuals is not None else ""
+    return (
+        f"X is poorly determined: its rotation's 1-sigma is about {std_deg:.2g} deg{translation} (first order, from "
+        f"the {len(used)} motions' residuals and hand rotations of at most {largest_deg:.3g} deg); {advice}"
+    )
 
 
 def median_residual_deg(rotation_residuals: NDArray[np.float64]) -> float:
