@@ -56,7 +56,7 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
     """The comparison the command line describes (``--config FILE`` with command-line overrides, or cases)."""
     methods = method_names(args.methods)
     params = parse_param_overrides(args.param)
-    training = parse_param_overrides(args.train_set)
+    training = parse_param_overrides(args.train_set, "--train-set")
     variants = parse_variants(args.variant)
     run = {"workers": args.workers or 1, "dask": args.dask}
     if args.config:

@@ -41,7 +41,8 @@ from pathlib import Path
 from typing import Any
 
 from handeye_opt.atomic import atomic_write
-from handeye_opt.errors import ParameterError, ValidationError
+from handeye_opt.errors import HandEyeError, ParameterError, ValidationError
+from handeye_opt.methods import file_path, get_method
 
 from .cases import Case, check_cases, check_name
 
@@ -233,7 +234,7 @@ def from_toml(text: str, where: str = "comparison file") -> CompareConfig:
 
 
 def load_config(path: str | os.PathLike) -> CompareConfig:
-    """Read a comparison file; relative recording paths are taken relative to the file's folder."""
+    """Read a comparison file; relative recording and model paths are taken relative to the file's folder."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -244,6 +245,8 @@ def load_config(path: str | os.PathLike) -> CompareConfig:
 
 
 def _rebase(config: CompareConfig, folder: Path) -> CompareConfig:
+    """Relative recording paths, and relative file parameters (a learned method's model), under ``folder``."""
+
     def fix(spec):
         if spec is None or spec.path is None or Path(spec.path).is_absolute():
             return spec
@@ -253,7 +256,25 @@ def _rebase(config: CompareConfig, folder: Path) -> CompareConfig:
         replace(c, scene=fix(c.scene), calibration=fix(c.calibration), training=tuple(fix(t) for t in c.training))
         for c in config.cases
     )
-    return replace(config, cases=cases)
+    params = {
+        label: {
+            key: str(folder / value)
+            if isinstance(value, str) and value and _is_file_param(config, label, key) and not Path(value).is_absolute()
+            else value
+            for key, value in values.items()
+        }
+        for label, values in config.params.items()
+    }
+    return replace(config, cases=cases, params=params)
+
+
+def _is_file_param(config: CompareConfig, label: str, key: str) -> bool:
+    """Whether parameter ``key`` of method (or variant) ``label`` names a file; unknown ones are not."""
+    try:
+        param = get_method(config.variants.get(label, label)).params.get(key)
+    except HandEyeError:  # an unknown method is reported when the comparison is planned
+        return False
+    return param is not None and param.type is file_path
 
 
 def _absolute(config: CompareConfig) -> CompareConfig:
@@ -261,7 +282,7 @@ def _absolute(config: CompareConfig) -> CompareConfig:
 
 
 def save_config(config: CompareConfig, path: str | os.PathLike) -> Path:
-    """Write the comparison file atomically (recording paths made absolute so it runs from anywhere)."""
+    """Write the comparison file atomically (recording and model paths made absolute so it runs from anywhere)."""
     target = Path(path)
     with atomic_write(target, suffix=".toml") as tmp:
         tmp.write_text(to_toml(_absolute(config)), encoding="utf-8")
@@ -279,13 +300,15 @@ def parse_variants(pairs: list[str]) -> dict[str, str]:
     return out
 
 
-def parse_param_overrides(pairs: list[str]) -> dict[str, dict[str, str]]:
-    """``["pnp.sigma_px=2.5"]`` to ``{"pnp": {"sigma_px": "2.5"}}`` (values parsed later by each method)."""
+def parse_param_overrides(pairs: list[str], option: str = "--param") -> dict[str, dict[str, str]]:
+    """``["pnp.sigma_px=2.5"]`` to ``{"pnp": {"sigma_px": "2.5"}}`` (values parsed later by each method);
+    ``option`` (``--param`` or ``--train-set``) is what errors name."""
+    example = "lstm.epochs=10" if option == "--train-set" else "pnp.sigma_px=2.5"
     out: dict[str, dict[str, str]] = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         method, dot, name = key.strip().partition(".")
         if not sep or not dot or not method or not name:
-            raise ParameterError(f"--param {pair!r}: expected METHOD.KEY=VALUE, e.g. --param pnp.sigma_px=2.5")
+            raise ParameterError(f"{option} {pair!r}: expected METHOD.KEY=VALUE, e.g. {option} {example}")
         out.setdefault(method, {})[name.strip()] = value.strip()
     return out

@@ -488,6 +488,11 @@ def plan(config: CompareConfig, out_dir: Path, registry: Mapping[str, type[Metho
     trainings: dict[tuple[str, tuple[RecordingSpec, ...]], TrainTask] = {}
     for name, cls in methods.items():
         if method_source(cls, cls().resolve_params(config.params.get(name, {}))) != "training":
+            if name in config.training:  # a learned method given its model
+                raise ValidationError(
+                    f"training settings for {name!r} (--train-set {name}.KEY) would be ignored: its model is given "
+                    f"(--param {name}.model); drop one of them"
+                )
             continue
         settings = dict(config.training.get(name, {}))
         _check_training_settings(name, cls.name, settings)
@@ -496,6 +501,11 @@ def plan(config: CompareConfig, out_dir: Path, registry: Mapping[str, type[Metho
             key = train_key(cls, spec_set, validation, settings)
             path = Path(out_dir).resolve() / MODELS_DIR / f"{name}-{key[:12]}.pt"
             trainings[(name, spec_set)] = TrainTask(name, cls, spec_set, validation, settings, key, str(path))
+    if not trainings and any(c.training for c in config.cases):
+        raise ValidationError(
+            "the cases' training recordings (--train) would be unused: no method compared is trained here (a "
+            "learned method given its model is not); drop --train, or compare a learned method without a model"
+        )
     tasks = []
     for case in config.cases:
         for name, cls in methods.items():

@@ -58,6 +58,10 @@ LSTM = ["compare", "{a}", "--methods", "lstm", "--out", "{tmp}/sim"]
         ([*LSTM, "--param", "lstm.model={tmp}"], "is a folder"),
         ([*LSTM, "--train", "{b}", "--train-set", "lstm.nosuch=3"], "--train-set lstm.nosuch: unknown training"),
         ([*LSTM, "--train", "{b}", "--train-set", "pnp.epochs=3"], "(--train-set pnp.KEY), which is not a learned"),
+        ([*LSTM, "--train", "{b}", "--train-set", "lstm.epochs"], "--train-set 'lstm.epochs': expected METHOD.KEY="),
+        # with a model given, training options would be dropped without a word
+        ([*LSTM, "--param", "lstm.model={a}", "--train-set", "lstm.epochs=3"], "would be ignored: its model is"),
+        ([*LSTM, "--param", "lstm.model={a}", "--train", "{b}"], "training recordings (--train) would be unused"),
         (["bench"], "give a recording or --preset"),
         (["bench", "{a}", "--methods", "nope"], "unknown method 'nope'"),
         (["bench", "{a}", "--methods", ""], "--methods '' names no method"),

@@ -89,6 +89,25 @@ def test_relative_recording_paths_are_relative_to_the_file(tmp_path):
     assert config.cases[0].scene.path == str(tmp_path / "rec.h5")
 
 
+def test_model_paths_are_saved_absolute_and_read_relative_to_the_file(tmp_path, monkeypatch):
+    # the model stayed as given ("lstm.pt"): the file's own header (cd OUT; compare --config) could not read
+    # it, and from another folder it scored another lstm.pt silently
+    monkeypatch.chdir(tmp_path)
+    args = _parse(["a.h5", "--methods", "lstm", "--param", "lstm.model=lstm.pt", "--out", "out"])
+    config = config_from_args(args)
+    save_config(config, tmp_path / "out" / CONFIG_NAME)
+    saved = load_config(tmp_path / "out" / CONFIG_NAME)
+    assert saved.params["lstm"]["model"] == str(tmp_path / "lstm.pt")
+    assert saved.cases[0].scene.path == str(tmp_path / "a.h5")
+    # a variant of lstm takes its model the same way; other parameters are left as they are
+    (tmp_path / "cmp.toml").write_text(
+        'methods = ["lstm-b", "pnp"]\n[variants]\nlstm-b = "lstm"\n[params.lstm-b]\nmodel = "models/b.pt"\n'
+        '[params.pnp]\nsigma_px = "3"\n[[cases]]\nname = "x"\nscene = { path = "rec.h5" }\n'
+    )
+    config = load_config(tmp_path / "cmp.toml")
+    assert config.params == {"lstm-b": {"model": str(tmp_path / "models" / "b.pt")}, "pnp": {"sigma_px": "3"}}
+
+
 def test_the_saved_config_reproduces_the_same_results(tmp_path):
     files = write_recordings(tmp_path)
     args = _parse([files["a"], files["b"], "--methods", "pnp", "--no-figures", "--out", str(tmp_path / "first")])

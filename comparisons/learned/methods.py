@@ -11,7 +11,7 @@ import numpy as np
 from handeye_opt.camera import Camera
 from handeye_opt.errors import MissingStreamError, ParameterError, ValidationError
 from handeye_opt.geometry import ORTHONORMAL_TOL, check_transforms
-from handeye_opt.methods.base import FrameEstimate, OnlineMethod, Param, StreamSpec
+from handeye_opt.methods.base import FrameEstimate, OnlineMethod, Param, StreamSpec, file_path
 from handeye_opt.recording import PLAUSIBLE_REACH_M, Frame, Recording, check_metres
 
 from .checkpoint import TrainedModel, camera_signature, load_model
@@ -200,7 +200,7 @@ class LstmMethod(OnlineMethod):
     requires: ClassVar[tuple[str, ...]] = ("kinematics", "keypoints", "images")
     needs_training: ClassVar[bool] = True
     params: ClassVar[dict[str, Param]] = {
-        "model": Param(None, "trained model file (.pt) from `handeye-opt train`", type=str),
+        "model": Param(None, "trained model file (.pt) from `handeye-opt train`", type=file_path),
     }
 
     def _model_path(self, params: dict[str, Any]) -> str:

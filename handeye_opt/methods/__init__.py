@@ -1,6 +1,6 @@
 """The method protocol and the registry of methods (entry-point group ``handeye_opt.methods``)."""
 
-from .base import FrameEstimate, Method, OnlineMethod, Param, Session, StreamSpec, parse_bool
+from .base import FrameEstimate, Method, OnlineMethod, Param, Session, StreamSpec, file_path, parse_bool
 from .registry import available_methods, broken_methods, get_method
 
 __all__ = [
@@ -12,6 +12,7 @@ __all__ = [
     "StreamSpec",
     "available_methods",
     "broken_methods",
+    "file_path",
     "get_method",
     "parse_bool",
 ]

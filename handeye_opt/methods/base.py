@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import reprlib
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -34,6 +36,17 @@ def parse_bool(text: str | bool) -> bool:
     if value in ("0", "false", "no", "off"):
         return False
     raise ValueError(f"{text!r} is not a boolean (true/false)")
+
+
+def file_path(value: str | os.PathLike) -> str:
+    """A parameter that names a file: a string or path-like (a comparison file keeps it relative to its own
+    folder, as it keeps recordings)."""
+    if not isinstance(value, (str, os.PathLike)):
+        raise TypeError(f"expected a file path (str or path-like), got a {type(value).__name__}")
+    path = os.fspath(value)
+    if not path.strip():
+        raise ValueError("expected a file path, got an empty string")
+    return str(path)
 
 
 _INT64_LIMIT = 2**63
@@ -77,8 +90,8 @@ class Param:
             value = _whole_number(name, value)
         try:
             parsed = self.type(value)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ParameterError(f"parameter {name}={value!r}: {exc}") from None
+        except (TypeError, ValueError, OverflowError) as exc:  # any object: its repr shortened
+            raise ParameterError(f"parameter {name}={reprlib.repr(value)}: {exc}") from None
         if self.choices is not None and parsed not in self.choices:
             raise ParameterError(f"parameter {name}={value!r}: choose one of {', '.join(map(str, self.choices))}")
         if isinstance(parsed, (int, float)) and not isinstance(parsed, bool):
