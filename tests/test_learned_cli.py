@@ -130,7 +130,7 @@ def test_resuming_with_fewer_epochs_than_the_state_holds_is_refused(capsys, rec_
     ("frames", "settings", "message"),
     [
         (20, [], "detected keypoints to validate on"),
-        (100, ["--set", "sequence_length=90"], "leaves at most 80 frames to train on, fewer than sequence_length=90"),
+        (100, ["--set", "sequence_length=90"], "leaves 80 frames to train on, fewer than sequence_length=90"),
     ],
 )
 def test_a_recording_too_short_for_the_automatic_split_is_named_with_the_split(

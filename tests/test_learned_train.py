@@ -210,10 +210,10 @@ def test_recordings_without_detections_have_nothing_to_train_on(data):
     rec = data[0][0]
     blind = {k: dataclasses.replace(kp, pixels=np.full_like(kp.pixels, np.nan)) for k, kp in rec.keypoints.items()}
     blind_rec = dataclasses.replace(rec, keypoints=blind)
-    with pytest.raises(DegenerateMotionError, match="training recordings .* hold 0 detected keypoints"):
+    with pytest.raises(DegenerateMotionError, match=r"training recording 1 \('synthetic-1'\): 0 detected keypoints"):
         train(TrainConfig(method="lstm", **TINY), [blind_rec], data[1], progress=False)
-    with pytest.raises(DegenerateMotionError, match="validation recordings .* hold 0 detected keypoints"):
-        train(TrainConfig(method="lstm", **TINY), data[0], [blind_rec], progress=False)
+    with pytest.raises(DegenerateMotionError, match=r"validation recording 3 \('synthetic-1'\): 0 detected keypoints"):
+        train(TrainConfig(method="lstm", **TINY), data[0], [*data[1], *data[0][1:], blind_rec], progress=False)
 
 
 def test_numpy_settings_are_stored_as_python_numbers_and_unloadable_models_are_not_written(trained, tmp_path):

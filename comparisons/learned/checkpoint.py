@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -157,6 +158,10 @@ def load_model(path: str | os.PathLike, method: str | None = None) -> TrainedMod
         network.load_state_dict(payload["state_dict"])
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError, ParameterError) as exc:
         raise CheckpointError(f"{p}: damaged model file ({type(exc).__name__}: {str(exc)[:200]})") from None
+    if payload.get("method") != config.method:
+        raise CheckpointError(
+            f"{p}: damaged model file (method {payload.get('method')!r} but settings for {config.method!r}); retrain"
+        )
     if method is not None and config.method != method:
         raise CheckpointError(
             f"{p}: model was trained for method {config.method!r}, not {method!r}; use --method {config.method}"
@@ -164,8 +169,37 @@ def load_model(path: str | os.PathLike, method: str | None = None) -> TrainedMod
     if not all(torch.isfinite(v).all() for v in network.state_dict().values() if v.is_floating_point()):
         raise CheckpointError(f"{p}: the weights are not finite (the training diverged); retrain with lower rates")
     network.eval()
+    return TrainedModel(network, _history(payload, p), _cameras(payload, p))
+
+
+def _history(payload: dict[str, Any], path: Path) -> dict[str, Any]:
+    """The file's training history (``{}`` if it has none); another kind of value is a damaged file."""
     history = payload.get("history", {})
+    if not isinstance(history, dict):
+        raise CheckpointError(f"{path}: damaged model file (history {history!r:.60}, expected a dict); retrain")
+    return history
+
+
+def _cameras(payload: dict[str, Any], path: Path) -> list[list[float]]:
+    """The file's training cameras (:func:`camera_signature` each; ``[]`` in a file written before the field).
+
+    Outside the checksum, which covers what files of this version hold, so checked here: a damaged entry is
+    a :class:`CheckpointError`, never a wrong or unknown camera.
+    """
     cameras = payload.get("cameras", [])
-    return TrainedModel(
-        network, history if isinstance(history, dict) else {}, cameras if isinstance(cameras, list) else []
-    )
+    if not isinstance(cameras, list) or not all(_is_camera(entry) for entry in cameras):
+        raise CheckpointError(
+            f"{path}: damaged model file (cameras {cameras!r:.100}, expected [[width, height, fx, fy, cx, cy], "
+            "...] px); retrain with `handeye-opt train`"
+        )
+    return [[float(v) for v in entry] for entry in cameras]
+
+
+def _is_camera(entry: Any) -> bool:
+    """``[width, height, fx, fy, cx, cy]``: a whole positive size, positive focal lengths, finite numbers."""
+    if not isinstance(entry, list) or len(entry) != 6:
+        return False
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in entry):
+        return False
+    width, height, fx, fy, _, _ = entry
+    return min(width, height, fx, fy) > 0 and float(width).is_integer() and float(height).is_integer()

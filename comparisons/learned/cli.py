@@ -12,10 +12,10 @@ from handeye_opt.recording import Recording
 from handeye_opt.recording_io import load_recording
 
 from .config import METHODS, TrainConfig, parse_settings
-from .data import check_recording, detection_count, split_recordings
-from .figures import save_loss_curve
+from .data import MIN_DETECTIONS, check_recording, check_trainable, detection_count, split_recordings
+from .figures import FIGURE_SUFFIXES, save_loss_curve
 from .resume import state_path
-from .train import MIN_DETECTIONS, train
+from .train import train
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -64,7 +64,7 @@ def _checked(path: str, config: TrainConfig) -> Recording:
 def _held_out(
     paths: list[str], recordings: list[Recording], config: TrainConfig
 ) -> tuple[list[Recording], list[Recording]]:
-    """Without --val: the last ``val_fraction`` of each training recording validates; errors name files and split."""
+    """Without --val: the last ``val_fraction`` of each training recording validates; errors name the file and split."""
     split = f"holding out the last {config.val_fraction:.0%} of each training recording for validation (no --val given)"
     fix = "pass --val REC, or change the split with --set val_fraction=F"
     train_recs, val_recs = [], []
@@ -73,22 +73,34 @@ def _held_out(
             (train_part,), (val_part,) = split_recordings([recording], config.val_fraction)
         except ValidationError:
             raise ValidationError(f"{path}: {recording.n_frames} frames, too few for {split}; {fix}") from None
+        detections = detection_count(val_part, config)
+        if detections < MIN_DETECTIONS:
+            raise DegenerateMotionError(
+                f"{path}: {split} leaves {detections} detected keypoints to validate on, fewer than "
+                f"{MIN_DETECTIONS}; {fix}"
+            )
+        if train_part.n_frames < config.sequence_length:
+            raise ValidationError(
+                f"{path}: {split} leaves {train_part.n_frames} frames to train on, fewer than sequence_length="
+                f"{config.sequence_length}; {fix}, or --set sequence_length=N"
+            )
         train_recs.append(train_part)
         val_recs.append(val_part)
-    files = ", ".join(paths)
-    detections = sum(detection_count(r, config) for r in val_recs)
-    if detections < MIN_DETECTIONS:
-        raise DegenerateMotionError(
-            f"{files}: {split} leaves {detections} detected keypoints to validate on, fewer than {MIN_DETECTIONS}; "
-            f"{fix}"
-        )
-    longest = max(r.n_frames for r in train_recs)
-    if longest < config.sequence_length:
-        raise ValidationError(
-            f"{files}: {split} leaves at most {longest} frames to train on, fewer than sequence_length="
-            f"{config.sequence_length}; {fix}, or --set sequence_length=N"
-        )
     return train_recs, val_recs
+
+
+def _require_trainable(paths: list[str], recordings: list[Recording], config: TrainConfig, role: str) -> None:
+    """Refuse, naming the file, a ``role`` recording that gives nothing to train or validate on (no frame is read)."""
+    for path, recording in zip(paths, recordings, strict=True):
+        try:
+            check_trainable(recording, config, role)
+        except (DegenerateMotionError, ValidationError) as exc:
+            raise type(exc)(f"{path}: {exc}") from None
+
+
+def _loss_stem(output: Path) -> str:
+    """The loss figures' path without suffix: ``MODEL.pt`` -> ``MODEL-loss`` (``.png``, ``.pdf``)."""
+    return output.with_suffix("").as_posix() + "-loss"
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -98,14 +110,19 @@ def run_train(args: argparse.Namespace) -> int:
     if args.seed is not None:
         overrides["seed"] = args.seed
     config = TrainConfig(method=args.method).with_overrides(overrides)
-    output = Path(args.output)
-    check_writable(output, inputs=[*args.train, *args.val])  # before the training, not after it
+    output, state = Path(args.output), state_path(args.output)
+    figures = _loss_stem(output)
+    for path in (output, state, *(figures + suffix for suffix in FIGURE_SUFFIXES)):
+        check_writable(path, inputs=[*args.train, *args.val])  # before the training, not after it
     train_recs = [_checked(path, config) for path in args.train]
     val_recs = [_checked(path, config) for path in args.val]
+    val_paths = args.val
     if not val_recs:
         train_recs, val_recs = _held_out(args.train, train_recs, config)
+        val_paths = args.train
         print(f"validating on the last {config.val_fraction:.0%} of each training recording (no --val given)")
-    state = state_path(output)
+    _require_trainable(args.train, train_recs, config, "training")
+    _require_trainable(val_paths, val_recs, config, "validation")
     try:
         model = train(config, train_recs, val_recs, progress=not args.no_progress, state=state, resume=args.resume)
     except KeyboardInterrupt:
@@ -114,7 +131,7 @@ def run_train(args: argparse.Namespace) -> int:
         raise
     model.save(output)
     state.unlink(missing_ok=True)
-    png, pdf = save_loss_curve(model, output.with_suffix("").as_posix() + "-loss")
+    png, pdf = save_loss_curve(model, figures)
     h = model.history
     print(
         f"{config.method}: {config.epochs} epochs on {sum(r.n_frames for r in train_recs)} frames "

@@ -13,8 +13,8 @@ import torch
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from handeye_opt.errors import MissingStreamError, ValidationError
-from handeye_opt.recording import Recording
+from handeye_opt.errors import DegenerateMotionError, MissingStreamError, ValidationError
+from handeye_opt.recording import Keypoint, Recording
 
 from .camera_torch import camera_tensors
 from .config import TrainConfig
@@ -115,13 +115,49 @@ def check_recording(recording: Recording, config: TrainConfig) -> None:
             )
 
 
+MIN_DETECTIONS = 10
+"""Fewest detected keypoints (confidence > 0) each training, and each validation, recording must hold."""
+
+
+def _detected(keypoint: Keypoint) -> NDArray[np.bool_]:
+    """``(N,)`` whether each frame holds a detection of ``keypoint`` (finite pixels, confidence > 0)."""
+    return np.isfinite(keypoint.pixels).all(axis=-1) & (keypoint.confidence > 0)
+
+
 def detection_count(recording: Recording, config: TrainConfig) -> int:
     """Detections (finite pixels, confidence > 0) of ``config.keypoints`` in ``recording``: what training uses."""
+    return sum(int(_detected(recording.keypoints[name]).sum()) for name in config.keypoints)
+
+
+def detections_in_front(recording: Recording, config: TrainConfig) -> int:
+    """Detections whose keypoint from kinematics lies ``min_depth_m`` or more in front of the camera under
+    ``nominal_T_cam_ecm``: those the reprojection terms of the untrained network use."""
+    T_cam_ecm = np.reshape(config.nominal_T_cam_ecm, (4, 4))
     count = 0
     for name in config.keypoints:
         kp = recording.keypoints[name]
-        count += int((np.isfinite(kp.pixels).all(axis=-1) & (kp.confidence > 0)).sum())
+        T_cam_psm = T_cam_ecm @ recording.T_ecm_psm[kp.psm]
+        depth = T_cam_psm[:, 2, :3] @ kp.offset + T_cam_psm[:, 2, 3]
+        count += int((_detected(kp) & (depth >= config.min_depth_m)).sum())
     return count
+
+
+def check_trainable(recording: Recording, config: TrainConfig, role: str) -> None:
+    """Refuse a ``role`` ("training" or "validation") recording that gives the training nothing: fewer than
+    :data:`MIN_DETECTIONS` detections, or (training) fewer frames than one window. Reads no frame; the
+    message does not name the recording (the caller does)."""
+    detections = detection_count(recording, config)
+    if detections < MIN_DETECTIONS:
+        raise DegenerateMotionError(
+            f"{detections} detected keypoints ({', '.join(config.keypoints)}), fewer than {MIN_DETECTIONS}: "
+            f"nothing to {'learn from' if role == 'training' else 'validate on'}; add detections "
+            "(handeye-opt import dlc) or leave the recording out"
+        )
+    if role == "training" and recording.n_frames < config.sequence_length:
+        raise ValidationError(
+            f"{recording.n_frames} frames, fewer than one training window (sequence_length="
+            f"{config.sequence_length}); leave the recording out, or --set sequence_length=N"
+        )
 
 
 def prepare(recording: Recording, config: TrainConfig, progress: bool = False) -> SequenceData:
@@ -200,14 +236,19 @@ def normalisation(sequences: Sequence[SequenceData]) -> dict[str, torch.Tensor]:
 
 
 def windows(sequences: Sequence[SequenceData], length: int, stride: int) -> NDArray[np.int64]:
-    """``(W, 2)`` rows ``(sequence index, first frame)`` of every full window of ``length`` frames."""
+    """``(W, 2)`` rows ``(sequence index, first frame)`` of every full window of ``length`` frames.
+
+    A sequence shorter than one window is refused, naming it: it would add nothing to train on.
+    """
+    if not sequences:
+        raise ValidationError("no training recordings: pass at least one with --train")
+    for seq in sequences:
+        if seq.n_frames < length:
+            raise ValidationError(
+                f"recording {seq.name!r}: {seq.n_frames} frames, fewer than one training window "
+                f"(sequence_length={length}); leave it out, or --set sequence_length=N"
+            )
     rows = [(i, start) for i, s in enumerate(sequences) for start in range(0, s.n_frames - length + 1, stride)]
-    if not rows:
-        longest = max((s.n_frames for s in sequences), default=0)
-        raise ValidationError(
-            f"no training window: sequence_length={length} frames but the longest recording has {longest}; "
-            "use longer recordings or --set sequence_length=..."
-        )
     return np.array(rows, dtype=np.int64)
 
 

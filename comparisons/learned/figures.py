@@ -55,6 +55,10 @@ def loss_curve_figure(model: TrainedModel) -> Figure:
     return fig
 
 
+FIGURE_SUFFIXES = (".png", ".pdf")
+"""The loss curve's files: ``<path>.png`` and ``<path>.pdf``."""
+
+
 def save_loss_curve(model: TrainedModel, path: str | os.PathLike) -> tuple[Path, Path]:
     """Draw :func:`loss_curve_figure`; write ``<path>.png`` and ``<path>.pdf`` atomically.
 
@@ -62,7 +66,7 @@ def save_loss_curve(model: TrainedModel, path: str | os.PathLike) -> tuple[Path,
     """
     fig = loss_curve_figure(model)
     out = []
-    for suffix in (".png", ".pdf"):
+    for suffix in FIGURE_SUFFIXES:
         target = Path(f"{os.fspath(path)}{suffix}")
         with atomic_write(target, suffix=suffix) as tmp:
             fig.savefig(tmp, format=suffix[1:], dpi=150)

@@ -8,6 +8,7 @@ epochs aside) or other recordings is refused.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 from collections.abc import Sequence
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from handeye_opt.atomic import atomic_write
@@ -24,7 +26,8 @@ from .config import TrainConfig
 from .data import SequenceData
 
 KIND = "handeye-opt learned training state"
-VERSION = 1
+VERSION = 2
+"""2: the data digest covers the camera, the keypoints' offsets and instruments and the scope axis."""
 
 
 @dataclass
@@ -45,12 +48,18 @@ def state_path(model_path: str | os.PathLike) -> Path:
     return Path(f"{model_path}.state")
 
 
+_DATA_FIELDS = tuple(f.name for f in dataclasses.fields(SequenceData) if f.name != "name")
+"""Every array of a :class:`SequenceData` (its ``name`` is a label, not data)."""
+
+
 def data_digest(sequences: Sequence[SequenceData]) -> str:
-    """SHA-256 of what the network trains on: each sequence's frames, kinematics and detections."""
+    """SHA-256 of everything the training reads of each sequence: frames, kinematics, detections, the
+    keypoints' offsets and instruments, the camera (intrinsics, distortion, image size) and the scope axis."""
     h = hashlib.sha256()
     for seq in sequences:
-        for array in (seq.images, seq.kinematics, seq.pixels, seq.weights):
-            h.update(f"{array.shape}{array.dtype}".encode())
+        for name in _DATA_FIELDS:
+            array = np.ascontiguousarray(getattr(seq, name))
+            h.update(f"{name}{array.shape}{array.dtype}".encode())
             h.update(array.tobytes())
     return h.hexdigest()
 
@@ -96,7 +105,10 @@ def load_state(path: str | os.PathLike, config: TrainConfig, digest: str) -> Tra
         was = ", ".join(f"{k}={payload['settings'].get(k)!r}" for k in changed)
         raise CheckpointError(f"{p}: made with other settings ({was}); resume with those, or train without --resume")
     if payload["data"] != digest:
-        raise CheckpointError(f"{p}: made on other recordings; resume with the same --train and --val files")
+        raise CheckpointError(
+            f"{p}: made on other recordings (their frames, kinematics, detections, keypoints or camera differ); "
+            "resume with the same --train and --val files, or train without --resume"
+        )
     done = int(payload["epochs_done"])
     if done > config.epochs:
         raise CheckpointError(

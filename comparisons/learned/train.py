@@ -14,12 +14,21 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from handeye_opt.errors import DegenerateMotionError, ParameterError, SolverError
+from handeye_opt.errors import DegenerateMotionError, ParameterError, SolverError, ValidationError
 from handeye_opt.recording import Recording
 
 from .checkpoint import TrainedModel, camera_signature
 from .config import TrainConfig
-from .data import SequenceData, batch, check_recording, normalisation, prepare, windows
+from .data import (
+    SequenceData,
+    batch,
+    check_recording,
+    check_trainable,
+    detections_in_front,
+    normalisation,
+    prepare,
+    windows,
+)
 from .geometry_torch import inverse, transform_points
 from .inference import predict_sequence, reprojection_px
 from .loss import loss_terms
@@ -112,18 +121,25 @@ def _diverged(where: str, config: TrainConfig) -> SolverError:
     )
 
 
-MIN_DETECTIONS = 10
-"""Fewest detected keypoints (confidence > 0) the training, and the validation, recordings must hold."""
-
-
-def _require_detections(sequences: Sequence[SequenceData], role: str) -> None:
-    count = int(sum((s.weights > 0).sum() for s in sequences))
-    if sequences and count < MIN_DETECTIONS:
-        names = ", ".join(repr(s.name) for s in sequences)
-        raise DegenerateMotionError(
-            f"the {role} recordings ({names}) hold {count} detected keypoints, fewer than {MIN_DETECTIONS}: "
-            "there is nothing to learn from; add detections (handeye-opt import dlc) or other recordings"
-        )
+def _check_inputs(
+    config: TrainConfig, train_recordings: Sequence[Recording], val_recordings: Sequence[Recording]
+) -> None:
+    """Refuse, before any frame is read, recordings that lack a stream, give nothing to train or validate
+    on, or whose detections all lie behind the camera under the nominal hand-eye."""
+    for role, recordings in (("training", train_recordings), ("validation", val_recordings)):
+        for index, rec in enumerate(recordings):
+            check_recording(rec, config)
+            try:
+                check_trainable(rec, config, role)
+            except (DegenerateMotionError, ValidationError) as exc:
+                raise type(exc)(f"{role} recording {index + 1} ({rec.name!r}): {exc}") from None
+        if recordings and not sum(detections_in_front(rec, config) for rec in recordings):
+            raise DegenerateMotionError(
+                f"no {role} detection lies in front of the camera (min_depth_m={config.min_depth_m:g} m or more) "
+                "under the nominal hand-eye, so no reprojection term would contribute: check the convention of "
+                "nominal_T_cam_ecm (ECM to the OpenCV camera frame, z forward; default the dVRK's ISI flip "
+                "diag(-1, -1, 1, 1)) and that min_depth_m is in metres"
+            )
 
 
 def _cameras(recordings: Sequence[Recording]) -> list[list[float]]:
@@ -163,7 +179,10 @@ def train(
     Raises
     ------
     DegenerateMotionError
-        When the training or the validation recordings hold fewer than :data:`MIN_DETECTIONS` detections.
+        When a training or validation recording holds fewer than :data:`~comparisons.learned.data.MIN_DETECTIONS`
+        detections, or none of a role's lies in front of the camera under ``nominal_T_cam_ecm``.
+    ValidationError
+        When a training recording is shorter than ``sequence_length``.
     SolverError
         When the loss or the network's outputs stop being finite (the training diverged).
 
@@ -183,13 +202,10 @@ def train(
     start = time.perf_counter()
     if resume and state is None:
         raise ParameterError("resume needs the state file to continue from (state=...)")
-    for rec in (*train_recordings, *val_recordings):  # before reading any frames
-        check_recording(rec, config)
+    _check_inputs(config, train_recordings, val_recordings)
     with torch_settings(config.threads):
         train_seqs = [prepare(rec, config, progress) for rec in train_recordings]
         val_seqs = [prepare(rec, config, progress) for rec in val_recordings]
-        for role, seqs in (("training", train_seqs), ("validation", val_seqs)):
-            _require_detections(seqs, role)
         rows = windows(train_seqs, config.sequence_length, config.stride)
         torch.manual_seed(config.seed)
         network = HandEyeNetwork(config, normalisation(train_seqs))
@@ -234,7 +250,11 @@ def train(
                 network.eval()
                 val_px = validation_px(model, val_seqs)
                 if val_seqs and not np.isfinite(val_px):  # without validation recordings it is NaN
-                    raise _diverged(f"in epoch {epoch + 1} (the network's outputs are not finite)", config)
+                    raise _diverged(
+                        f"in epoch {epoch + 1} (no validation detection projects in front of the camera under "
+                        "the network's hand-eye, or its outputs are not finite)",
+                        config,
+                    )
                 for key, total in sums.items():
                     history[key].append(total / n_batches)
                 history["val_px"].append(val_px)
