@@ -8,7 +8,7 @@ import pytest
 from test_importers_jigsaws_video_cameras import cli, write_jigsaws, write_video
 
 from handeye_opt.camera import Camera, save_opencv_yaml
-from handeye_opt.errors import OutputError, ParameterError
+from handeye_opt.errors import OutputError, ParameterError, ValidationError
 
 
 @pytest.fixture()
@@ -38,3 +38,18 @@ def test_video_into_a_recording_refuses_a_camera_it_would_ignore(tmp_path, camer
     assert cli(["import", "jigsaws", str(tmp_path / "k.txt"), "--camera", str(camera_file), "-o", recording]) == 0
     with pytest.raises(ParameterError, match="--camera is for a new recording"):
         cli(["import", "video", str(tmp_path / "v.avi"), "--into", recording, "--camera", str(camera_file)])
+
+
+def test_a_camera_is_written_only_under_a_name_it_is_read_back_by(tmp_path, camera_file):
+    # -o cam.ini wrote ROS YAML that every reader then took for an INI file ("not an INI file")
+    with pytest.raises(ValidationError, match=r"-o .*cam.ini: the camera is written as ros YAML.*\.yaml or \.yml"):
+        cli(["import", "camera", str(camera_file), "--to", "ros", "-o", str(tmp_path / "cam.ini")])
+    assert not (tmp_path / "cam.ini").exists()
+    assert cli(["import", "camera", str(camera_file), "--to", "ros", "-o", str(tmp_path / "ros.YML")]) == 0
+
+
+def test_an_image_size_beyond_any_camera_is_refused_before_opencv_allocates_it(tmp_path, capsys):
+    write_video(tmp_path / "v.avi")
+    with pytest.raises(SystemExit):  # argparse: the usage line and the reason, status 2
+        cli(["import", "video", str(tmp_path / "v.avi"), "--size", "99999999x99999999", "-o", str(tmp_path / "r.h5")])
+    assert "at most 16384 px a side" in capsys.readouterr().err

@@ -150,6 +150,14 @@ def test_length_mismatch_offset_and_truncate(tmp_path):
     assert report.dropped == {"file frames outside the recording": 2, "recording frames without detections": 4}
 
 
+def test_a_frame_offset_beyond_any_video_is_refused(tmp_path):
+    # --frame-offset 99999999999999999999 ended in numpy's OverflowError
+    tracks = read_dlc(single_csv(tmp_path / "s.csv"))
+    for offset in (10**20, 1.5, True):
+        with pytest.raises(ParameterError, match=r"frame_offset \(--frame-offset\) .*: expected a whole number"):
+            add_dlc_tracks(base_recording(8), tracks, {"tip": "psm1_tip"}, frame_offset=offset, truncate=True)
+
+
 def test_bad_mappings(tmp_path):
     rec = base_recording()
     with pytest.raises(ParameterError, match="--map 'tip'"):
@@ -279,9 +287,9 @@ def test_an_index_that_names_no_frame_or_one_twice_is_refused(tmp_path):
     header = "scorer,,,me,me\nbodyparts,,,tip,tip\ncoords,,,x,y\n"
     path = tmp_path / "CollectedData_me.csv"
     path.write_text(header + "labeled-data,vid,left.png,1,2\n")
-    with pytest.raises(RecordingFormatError, match="row 0 is indexed 'left.png', which names no video frame"):
+    with pytest.raises(RecordingFormatError, match="row 0 is indexed 'labeled-data/vid/left.png', which names no"):
         read_dlc(path)
-    path.write_text(header + "labeled-data,vid,img0003.png,1,2\nlabeled-data,vid2,img003.png,1,2\n")
+    path.write_text(header + "labeled-data,vid,img0003.png,1,2\nlabeled-data,vid,img003.png,1,2\n")
     with pytest.raises(RecordingFormatError, match="two rows are video frame 3"):
         read_dlc(path)
 

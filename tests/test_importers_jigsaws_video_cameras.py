@@ -118,8 +118,8 @@ def test_video_errors_and_add_to_recording(tmp_path):
     rec, report = jigsaws_recording(kin, camera, video=video, truncate=True)
     assert rec.images.shape[0] == 10 and report.dropped == {"video frames beyond the kinematics": 2}
     with pytest.raises(ValidationError, match="12 frames but recording"):
-        add_video(rec, video)
-    out, report = add_video(rec, video, truncate=True)
+        add_video(rec, video, replace=True)
+    out, report = add_video(rec, video, truncate=True, replace=True)
     assert out.n_frames == 10
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from handeye_opt.camera import Camera
-from handeye_opt.errors import RecordingFormatError, ValidationError
+from handeye_opt.errors import ParameterError, RecordingFormatError, ValidationError
 from handeye_opt.geometry import inverse, make_transform, rotation_error, so3_exp, translation_error
 from handeye_opt.importers.poses import (
     PoseStream,
@@ -116,11 +116,12 @@ def test_ethz_csv_round_trip_and_errors(tmp_path):
     with pytest.raises(RecordingFormatError, match="no such"):
         load_ethz_csv(tmp_path / "absent.csv")
     save_ethz_csv(PoseStream(motion(t), 1.5e18 + t * 1e9, "base", "hand"), tmp_path / "ns.csv")
-    with pytest.raises(ValidationError, match=r"ns.csv: stamps up to 1.5e\+18 s, median step 5e\+07 s: .* nanoseconds"):
+    ns = r"ns.csv: 20 stamps up to 1.5e\+18 s, median step 5e\+07 s: .* nanoseconds"
+    with pytest.raises(ValidationError, match=ns):
         load_ethz_csv(tmp_path / "ns.csv")
     # epoch stamps in ms at 20 Hz: a 50 "s" step passes the step check, not the epoch one
     save_ethz_csv(PoseStream(motion(t), 1.7e12 + t * 1e3, "base", "hand"), tmp_path / "ms.csv")
-    with pytest.raises(ValidationError, match=r"ms.csv: stamps up to 1.7e\+12 s, median step 50 s: .* milliseconds"):
+    with pytest.raises(ValidationError, match=r"ms.csv: 20 stamps up to 1.7e\+12 s, median step 50 s: .* milliseconds"):
         load_ethz_csv(tmp_path / "ms.csv")
     (tmp_path / "digits.csv").write_text("".join("1.5e9" + line[line.index(",") :] + "\n" for line in lines))
     with pytest.raises(ValidationError, match="19 of 20 lines repeat an earlier stamp; .* full precision"):
@@ -171,6 +172,47 @@ def test_sparse_views_are_not_aligned_by_rotation_speed():
     ):
         pose_recording(hand, CAMERA, target=later)
     assert pose_recording(hand, CAMERA, target=later, time_offset_s=0.01)[0].n_frames >= 39
+
+
+def test_relative_millisecond_stamps_are_refused(tmp_path):
+    # a 30 Hz tracker stamped in ms from 0 steps 33 "s": called too sparse, whose advice (--time-offset 0)
+    # wrote 1688 frames over 56308 s; over 100 poses a step beyond 10 s is named as milliseconds
+    t = np.arange(0.0, 20.0, 1 / 30)
+    save_ethz_csv(PoseStream(motion(t), 1e3 * t, "base", "hand"), tmp_path / "ms.csv")
+    with pytest.raises(ValidationError, match=r"ms.csv: 600 stamps up to 19966.7 s, median step 33.33 s: .* milli"):
+        load_ethz_csv(tmp_path / "ms.csv")
+    views = np.arange(0.0, 40 * 30.0, 30.0)  # 40 views at rest 30 s apart: a session, not milliseconds
+    save_ethz_csv(PoseStream(motion(views), views, "base", "hand"), tmp_path / "views.csv")
+    assert len(load_ethz_csv(tmp_path / "views.csv")) == 40
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"max_offset_s": float("nan")}, r"max_offset_s \(--max-offset\) is nan"),
+        ({"max_offset_s": 1e9}, r"at most the streams' span \(29.98 s\)"),  # asked for 1.46 TiB
+        ({"max_offset_s": -1.0}, r"is -1.0; expected seconds above 0"),
+        ({"time_offset_s": float("nan")}, r"time_offset_s \(--time-offset\) is nan"),
+    ],
+)
+def test_offset_options_are_checked(options, message):
+    t = np.arange(0.0, 30.0, 0.02)
+    hand, target = PoseStream(motion(t), t, "base", "hand"), PoseStream(motion(t), t + 0.01, "cam", "target")
+    with pytest.raises(ParameterError, match=message):
+        pose_recording(hand, CAMERA, target=target, **options)
+
+
+def test_the_files_own_reports_reach_the_summary(tmp_path):
+    # the hand file's dropped duplicates and re-sorting were in neither the summary line nor meta["imports"]
+    t = np.arange(0.0, 10.0, 0.02)
+    save_ethz_csv(PoseStream(motion(t), t, "base", "hand"), tmp_path / "hand.csv")
+    lines = (tmp_path / "hand.csv").read_text().splitlines()
+    (tmp_path / "hand.csv").write_text("\n".join([lines[1], lines[0], lines[1], *lines[2:]]) + "\n")
+    hand = load_ethz_csv(tmp_path / "hand.csv", parent="base", child="hand")
+    rec, report = pose_recording(hand, CAMERA, target=PoseStream(motion(t), t, "cam", "target"), time_offset_s=0.0)
+    line = report.line()
+    assert "hand.csv: 1 duplicate stamps dropped" in line and "hand.csv: stamps were out of order" in line, line
+    assert [entry["source"] for entry in rec.meta["imports"]][0].endswith("hand.csv")
 
 
 @needs(REAL / "moveit_calibration" / "pose_samples.json")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..atomic import check_writable
 from ..camera import save_opencv_yaml, save_ros_yaml
-from ..errors import ParameterError
+from ..errors import ParameterError, ValidationError
 from ..recording_io import load_recording, save_recording
 from .cameras import load_calibration
 from .dlc import add_dlc_tracks, parse_offset, parse_pairs, read_dlc
@@ -24,6 +24,10 @@ from .rosbag import KINEMATICS_MODES, import_dvrk_bag
 from .surgpose import read_surgpose_keypoints
 from .video import add_video, read_video, recording_from_video
 
+LARGEST_IMAGE_SIDE_PX = 16384
+"""A ``--size`` side beyond this (px) is no endoscope's (8K video is 7680 wide): a typo, refused before
+OpenCV tries to allocate it."""
+
 
 def _size(text: str) -> tuple[int, int]:
     width, sep, height = text.lower().partition("x")
@@ -33,6 +37,8 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"size {text!r}: expected WIDTHxHEIGHT, e.g. 640x480") from None
     if not sep or min(size) <= 0:
         raise argparse.ArgumentTypeError(f"size {text!r}: expected WIDTHxHEIGHT with positive numbers")
+    if max(size) > LARGEST_IMAGE_SIDE_PX:
+        raise argparse.ArgumentTypeError(f"size {text!r}: at most {LARGEST_IMAGE_SIDE_PX} px a side")
     return size
 
 
@@ -86,7 +92,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--map", action="append", default=[], metavar="BODYPART=KEYPOINT", required=True)
     p.add_argument("--psm", action="append", default=[], metavar="KEYPOINT=PSM", help="PSM of a keypoint")
     p.add_argument("--offset", action="append", default=[], metavar="KEYPOINT=X,Y,Z", help="point in the PSM frame, m")
-    p.add_argument("--frame-offset", type=int, default=0, help="file frame i is recording frame i + N")
+    p.add_argument("--frame-offset", type=int, default=0, help="file frame i is video frame i + N")
     p.add_argument("--truncate", action="store_true", help="import the overlap when the lengths differ")
     p.add_argument("--replace", action="store_true", help="overwrite keypoints that exist")
     p.add_argument("--min-likelihood", type=float, default=0.0, help="drop detections below this likelihood")
@@ -137,11 +143,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", help="the recording to write (default with --into: replace that one)")
     _camera_args(p, required=False)
     p.add_argument("--into", help="add the frames to this recording instead of making a new one")
-    p.add_argument("--size", type=_size)
+    p.add_argument(
+        "--size", type=_size, help="decode at WIDTHxHEIGHT (with --into: the recording's image size or below)"
+    )
     p.add_argument("--start", type=int, default=0)
     p.add_argument("--stop", type=int)
     p.add_argument("--step", type=int, default=1)
+    p.add_argument("--fps", type=float, help="the video's frame rate, when its container's is wrong")
     p.add_argument("--truncate", action="store_true")
+    p.add_argument("--replace", action="store_true", help="with --into: replace the images the recording has")
     p.set_defaults(run=run_video)
 
     p = kinds.add_parser("poses", help="hand and target pose files (ethz CSV, moveit JSON, Tabb txt) for AX=XB")
@@ -245,11 +255,11 @@ def run_video(args: argparse.Namespace) -> int:
     if args.into and args.camera:
         raise ParameterError(
             "import video: --camera is for a new recording; with --into the frames take that recording's camera "
-            "(decode them at its image size with --size WIDTHxHEIGHT)"
+            "(decode them at its image size, or a working size below it, with --size WIDTHxHEIGHT)"
         )
-    video = read_video(args.video, size=args.size, start=args.start, stop=args.stop, step=args.step)
+    video = read_video(args.video, size=args.size, start=args.start, stop=args.stop, step=args.step, fps=args.fps)
     if args.into:
-        rec, report = add_video(load_recording(args.into), video, truncate=args.truncate)
+        rec, report = add_video(load_recording(args.into), video, truncate=args.truncate, replace=args.replace)
     else:
         camera = _camera(args)
         if camera is None:
@@ -295,6 +305,11 @@ def run_poses(args: argparse.Namespace) -> int:
 
 
 def run_camera(args: argparse.Namespace) -> int:
+    if Path(args.output).suffix.lower() not in (".yaml", ".yml"):  # the readers tell a format by its suffix
+        raise ValidationError(
+            f"-o {args.output}: the camera is written as {args.to} YAML, which is read back by its suffix; "
+            "name the output .yaml or .yml"
+        )
     _check_output(args)
     camera = load_calibration(args.file, args.side, one_based=args.one_based)
     (save_opencv_yaml if args.to == "opencv" else save_ros_yaml)(camera, args.output)

@@ -3,10 +3,10 @@
 DeepLabCut writes one row per video frame and a column MultiIndex ``scorer / [individuals /] bodyparts /
 coords`` with coords ``x, y, likelihood`` (pixels, OpenCV convention: (0, 0) is the centre of the
 top-left pixel; human-labelled files have only ``x, y``). The HDF5 file is a pandas table under key
-``df_with_missing``; it is read here with h5py alone: values from the PyTables ``table`` dataset (or
-the ``fixed`` format's ``block0_values``), column labels from the level arrays or from the
-PyTables attribute that pickles them, decoded by an unpickler that refuses every object but lists,
-tuples and strings.
+``df_with_missing`` (napari-deeplabcut's labels: ``keypoints``); it is read here with h5py alone:
+values from the PyTables ``table`` dataset (or the ``fixed`` format's ``block0_values``), column labels
+from the level arrays or from the PyTables attribute that pickles them, decoded by an unpickler that
+refuses every object but lists, tuples and strings.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import pickle
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import NoReturn
 
 import h5py
@@ -32,7 +32,8 @@ from ..recording import Keypoint, Recording
 from ._text import read_text
 from .summary import ImportReport, finish
 
-DLC_H5_KEY = "df_with_missing"
+DLC_H5_KEYS = ("df_with_missing", "keypoints")
+"""The pandas keys of DeepLabCut's HDF5 files: its analyses and labels, and napari-deeplabcut's labels."""
 OFF_IMAGE_MARGIN_PX = 2.0
 OFF_IMAGE_FRACTION = 0.01
 """Detections more than the margin outside the image; more than this fraction of them is refused."""
@@ -76,12 +77,14 @@ def _frame_numbers(index: Sequence[object], path: Path, where: str) -> NDArray[n
     """The video frame of each row from its index entry, or None when the rows are frames 0..N-1.
 
     An entry is a frame number (analysed videos: ``0, 1, ..``) or an image file name ending in one
-    (labelled frames: ``labeled-data/<video>/img0012.png`` is frame 12).
+    (labelled frames: ``labeled-data/<video>/img0012.png`` is frame 12); images in the folders of two
+    videos are refused.
     """
-    frames = np.empty(len(index), dtype=np.intp)
-    for row, entry in enumerate(index):
-        text = entry.decode("utf-8") if isinstance(entry, bytes) else str(entry)
-        found = re.search(r"(\d+)\D*$", Path(text.strip()).stem)
+    texts = [_index_path(entry) for entry in index]
+    _check_one_video(texts, path, where)
+    frames = np.empty(len(texts), dtype=np.intp)
+    for row, text in enumerate(texts):
+        found = re.search(r"(\d+)\D*$", PurePosixPath(text).stem)
         if found is None:
             raise RecordingFormatError(
                 f"{path}: {where}: row {row} is indexed {text!r}, which names no video frame; DeepLabCut "
@@ -94,6 +97,26 @@ def _frame_numbers(index: Sequence[object], path: Path, where: str) -> NDArray[n
     if np.array_equal(frames, np.arange(len(frames))):
         return None
     return frames
+
+
+def _index_path(entry: object) -> str:
+    """A row's index entry (a frame number, an image path, or the cells of a MultiIndex) as one ``/`` path."""
+    cells = entry if isinstance(entry, tuple) else (entry,)
+    texts = [cell.decode("utf-8") if isinstance(cell, bytes) else str(cell) for cell in cells]
+    return "/".join(t.strip().replace("\\", "/") for t in texts if t.strip())
+
+
+def _check_one_video(texts: Sequence[str], path: Path, where: str) -> None:
+    """Refuse labelled images from the folders of two videos (``labeled-data/vidA``, ``labeled-data/vidB``)."""
+    first_row: dict[str, int] = {}
+    for row, text in enumerate(texts):
+        first_row.setdefault(str(PurePosixPath(text).parent), row)
+    if len(first_row) > 1:
+        (a, row_a), (b, row_b) = list(first_row.items())[:2]
+        raise RecordingFormatError(
+            f"{path}: {where}: rows come from two videos, {a!r} (row {row_a}) and {b!r} (row {row_b}); a recording "
+            "is one video: keep one video's rows in the file"
+        )
 
 
 def _assemble(
@@ -182,7 +205,7 @@ def _read_csv(path: Path) -> DlcTracks:
             raise RecordingFormatError(
                 f"{path}, line {line}: {len(row)} columns, expected {width}; the file is truncated or malformed"
             )
-        index.append(next((cell for cell in reversed(row[:n_index]) if cell.strip()), ""))
+        index.append(tuple(row[:n_index]))
         for c, token in enumerate(row[n_index:]):
             token = token.strip()
             if token:
@@ -225,45 +248,49 @@ def _decode(values: NDArray) -> list[str]:
 
 def _read_h5(path: Path) -> DlcTracks:
     with reading(path, "DeepLabCut"), open_h5(path, "DeepLabCut") as fh:
-        group = fh.get(DLC_H5_KEY)
-        if not isinstance(group, h5py.Group):
+        key = next((k for k in DLC_H5_KEYS if isinstance(fh.get(k), h5py.Group)), None)
+        if key is None:
             keys = ", ".join(fh.keys()) or "none"
-            raise RecordingFormatError(f"{path}: no pandas table {DLC_H5_KEY!r} (keys: {keys}); not a DeepLabCut file")
+            expected = " or ".join(repr(k) for k in DLC_H5_KEYS)
+            raise RecordingFormatError(f"{path}: no pandas table {expected} (keys: {keys}); not a DeepLabCut file")
+        group = fh[key]
         kind = group.attrs.get("pandas_type", b"")
         kind = kind.decode() if isinstance(kind, bytes) else str(kind)
         try:
             if kind == "frame_table":
-                return _read_table(group, path)
+                return _read_table(group, path, key)
             if kind == "frame":
-                return _read_fixed(group, path)
+                return _read_fixed(group, path, key)
         except (KeyError, ValueError, OSError) as exc:
-            raise RecordingFormatError(f"{path}: malformed pandas {kind} {DLC_H5_KEY!r} ({exc})") from None
-        raise RecordingFormatError(f"{path}: {DLC_H5_KEY!r} has pandas_type {kind!r}, expected a DataFrame")
+            raise RecordingFormatError(f"{path}: malformed pandas {kind} {key!r} ({exc})") from None
+        raise RecordingFormatError(f"{path}: {key!r} has pandas_type {kind!r}, expected a DataFrame")
 
 
-def _read_table(group: h5py.Group, path: Path) -> DlcTracks:
+def _read_table(group: h5py.Group, path: Path, key: str) -> DlcTracks:
+    """A pandas ``format="table"`` DataFrame under ``key``."""
     table = group.get("table")
     if not isinstance(table, h5py.Dataset) or table.dtype.names is None:
-        raise RecordingFormatError(f"{path}: {DLC_H5_KEY}/table is missing or not a PyTables table")
+        raise RecordingFormatError(f"{path}: {key}/table is missing or not a PyTables table")
     data = table[()]
     blocks = [name for name in table.dtype.names if name.startswith("values_block_")]
     labels: list[tuple[str, ...]] = []
     columns = []
     for block in blocks:
-        block_labels = _safe_labels(table.attrs[f"{block}_kind"], path, f"{DLC_H5_KEY}/table {block}_kind")
+        block_labels = _safe_labels(table.attrs[f"{block}_kind"], path, f"{key}/table {block}_kind")
         values = np.asarray(data[block], dtype=np.float64).reshape(data.shape[0], -1)
         if values.shape[1] != len(block_labels):
             raise RecordingFormatError(f"{path}: {block} has {values.shape[1]} columns for {len(block_labels)} labels")
         labels += block_labels
         columns.append(values)
     if not columns:
-        raise RecordingFormatError(f"{path}: {DLC_H5_KEY}/table holds no value columns")
-    where = f"{DLC_H5_KEY}/table"
+        raise RecordingFormatError(f"{path}: {key}/table holds no value columns")
+    where = f"{key}/table"
     frames = _frame_numbers(data["index"].tolist(), path, f"{where} index") if "index" in table.dtype.names else None
     return _assemble(labels, np.hstack(columns), path, where, frames)
 
 
-def _read_fixed(group: h5py.Group, path: Path) -> DlcTracks:
+def _read_fixed(group: h5py.Group, path: Path, key: str) -> DlcTracks:
+    """A pandas ``format="fixed"`` DataFrame under ``key``."""
     nblocks = int(group.attrs.get("nblocks", 0))
     labels: list[tuple[str, ...]] = []
     columns = []
@@ -271,41 +298,46 @@ def _read_fixed(group: h5py.Group, path: Path) -> DlcTracks:
         prefix = f"block{b}_items"
         nlevels = int(group.attrs.get(f"{prefix}_nlevels", 0))
         if nlevels == 0:
-            raise RecordingFormatError(f"{path}: {DLC_H5_KEY} block {b} has no MultiIndex columns")
+            raise RecordingFormatError(f"{path}: {key} block {b} has no MultiIndex columns")
         levels = [_decode(group[f"{prefix}_level{k}"][()]) for k in range(nlevels)]
         codes = [group[f"{prefix}_label{k}"][()].astype(np.intp) for k in range(nlevels)]
         labels += [tuple(levels[k][codes[k][c]] for k in range(nlevels)) for c in range(codes[0].size)]
         values = np.asarray(group[f"block{b}_values"][()], dtype=np.float64)
         columns.append(values)
     if not columns:
-        raise RecordingFormatError(f"{path}: {DLC_H5_KEY} holds no value blocks")
-    return _assemble(labels, np.hstack(columns), path, DLC_H5_KEY, _fixed_frames(group, path))
+        raise RecordingFormatError(f"{path}: {key} holds no value blocks")
+    return _assemble(labels, np.hstack(columns), path, key, _fixed_frames(group, path, key))
 
 
-def _fixed_frames(group: h5py.Group, path: Path) -> NDArray[np.intp] | None:
-    """The rows' video frames from a ``fixed`` frame's row index ``axis1`` (plain, or a MultiIndex's last level)."""
+def _fixed_frames(group: h5py.Group, path: Path, key: str) -> NDArray[np.intp] | None:
+    """The rows' video frames from a ``fixed`` frame's row index ``axis1`` (plain, or a MultiIndex's levels:
+    folder, video, image)."""
+    where = f"{key} row index"
     if "axis1" in group:
-        return _frame_numbers(group["axis1"][()].tolist(), path, f"{DLC_H5_KEY} row index")
+        return _frame_numbers(group["axis1"][()].tolist(), path, where)
     nlevels = int(group.attrs.get("axis1_nlevels", 0))
     if nlevels == 0:
         return None
-    last = nlevels - 1
-    names = _decode(group[f"axis1_level{last}"][()])
-    codes = group[f"axis1_label{last}"][()].astype(np.intp)
-    return _frame_numbers([names[c] for c in codes], path, f"{DLC_H5_KEY} row index")
+    levels = [_decode(group[f"axis1_level{k}"][()]) for k in range(nlevels)]
+    codes = [group[f"axis1_label{k}"][()].astype(np.intp) for k in range(nlevels)]
+    rows = zip(*(np.asarray(level, dtype=object)[code] for level, code in zip(levels, codes, strict=True)), strict=True)
+    return _frame_numbers(list(rows), path, where)
 
 
 # --------------------------------------------------------------------------- into a recording
 
 
 def parse_pairs(specs: Sequence[str], option: str) -> dict[str, str]:
-    """``["A=B", ...]`` as a dict; a malformed item raises :class:`ParameterError` naming ``option``."""
-    out = {}
+    """``["A=B", ...]`` as a dict; a malformed item or a key given twice raises :class:`ParameterError`
+    naming ``option``."""
+    out: dict[str, str] = {}
     for spec in specs:
-        key, sep, value = spec.partition("=")
-        if not sep or not key.strip() or not value.strip():
+        key, sep, value = (part.strip() for part in spec.partition("="))
+        if not sep or not key or not value:
             raise ParameterError(f"{option} {spec!r}: expected NAME=VALUE")
-        out[key.strip()] = value.strip()
+        if key in out:
+            raise ParameterError(f"{option} {key}= is given twice ({out[key]!r} and {value!r}); give each {key!r} once")
+        out[key] = value
     return out
 
 
@@ -348,8 +380,10 @@ def add_dlc_tracks(
     offsets : mapping of str to array-like (3,), optional
         Keypoint -> point in the PSM frame, m (default the PSM frame's origin).
     frame_offset : int
-        Video frame i (a row's index: its frame number, or the number in a labelled image's name) is
-        recording frame ``i + frame_offset``.
+        File frame i (a row's index: its frame number, or the number in a labelled image's name) is
+        video frame ``i + frame_offset``. Video frame v is recording frame v, or, for a recording whose
+        video ``import video`` added from a start or at a step, the recording frame ``meta["video"]``
+        places it on (``(v - first_frame) / step``; rows between its frames are dropped, counted).
     truncate : bool
         Allow the file and the recording to cover different frames (e.g. a few labelled frames): file
         frames outside the recording are dropped, recording frames the file lacks get no detection.
@@ -363,25 +397,37 @@ def add_dlc_tracks(
     report = ImportReport("dlc", source, frames_read=tracks.n_frames)
     psm = dict(psm or {})
     offsets = dict(offsets or {})
+    _check_options_name_mapped_keypoints(mapping, psm, offsets)
+    if isinstance(frame_offset, bool) or not isinstance(frame_offset, (int, np.integer)) or abs(frame_offset) > 2**31:
+        raise ParameterError(
+            f"frame_offset (--frame-offset) {frame_offset!r}: expected a whole number of frames within 2**31"
+        )
     n = recording.n_frames
     rows = np.arange(tracks.n_frames) if tracks.frames is None else tracks.frames
-    target = rows + frame_offset
-    if not np.array_equal(np.sort(target), np.arange(n)) and not truncate:  # rows in any order: placed by index
+    first, step = _video_frames_of(recording)
+    video_frames = rows + frame_offset
+    on_grid = (video_frames - first) % step == 0
+    target = np.where(on_grid, (video_frames - first) // step, -1)
+    placed = f" (recording frames are video frames {first}::{step})" if (first, step) != (0, 1) else ""
+    if not np.array_equal(np.sort(target[on_grid]), np.arange(n)) and not truncate:  # rows placed by index
         which = "" if tracks.frames is None else f", by its index {_spans(rows)}"
         raise ValidationError(
-            f"{source}: {tracks.n_frames} frames{which} (as recording frames {_spans(target)}) but recording "
-            f"{recording.name!r} has {n} frames (0..{n - 1}); pass truncate (--truncate) to import the overlap, "
-            "or fix the frame offset"
+            f"{source}: {tracks.n_frames} frames{which} (as recording frames {_spans(target[on_grid])}) but "
+            f"recording {recording.name!r} has {n} frames (0..{n - 1}){placed}; pass truncate (--truncate) to "
+            "import the overlap, or fix the frame offset (--frame-offset)"
         )
-    inside = (target >= 0) & (target < n)
+    inside = on_grid & (target >= 0) & (target < n)
     if not inside.any():
         raise ValidationError(
-            f"{source}: no frame of the file falls inside the recording (frame offset {frame_offset})"
+            f"{source}: no frame of the file falls inside the recording (frame offset {frame_offset}){placed}"
         )
     kept = int(inside.sum())
     if tracks.frames is not None:
         report.note(f"rows placed by the file's index: video frames {_spans(rows)}")
-    report.drop("file frames outside the recording", tracks.n_frames - kept)
+    if placed:
+        report.note(f"rows placed on the recording's video frames {first}::{step}")
+    report.drop(f"file frames between the recording's video frames ({first}::{step})", int((~on_grid).sum()))
+    report.drop("file frames outside the recording", int(on_grid.sum()) - kept)
     report.drop("recording frames without detections", n - kept)
     if not 0.0 <= min_likelihood <= 1.0:
         raise ParameterError(f"min_likelihood={min_likelihood!r}: a DeepLabCut likelihood, in [0, 1]")
@@ -427,6 +473,36 @@ def add_dlc_tracks(
     report.frames_kept = kept
     out = dataclasses.replace(recording, keypoints=keypoints)
     return finish(out, [report]), report
+
+
+def _video_frames_of(recording: Recording) -> tuple[int, int]:
+    """``(first, step)``: recording frame k is video frame ``first + k * step``, from ``meta["video"]``
+    (written by ``import video``; ``(0, 1)`` without it)."""
+    video = recording.meta.get("video")
+    if not video:
+        return 0, 1
+    if video["n_frames"] != recording.n_frames:
+        raise ValidationError(
+            f"recording {recording.name!r} has {recording.n_frames} frames but its video {video['source']!r} was "
+            f"placed on {video['n_frames']} (meta['video']): it was cut since, so which video frame each frame is "
+            "is unknown; add the detections before cutting it, or add the video again (import video --into REC "
+            "--replace)"
+        )
+    return int(video["first_frame"]), int(video["step"])
+
+
+def _check_options_name_mapped_keypoints(
+    mapping: Mapping[str, str], psm: Mapping[str, str], offsets: Mapping[str, object]
+) -> None:
+    """Refuse a PSM or offset given for a keypoint no body part is mapped to (a misspelt name)."""
+    mapped = set(mapping.values())
+    for option, given in (("--psm", psm), ("--offset", offsets)):
+        unknown = next((key for key in given if key not in mapped), None)
+        if unknown is not None:
+            raise ParameterError(
+                f"{option} {unknown}=: no body part is mapped to keypoint {unknown!r} (--map gives "
+                f"{', '.join(sorted(mapped)) or 'none'}); check its spelling"
+            )
 
 
 def _check_one_bodypart_per_keypoint(mapping: Mapping[str, str]) -> None:

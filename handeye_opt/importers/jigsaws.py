@@ -34,6 +34,8 @@ logger = logging.getLogger(__name__)
 
 JIGSAWS_COLUMNS = 76
 JIGSAWS_RATE_HZ = 30.0
+FRAME_RATE_TOL = 0.02
+"""A video whose frame rate differs from the kinematics' by more than this fraction is not theirs (29.97 is)."""
 ARM_COLUMNS = 19
 ARMS = {"master_left": 0, "master_right": 1, "slave_left": 2, "slave_right": 3}
 LAYOUTS = ("row", "column")
@@ -193,6 +195,11 @@ def jigsaws_recording(
             raise ValidationError(
                 f"{video.source}: decoded from frame {int(video.indices[0])} or with frames skipped, but kinematics "
                 "line i is video frame i; decode the whole video (start 0, step 1)"
+            )
+        if abs(video.fps / JIGSAWS_RATE_HZ - 1.0) > FRAME_RATE_TOL:
+            raise ValidationError(
+                f"{video.source}: {video.fps:.4g} fps, but JIGSAWS kinematics are {JIGSAWS_RATE_HZ:g} Hz and line i "
+                f"is video frame i; use the video recorded with these kinematics ({JIGSAWS_RATE_HZ:g} fps)"
             )
         m = video.frames.shape[0]
         if m != n and not truncate:

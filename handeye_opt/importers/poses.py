@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,6 +38,10 @@ matrices are projected onto SO(3) after the check."""
 
 LONGEST_POSE_STEP_S = 60.0
 """A stamped pose stream's median step beyond this (s) is no tracker's: its stamps are not in seconds."""
+MANY_POSES = 100
+MANY_POSES_STEP_S = 10.0
+"""More than :data:`MANY_POSES` poses with a median step beyond :data:`MANY_POSES_STEP_S` (s) are over 17
+minutes of views at rest: a stream stamped in milliseconds from 0 (a 30 Hz tracker then steps 33 "s")."""
 LATEST_STAMP_S = 1e11
 """A stamp beyond this (s; the year 5138 since 1970) is an epoch stamp in ms, us or ns."""
 WEAKEST_SYNC_CORRELATION = 0.5
@@ -172,10 +178,11 @@ def load_ethz_csv(path: str | os.PathLike, *, parent: str = "parent", child: str
         )
     step_s = float(np.median(np.diff(rows[keep, 0]))) if keep.size > 1 else 0.0
     latest_s = float(np.abs(rows[keep, 0]).max())
-    if step_s > LONGEST_POSE_STEP_S or latest_s > LATEST_STAMP_S:
+    many_slow = keep.size > MANY_POSES and step_s > MANY_POSES_STEP_S
+    if step_s > LONGEST_POSE_STEP_S or latest_s > LATEST_STAMP_S or many_slow:
         raise ValidationError(
-            f"{path}: stamps up to {latest_s:.6g} s, median step {step_s:.4g} s: the stamps look like milliseconds, "
-            "microseconds or nanoseconds (seconds since 1970 are below 1e10): convert them to seconds"
+            f"{path}: {keep.size} stamps up to {latest_s:.6g} s, median step {step_s:.4g} s: the stamps look like "
+            "milliseconds, microseconds or nanoseconds (seconds since 1970 are below 1e10): convert them to seconds"
         )
     return PoseStream(T[keep], rows[keep, 0], parent, child, report)
 
@@ -330,6 +337,16 @@ SPEED_WINDOW_S = 0.2
 """Half-width (s) of the central difference of the rotation speeds :func:`estimate_time_offset` compares."""
 
 
+def _check_max_offset(max_offset_s: float, *times: NDArray[np.float64]) -> None:
+    """``max_offset_s`` (--max-offset) a positive number of seconds no longer than the streams' span."""
+    span_s = max(float(t[-1] - t[0]) for t in times)
+    if not (math.isfinite(max_offset_s) and 0.0 < max_offset_s <= span_s):
+        raise ParameterError(
+            f"max_offset_s (--max-offset) is {max_offset_s!r}; expected seconds above 0 and at most the streams' "
+            f"span ({span_s:.4g} s)"
+        )
+
+
 def estimate_time_offset(
     reference: PoseStream,
     other: PoseStream,
@@ -353,6 +370,7 @@ def estimate_time_offset(
     for s in (reference, other):
         if s.time is None or len(s) < 3:
             raise ValidationError(f"{s.report.source or 'pose stream'}: time alignment needs >= 3 stamped poses")
+    _check_max_offset(max_offset_s, reference.time, other.time)
     ref_step = float(np.median(np.diff(reference.time)))  # type: ignore[arg-type]
     other_step = float(np.median(np.diff(other.time)))  # type: ignore[arg-type]
     if _sparse(reference.time, window_s) or _sparse(other.time, window_s):
@@ -362,7 +380,8 @@ def estimate_time_offset(
             f"{reference.report.source or 'the reference stream'} and {other.report.source or 'the other stream'}: "
             f"poses every {max(ref_step, other_step):.3g} s "
             f"(median) are too sparse to estimate a time offset from their rotation speeds (it needs poses at least "
-            f"every {2.0 * window_s:g} s); give the offset (--time-offset; 0 for views taken at rest)"
+            f"every {2.0 * window_s:g} s); give the offset (--time-offset; 0 for views taken at rest), or, if the "
+            "stamps are milliseconds, convert them to seconds"
         )
     step = step_s if step_s is not None else 0.5 * min(ref_step, other_step)
     gap = max_gap_s if max_gap_s is not None else 5.0 * max(ref_step, other_step)
@@ -450,6 +469,16 @@ SETUPS = ("eye-in-hand", "eye-to-hand")
 """Where the camera is: on the hand (it plays the ECM) or fixed, looking at a target on the hand."""
 
 
+def _carry_file_reports(report: ImportReport, file_reports: Sequence[ImportReport]) -> None:
+    """Note in the synchronised ``report`` what each file's own report dropped or noted (its summary line
+    would otherwise not say that the hand file had duplicate stamps, or was re-sorted)."""
+    for file_report in file_reports:
+        for reason, count in file_report.dropped.items():
+            report.note(f"{file_report.source}: {count} {reason} dropped")
+        for text in file_report.notes:
+            report.note(f"{file_report.source}: {text}")
+
+
 def pose_recording(
     hand: PoseStream,
     camera: Camera,
@@ -518,10 +547,15 @@ def pose_recording(
             time_offset_s = found.offset_s
             note = f"time offset {found.offset_s:+.4f} s estimated (angular-speed correlation {found.correlation:.3f})"
         else:
+            if not math.isfinite(time_offset_s):
+                raise ParameterError(
+                    f"time_offset_s (--time-offset) is {time_offset_s!r}; expected a finite number of seconds"
+                )
             note = f"time offset {time_offset_s:+.4f} s given"
         t_hand, T_base_hand, T_cam_target, report = synchronise(hand, target, time_offset_s, note=note)
         time = t_hand - time_offset_s
-        reports = [report]
+        _carry_file_reports(report, reports)
+        reports = [*reports, report]
     rec = Recording(
         time=time,
         camera=camera,

@@ -8,8 +8,8 @@ Which kinematics make ``T_ecm_psm`` (``kinematics=``):
   the ECM tip frame, either a fixed registration (``psm_base``, e.g. a dVRK ``base-frame`` JSON
   expressed in the ECM tip frame) or the SUJ topics: ``T_ecm_psm = inv(T_cart_ecm) @ T_cart_rcm @
   T_rcm_tip`` with ``/ECM/measured_cp`` (ECM tip in the cart) and ``/SUJ/PSMx/measured_cp`` (RCM in the cart).
-- ``joints``: ``/PSMx/measured_js`` through the PSM's forward kinematics
-  (:func:`handeye_opt.sim.kinematics.psm_fk`, = ``local/measured_cp``), then as ``local``.
+- ``joints``: ``/PSMx/measured_js`` (joints found by name, ``yaw`` or ``outer_yaw`` ...) through the PSM's
+  forward kinematics (:func:`handeye_opt.sim.kinematics.psm_fk`, = ``local/measured_cp``), then as ``local``.
 - ``auto`` (default): the first of these the bag supports.
 
 Poses are ``geometry_msgs/PoseStamped`` (dVRK >= 2.2) or ``TransformStamped`` (2.0-2.1), stamped by
@@ -18,7 +18,9 @@ topic's stamps; without images to keep (none in the bag, or ``images=False``) th
 stamps when the bag has that topic. ``camera_info`` is read only for those times or the calibration.
 Kinematics are resampled to the frame times by pose interpolation (SLERP; joints linearly), after
 shifting them by ``time_offset_s`` (``t_video = t_kinematics + offset``); frames outside the kinematics,
-or in a gap of a stream longer than ``max_gap_s``, are dropped.
+or in a gap of a stream longer than ``max_gap_s``, are dropped; fewer than half kept is refused when the
+stamps' spans point to a unit mistake, else warned about. Without images the first image's size is still
+checked against the camera.
 Images (``sensor_msgs/Image`` mono8/rgb8/bgr8/rgba8/bgra8, or ``CompressedImage``) become grayscale.
 """
 
@@ -198,6 +200,11 @@ def _read_streams(reader: Any, wanted: Mapping[str, str], path: Path) -> dict[st
                 stream.values.append(np.asarray(msg.position, dtype=np.float64))
                 if stream.names is None:
                     stream.names = list(msg.name)
+                elif list(msg.name) != stream.names:
+                    raise RecordingFormatError(
+                        f"{path}: topic {connection.topic} changes its joint names at message {len(stream.time) - 1} "
+                        f"({', '.join(stream.names)} -> {', '.join(msg.name)}); record one joint layout per topic"
+                    )
             elif kind == "camera_info":
                 stream.values.append(msg)
             elif kind == "image":
@@ -205,10 +212,29 @@ def _read_streams(reader: Any, wanted: Mapping[str, str], path: Path) -> dict[st
     except RecordingFormatError:
         raise
     except Exception as exc:  # a truncated chunk or a bad serialisation inside rosbags
-        raise RecordingFormatError(
-            f"{path}: cannot read messages ({type(exc).__name__}: {exc}); the bag is damaged"
-        ) from None
+        raise _damaged(path, exc) from None
     return streams
+
+
+def _damaged(path: Path, exc: Exception) -> RecordingFormatError:
+    """The error for a bag that rosbags cannot read through (``exc``)."""
+    return RecordingFormatError(f"{path}: cannot read messages ({type(exc).__name__}: {exc}); the bag is damaged")
+
+
+def _first_image_size(reader: Any, topic: str, path: Path) -> tuple[int, int] | None:
+    """(width, height) px of the first message on image ``topic`` (a compressed one is decoded); None if empty."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    try:
+        first = next(reader.messages(connections=connections), None)
+        if first is None:
+            return None
+        msg = reader.deserialize(first[2], first[0].msgtype)
+    except Exception as exc:  # as in _read_streams
+        raise _damaged(path, exc) from None
+    if hasattr(msg, "format"):  # CompressedImage
+        height, width = _gray(msg, topic).shape
+        return width, height
+    return int(msg.width), int(msg.height)
 
 
 # --------------------------------------------------------------------------- streams to arrays
@@ -225,17 +251,47 @@ def _pose_stream(stream: _Stream, report: ImportReport) -> tuple[NDArray, NDArra
     return np.asarray(stream.time)[keep], T
 
 
-def _joint_stream(stream: _Stream, report: ImportReport) -> tuple[NDArray, NDArray]:
+def _joint_columns(stream: _Stream, report: ImportReport) -> list[int]:
+    """Column of each PSM joint (``PSM_JOINT_NAMES`` order) in the stream's positions, found by name.
+
+    Names match plain (``yaw``) or as the dVRK publishes them (``outer_yaw``); other joints (``jaw``,
+    URDF mimic joints) are ignored. Without names the first six positions are taken, and noted.
+    """
     from ..sim.kinematics import PSM_JOINT_NAMES
 
+    if not stream.names:
+        report.note(f"{stream.topic} has no joint names: took its first 6 positions as {', '.join(PSM_JOINT_NAMES)}")
+        return list(range(len(PSM_JOINT_NAMES)))
+    columns: dict[str, int] = {}
+    for i, name in enumerate(stream.names):
+        joint = name.removeprefix("outer_")
+        if joint in PSM_JOINT_NAMES:
+            if joint in columns:
+                raise RecordingFormatError(
+                    f"topic {stream.topic}: joint {joint} is named twice ({stream.names[columns[joint]]}, {name})"
+                )
+            columns[joint] = i
+    missing = [j for j in PSM_JOINT_NAMES if j not in columns]
+    if missing:
+        raise RecordingFormatError(
+            f"topic {stream.topic}: its joint names ({', '.join(stream.names)}) lack the PSM joints "
+            f"{', '.join(missing)}; expected {', '.join(PSM_JOINT_NAMES)} (or outer_yaw, ... as the dVRK names them), "
+            "or read poses instead (--kinematics measured or local)"
+        )
+    return [columns[j] for j in PSM_JOINT_NAMES]
+
+
+def _joint_stream(stream: _Stream, report: ImportReport) -> tuple[NDArray, NDArray]:
+    """Stamps and PSM joint positions ``(N, 6)`` in ``PSM_JOINT_NAMES`` order, reordered by name."""
     lengths = {v.size for v in stream.values}
     if len(lengths) != 1 or lengths.pop() < 6:
         raise RecordingFormatError(f"topic {stream.topic}: joint states need 6 PSM joints in every message")
     q = np.stack(stream.values)
-    if stream.names and all(n in stream.names for n in PSM_JOINT_NAMES):
-        q = q[:, [stream.names.index(n) for n in PSM_JOINT_NAMES]]
-    else:
-        q = q[:, :6]
+    if stream.names and len(stream.names) != q.shape[1]:
+        raise RecordingFormatError(
+            f"topic {stream.topic}: {len(stream.names)} joint names but {q.shape[1]} positions per message"
+        )
+    q = q[:, _joint_columns(stream, report)]
     keep, duplicates = unique_increasing(stream.time, f"topic {stream.topic}")
     report.drop(f"duplicate stamps on {stream.topic}", duplicates)
     return np.asarray(stream.time)[keep], q[keep]
@@ -280,6 +336,63 @@ def _coverage(time: NDArray, frames: NDArray, max_gap_s: float | None) -> NDArra
         return inside & (frames == time[0])
     after = np.clip(np.searchsorted(time, frames), 1, time.size - 1)
     return inside & ((time[after] - time[after - 1]) <= gap)
+
+
+MIN_KEPT_FRACTION = 0.5
+"""Fewer frames with kinematics than this fraction are refused (spans ``UNIT_SPAN_RATIO`` apart) or warned about."""
+UNIT_SPAN_RATIO = 10.0
+"""Stamp spans this many times apart point to stamps in another unit (ms read as s gives 1000x)."""
+
+
+def _frames_with_kinematics(
+    path: Path,
+    frame_time: NDArray,
+    frame_topic: str,
+    kinematics_times: Sequence[NDArray],
+    max_gap_s: float | None,
+    report: ImportReport,
+) -> NDArray[np.bool_]:
+    """The frames every kinematics stream covers (``_coverage``); refuses none, or too few for a unit mistake."""
+    in_span = np.logical_and.reduce([_coverage(t, frame_time, np.inf) for t in kinematics_times])
+    covered = np.logical_and.reduce([_coverage(t, frame_time, max_gap_s) for t in kinematics_times])
+    report.drop("frames without kinematics", int((~covered).sum()))
+    start, end = max(t[0] for t in kinematics_times), min(t[-1] for t in kinematics_times)
+    spans = f"video {frame_time[0]:.3f}..{frame_time[-1]:.3f} s, kinematics {start:.3f}..{end:.3f} s"
+    if not in_span.any():
+        raise ValidationError(
+            f"{path}: no video frame falls inside the kinematics' time span; check the stamps or the time offset "
+            f"(--time-offset) ({spans})"
+        )
+    if not covered.any():
+        raise _gap_error(path, int(in_span.sum()), kinematics_times, max_gap_s)
+    kept = int(covered.sum())
+    if kept < MIN_KEPT_FRACTION * frame_time.size:
+        few = f"only {kept} of {frame_time.size} video frames have kinematics ({spans})"
+        video_span, kinematics_span = frame_time[-1] - frame_time[0], end - start
+        ratio = max(video_span, kinematics_span) / max(min(video_span, kinematics_span), 1e-9)
+        if ratio >= UNIT_SPAN_RATIO:
+            longer = f"the video's ({frame_topic})" if video_span > kinematics_span else "the kinematics'"
+            raise ValidationError(
+                f"{path}: {few}: {longer} stamps span {ratio:.0f}x the others', as stamps in another unit do "
+                "(ms read as s gives 1000x); fix the stamps of that topic"
+            )
+        report.note(f"{few}: check the clocks (--time-offset) and the gap limit (--max-gap)")
+        logger.warning("%s: %s", path, few)
+    return covered
+
+
+def _gap_error(path: Path, inside: int, times: Sequence[NDArray], max_gap_s: float | None) -> ValidationError:
+    """The error for a gap limit that removed every frame inside the kinematics' span."""
+    step = max(float(np.median(np.diff(t))) for t in times if t.size > 1)
+    if max_gap_s is None:
+        limit, fix = "the default five median steps", "pass a --max-gap above it to interpolate across the gaps"
+    else:
+        limit = f"max_gap_s (--max-gap) {max_gap_s:g} s"
+        fix = "pass a --max-gap above it, or none for the default (five median steps)"
+    return ValidationError(
+        f"{path}: all {inside} video frames inside the kinematics' time span fall in gaps between kinematics "
+        f"stamps longer than {limit}; the kinematics' median step is {step:.3g} s: {fix}"
+    )
 
 
 # --------------------------------------------------------------------------- the importer
@@ -378,6 +491,10 @@ def import_dvrk_bag(
             )
         if camera is None and info_t is None:
             raise MissingStreamError(f"{p}: no camera_info topic; pass a calibration (--camera CAMERA.yaml)")
+        image_topics = [t for t, m in available.items() if m in IMAGE_TYPES]
+        size_topic = image_t or (image_topics[0] if len(image_topics) == 1 else None)
+        if not images and len(image_topics) > 1 and image_t is None:
+            report.note("image size not checked against the camera: several image topics; name one (--image-topic)")
 
         plan: dict[str, dict[str, str]] = {}
         for arm in arms:
@@ -436,6 +553,7 @@ def import_dvrk_bag(
         if image_t:
             wanted[image_t] = "image" if images else "image_stamps"
         streams = _read_streams(reader, wanted, p)
+        first_size = _first_image_size(reader, size_topic, p) if size_topic and not images else None
     finally:
         reader.close()
 
@@ -459,7 +577,7 @@ def import_dvrk_bag(
             pose_cache[topic] = (t + time_offset_s, T)
         return pose_cache[topic]
 
-    covered = np.ones(frame_time.size, dtype=bool)
+    kinematics_times: list[NDArray] = []
     sources: list[tuple[str, str, NDArray, Any]] = []
     for arm, entry in plan.items():
         if entry["mode"] == "joints":
@@ -469,18 +587,11 @@ def import_dvrk_bag(
         else:
             t, T = poses(entry["topic"])
             sources.append((arm, "pose", t, T))
-        covered &= _coverage(t, frame_time, max_gap_s)
-        for extra in ("suj", "ecm"):
-            if entry.get(extra):
-                covered &= _coverage(poses(entry[extra])[0], frame_time, max_gap_s)
+        kinematics_times.append(t)
+        kinematics_times += [poses(entry[extra])[0] for extra in ("suj", "ecm") if entry.get(extra)]
     if ecm_topic:
-        covered &= _coverage(poses(ecm_topic)[0], frame_time, max_gap_s)
-    report.drop("frames without kinematics", int((~covered).sum()))
-    if not covered.any():
-        raise ValidationError(
-            f"{p}: no video frame falls inside the kinematics' time span; check the stamps or the time offset "
-            f"(video {frame_time[0]:.3f}..{frame_time[-1]:.3f} s)"
-        )
+        kinematics_times.append(poses(ecm_topic)[0])
+    covered = _frames_with_kinematics(p, frame_time, frame_topic, kinematics_times, max_gap_s, report)
     t_frames = frame_time[covered]
 
     def at_frames(topic: str) -> NDArray:
@@ -514,10 +625,11 @@ def import_dvrk_bag(
         if len(shapes) != 1:
             raise RecordingFormatError(f"{p}: topic {image_t} changes image size ({sorted(shapes)})")
         frames = np.stack(stack)
-    size = (frames.shape[2], frames.shape[1]) if frames is not None else camera.image_size
-    if frames is not None and size != camera.image_size:
+    images_size = (frames.shape[2], frames.shape[1]) if frames is not None else first_size
+    size = images_size or camera.image_size
+    if size != camera.image_size:
         mismatch = (
-            f"{p}: images on {image_t} are {size[0]}x{size[1]} but the camera is calibrated at "
+            f"{p}: images on {size_topic} are {size[0]}x{size[1]} but the camera is calibrated at "
             f"{camera.width}x{camera.height}"
         )
         if not _keeps_aspect(camera.image_size, size):
@@ -530,7 +642,7 @@ def import_dvrk_bag(
     if image_size is not None:
         target = (int(image_size[0]), int(image_size[1]))
         if not _keeps_aspect(size, target):
-            subject = f"images on {image_t}" if frames is not None else "camera"
+            subject = f"images on {size_topic}" if frames is not None or size != camera.image_size else "camera"
             same_aspect = f"{target[0]}x{round(target[0] * size[1] / size[0])}"
             raise ValidationError(
                 f"{p}: image_size (--size) {target[0]}x{target[1]} changes the aspect ratio of the {size[0]}x{size[1]} "
