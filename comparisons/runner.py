@@ -545,8 +545,9 @@ def _precheck(task: RunTask) -> RunOutcome | None:
         return RunOutcome(task.case.name, task.method, task.key, "n/a", reason=reason, details={"source": task.source})
     if task.source == "training" and not task.case.training:
         reason = (
-            f"method {task.method} is trained first, and this case names no training recordings; "
-            f"add training = [{{ path = FILE }}] to the case, or give a model: --param {task.method}.model=MODEL.pt"
+            f"method {task.method} is trained first, and this case names no training recordings; add them "
+            f"(--train REC.h5, or training = [{{ path = FILE }}] in the case of a comparison file), or give a model: "
+            f"--param {task.method}.model=MODEL.pt"
         )
         return RunOutcome(task.case.name, task.method, task.key, "n/a", reason=reason, details={"source": task.source})
     return None

@@ -188,6 +188,14 @@ def test_missing_stream_and_missing_calibration_are_na_with_the_reason(files, tm
     assert "needs stream 'images'" in table and "| n/a [1] |" in table
 
 
+def test_a_learned_method_without_training_is_na_naming_the_option_and_the_file_key(files, tmp_path):
+    # the reason gave only the comparison file's syntax, to a user who had run compare with --preset
+    config = CompareConfig(cases=tuple(cases_from_files([files["a"]])), methods=("lstm",), figures=False)
+    (record,) = compare(config, tmp_path, progress=False).summary.records
+    assert record["status"] == "n/a" and "--train REC.h5" in record["reason"], record["reason"]
+    assert "training = [{ path = FILE }]" in record["reason"] and "--param lstm.model=MODEL.pt" in record["reason"]
+
+
 def test_na_runs_count_as_na_on_every_compare_not_as_reused(files, tmp_path):
     config = _config(files, ["needs-images", "park-board", "pnp"], figures=False)
     first = compare(config, tmp_path, registry=REGISTRY, progress=False).summary
