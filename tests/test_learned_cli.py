@@ -112,6 +112,29 @@ def test_train_resumes_from_the_state_it_keeps_while_training(capsys, rec_paths,
     assert not (tmp_path / "m.pt.state").exists()
 
 
+def test_train_options_given_twice_a_replaced_state_and_validating_on_training_are_said(
+    capsys, rec_paths, tmp_path, monkeypatch
+):
+    # --set epochs was dropped for --epochs; a state was replaced and --train X --val X passed without a word;
+    # --resume without a state was refused only after every frame had been read
+    import comparisons.learned.cli as learned_cli
+
+    model = tmp_path / "m.pt"
+    args = ["train", "-m", "lstm-fixed", "--train", str(rec_paths[0]), "-o", str(model), "--no-progress"]
+    tiny = ["--set", "hidden_size=8", "--set", "head_sizes=16x8", "--set", "image_size=8x6"]
+    code, _, err = run(capsys, *args, *tiny, "--epochs", "2", "--set", "epochs=3")
+    assert code == 2 and "--epochs 2 and --set epochs=3: give epochs once" in err
+    monkeypatch.setattr(learned_cli, "_checked", lambda *a: pytest.fail("read a recording"))
+    code, _, err = run(capsys, *args, *tiny, "--resume")
+    assert code == 2 and "m.pt.state: no training state to resume" in err
+    monkeypatch.undo()
+    (tmp_path / "m.pt.state").write_bytes(b"an earlier training's state")
+    code, _, err = run(capsys, *args, *tiny, "--val", str(rec_paths[0]), "--epochs", "1")
+    assert code == 0, err
+    assert f"replacing the training state {tmp_path / 'm.pt.state'}" in err
+    assert f"warning: {rec_paths[0]} is both trained and validated on" in err
+
+
 def test_resuming_with_fewer_epochs_than_the_state_holds_is_refused(capsys, rec_paths, tmp_path):
     """The model would say epochs=1 but hold 2; the error names both numbers and the state is kept."""
     model, state = tmp_path / "m.pt", tmp_path / "m.pt.state"

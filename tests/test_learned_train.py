@@ -134,6 +134,14 @@ def test_pickled_objects_and_other_files_are_rejected(tmp_path, data):
         load_model(evil)
     with pytest.raises(CheckpointError, match="no such model file"):
         load_model(tmp_path / "absent.pt")
+    # a cut-off file said "[Errno 22] Invalid argument", junk bytes a bare number
+    good = tmp_path / "good.pt"
+    torch.save({"kind": KIND}, good)
+    (tmp_path / "cut.pt").write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    (tmp_path / "junk.pt").write_bytes(b"PK\x03\x04 not a zip archive" * 8)
+    for name in ("cut.pt", "junk.pt"):
+        with pytest.raises(CheckpointError, match=r"not a handeye-opt model file .*: truncated, damaged or another"):
+            load_model(tmp_path / name)
 
 
 def test_a_folder_or_an_hdf5_file_given_as_a_model_is_called_what_it_is(tmp_path, data):

@@ -138,7 +138,10 @@ def load_model(path: str | os.PathLike, method: str | None = None) -> TrainedMod
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:  # on arbitrary bytes torch's unpickler raises anything (UnpicklingError, KeyError, ...)
-        reason = "it holds more than tensors and plain values" if "weights_only" in str(exc) else _first_line(exc)
+        if "weights_only" in str(exc):
+            reason = "it holds more than tensors and plain values"
+        else:  # a bare "[Errno 22] Invalid argument" or a number says nothing on its own
+            reason = f"truncated, damaged or another format (torch's reader: {type(exc).__name__}: {_first_line(exc)})"
         raise CheckpointError(
             f"{p}: not a handeye-opt model file (a .pt written by `handeye-opt train`): {reason}"
         ) from None

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from handeye_opt.atomic import check_writable
-from handeye_opt.errors import DegenerateMotionError, MissingStreamError, ValidationError
+from handeye_opt.errors import DegenerateMotionError, MissingStreamError, ParameterError, ValidationError
 from handeye_opt.recording import Recording
 from handeye_opt.recording_io import load_recording
 
@@ -103,17 +103,43 @@ def _loss_stem(output: Path) -> str:
     return output.with_suffix("").as_posix() + "-loss"
 
 
+def _check_state(state: Path, resume: bool) -> None:
+    """Before any frame is read: ``--resume`` needs ``state``; without it an existing state is replaced (said)."""
+    if resume and not state.is_file():
+        raise ParameterError(
+            f"--resume: {state}: no training state to resume (it is written after each epoch); train without --resume"
+        )
+    if not resume and state.is_file():
+        print(f"replacing the training state {state} of an earlier training (--resume continues it)", file=sys.stderr)
+
+
+def _warn_validating_on_training(train_paths: list[str], val_paths: list[str]) -> None:
+    """Say when a validation recording is also a training one: its error then measures the fit, not the model."""
+    training = {Path(p).resolve() for p in train_paths}
+    both = [p for p in val_paths if Path(p).resolve() in training]
+    if both:
+        print(
+            f"warning: {', '.join(both)} is both trained and validated on: the validation error measures the fit "
+            "to the training frames; give other recordings with --val, or none (the last part of each is held out)",
+            file=sys.stderr,
+        )
+
+
 def run_train(args: argparse.Namespace) -> int:
     overrides: dict[str, object] = dict(parse_settings(args.set))
-    if args.epochs is not None:
-        overrides["epochs"] = args.epochs
-    if args.seed is not None:
-        overrides["seed"] = args.seed
+    for name in ("epochs", "seed"):
+        value = getattr(args, name)
+        if value is not None and name in overrides:  # one of them was dropped without a word
+            raise ParameterError(f"--{name} {value} and --set {name}={overrides[name]}: give {name} once")
+        if value is not None:
+            overrides[name] = value
     config = TrainConfig(method=args.method).with_overrides(overrides)
     output, state = Path(args.output), state_path(args.output)
     figures = _loss_stem(output)
     for path in (output, state, *(figures + suffix for suffix in FIGURE_SUFFIXES)):
         check_writable(path, inputs=[*args.train, *args.val])  # before the training, not after it
+    _check_state(state, args.resume)
+    _warn_validating_on_training(args.train, args.val)
     train_recs = [_checked(path, config) for path in args.train]
     val_recs = [_checked(path, config) for path in args.val]
     val_paths = args.val
