@@ -27,7 +27,8 @@ def write_report(
     records: Sequence[Mapping[str, Any]],
     figures: Mapping[str, Mapping[str, Sequence[Path]]],
 ) -> Path:
-    """Write ``report.md`` in ``out_dir``: tables, figures (PNG shown, PDF linked), n/a and failed runs.
+    """Write ``report.md`` in ``out_dir``: tables, figures (PNG shown, PDF linked), n/a and failed runs, and
+    the warnings of the runs with a result (their estimates' ``diagnostics["warnings"]``).
 
     ``figures`` maps a case or dataset name to ``{kind: [png, pdf]}``.
     """
@@ -47,6 +48,12 @@ def write_report(
         for r in problems:
             text = (r.get("reason") or r.get("error") or "").replace("|", "/").replace("\n", " ")
             lines.append(f"| {r['case']} | {r['method']} | {r['status']} | {text} |")
+        lines.append("")
+    warned = [(r, w) for r in records if r["status"] == "ok" for w in r.get("warnings") or ()]
+    if warned:
+        lines += ["## Warnings of runs with a result", "", "| case | method | warning |", "|---|---|---|"]
+        for r, warning in warned:
+            lines.append(f"| {r['case']} | {r['method']} | {warning.replace('|', '/').replace(chr(10), ' ')} |")
         lines.append("")
     for name, kinds in figures.items():
         if not kinds:

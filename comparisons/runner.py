@@ -309,6 +309,9 @@ def execute(task: RunTask) -> RunOutcome:
             estimate = method.solve(scene, **params)
         else:
             estimate = method.solve(scene, **params)
+        warnings = estimate.diagnostics.get("warnings")
+        if warnings:  # a method's own (a moved board, another camera than the model's): shown in report.md
+            details["warnings"] = [str(w) for w in warnings]
         result = scoring.score(estimate, scene, min_confidence=task.min_confidence)
         outcome.status, outcome.estimate, outcome.score = "ok", estimate, result.to_dict()
     except MissingStreamError as exc:
@@ -681,7 +684,7 @@ def run_all(
             reused_na += saved["status"] == "n/a"  # counted as n/a, not as a re-used result
             continue
         if saved is not None and saved.get("status") == "ok" and saved.get("estimate_key") == task.estimate_key:
-            keep = ("source", "calibrated_on", "trained_on", "model", "training_history")
+            keep = ("source", "calibrated_on", "trained_on", "model", "training_history", "warnings")
             details = {k: saved[k] for k in keep if k in saved} | {"rescored": True}
             rescore.append((task, load_run_estimate(out, task.case.name, task.method), details))
             continue

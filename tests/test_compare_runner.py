@@ -196,6 +196,31 @@ def test_a_learned_method_without_training_is_na_naming_the_option_and_the_file_
     assert "training = [{ path = FILE }]" in record["reason"] and "--param lstm.model=MODEL.pt" in record["reason"]
 
 
+class WarningPnP(PnPMethod):
+    """Tip PnP whose estimate carries a warning, as an AX=XB solve on a moved board's session does."""
+
+    name = "warning-pnp"
+
+    def fit(self, recording, params):
+        estimate = super().fit(recording, params)
+        return dataclasses.replace(estimate, diagnostics={**estimate.diagnostics, "warnings": ["the board moved"]})
+
+
+def test_a_methods_warnings_reach_the_record_and_the_report_and_survive_a_rescore(files, tmp_path):
+    # they were printed once on stderr, and a re-used or re-scored run said nothing
+    registry = {**REGISTRY, WarningPnP.name: WarningPnP}
+    config = _config(files, ["warning-pnp", "pnp"], figures=False)
+    compare(config, tmp_path, registry=registry, progress=False)
+    records = json.loads((tmp_path / "results.json").read_text())["runs"]
+    warned = {(r["case"], r["method"]): r.get("warnings") for r in records}
+    assert warned == {("a", "warning-pnp"): ["the board moved"], ("b", "warning-pnp"): ["the board moved"],
+                      ("a", "pnp"): None, ("b", "pnp"): None}  # fmt: skip
+    report = (tmp_path / "report.md").read_text()
+    assert "## Warnings of runs with a result" in report and "| a | warning-pnp | the board moved |" in report
+    compare(dataclasses.replace(config, min_confidence=0.9), tmp_path, registry=registry, progress=False)
+    assert "| b | warning-pnp | the board moved |" in (tmp_path / "report.md").read_text()
+
+
 def test_na_runs_count_as_na_on_every_compare_not_as_reused(files, tmp_path):
     config = _config(files, ["needs-images", "park-board", "pnp"], figures=False)
     first = compare(config, tmp_path, registry=REGISTRY, progress=False).summary

@@ -266,6 +266,9 @@ def test_a_model_knows_its_training_camera(trained, model_file, data, caplog):
         est = solve(rec, "lstm", model=str(model_file))
     assert est.diagnostics["camera_as_trained"] is False
     assert "trained on another camera" in caplog.text
+    # kept with the estimate, for compare's report (it was on stderr only)
+    (warning,) = [w for w in est.diagnostics["warnings"] if "another camera" in w]
+    assert f"this stream's ({other.width}x{other.height} fx {other.K[0, 0]:.0f})" in warning
 
 
 def test_a_resumed_training_ends_with_the_weights_of_an_uninterrupted_one(trained, data, tmp_path):

@@ -59,16 +59,17 @@ class LearnedSession:
         self._last_pose: dict[str, np.ndarray] = {}
         self._poses_checked: set[str] = set()
         self._image_size = spec.image_size  # (width, height) px; the first image's if the spec has none
-        self._warned_outlying = False
         self._warned_time = False
+        self.warnings: list[str] = []  # what the diagnostics' "warnings" hold (compare's report shows them)
         self.camera_as_trained = trained_on(spec.camera, model.cameras)
         if self.camera_as_trained is False:
             trained = ", ".join(f"{int(c[0])}x{int(c[1])} fx {c[2]:.0f}" for c in model.cameras)
-            logger.warning(
-                "method %s: the model was trained on another camera (%s) than this stream's (%dx%d fx %.0f); a "
-                "learned hand-eye belongs to the rig it was trained on: train on recordings of this one",
-                method, trained, *spec.camera.image_size, spec.camera.K[0, 0],
-            )  # fmt: skip
+            width, height = spec.camera.image_size
+            self._warn(
+                f"method {method}: the model was trained on another camera ({trained}) than this stream's "
+                f"({width}x{height} fx {spec.camera.K[0, 0]:.0f}); a learned hand-eye belongs to the rig it was "
+                "trained on: train on recordings of this one"
+            )
         missing = [psm for psm in self.psms if psm not in spec.psms]
         if missing:
             raise MissingStreamError(
@@ -171,14 +172,12 @@ class LearnedSession:
     def diagnostics(self) -> dict[str, Any]:
         cfg = self.predictor.config
         outlying = self.predictor.outlying_fraction
-        if outlying > OUTLYING_WARNED and not self._warned_outlying:
-            self._warned_outlying = True
-            logger.warning(
-                "method %s: %.0f %% of the inputs lie beyond %g training sigmas: these frames or kinematics are "
-                "unlike the training recordings' (another session, scene or lighting); the learned hand-eye "
-                "is not to be trusted on them",
-                self.method, 100 * outlying, OUTLYING_SIGMAS,
-            )  # fmt: skip
+        if outlying > OUTLYING_WARNED and not any("training sigmas" in w for w in self.warnings):
+            self._warn(
+                f"method {self.method}: {100 * outlying:.0f} % of the inputs lie beyond {OUTLYING_SIGMAS:g} training "
+                "sigmas: these frames or kinematics are unlike the training recordings' (another session, scene or "
+                "lighting); the learned hand-eye is not to be trusted on them"
+            )
         return {
             "outlying_inputs": round(outlying, 4),
             "frames": self.predictor.frames_seen,
@@ -188,7 +187,13 @@ class LearnedSession:
             "hidden_size": cfg.hidden_size,
             "robot_net": bool(cfg.robot_net),
             "camera_as_trained": self.camera_as_trained,
+            "warnings": list(self.warnings),
         }
+
+    def _warn(self, message: str) -> None:
+        """Log ``message`` once and keep it for the diagnostics."""
+        logger.warning(message)
+        self.warnings.append(message)
 
 
 class LstmMethod(OnlineMethod):
