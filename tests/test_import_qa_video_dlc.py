@@ -100,6 +100,19 @@ def test_a_video_at_another_frame_rate_than_the_recording_is_refused(tmp_path):
         read_video(path, fps=0.0)
 
 
+def test_a_video_into_a_recording_that_lacks_frames_is_refused(tmp_path):
+    # a bag's kinematics gap dropped frames 5-9; --truncate then put video frame 5 on the frame at 0.33 s
+    import dataclasses
+
+    path = write_video(tmp_path / "v.avi")
+    whole = recording()
+    gapped = dataclasses.replace(whole, time=whole.time + np.where(np.arange(N) >= 5, 5 / 30, 0.0))
+    with pytest.raises(ValidationError, match=r"steps 0.2 s after frame 4 \(median 0.03333 s\): it lacks frames"):
+        add_video(gapped, read_video(path), truncate=True)
+    jitter = 1 / 30 * np.r_[0, np.cumsum(1 + 0.3 * np.cos(np.arange(N - 1)))]  # stamps 30 % apart: no gap
+    assert add_video(dataclasses.replace(whole, time=jitter), read_video(path))[0].n_frames == N
+
+
 def test_images_the_recording_has_are_replaced_only_when_asked(tmp_path):
     path = write_video(tmp_path / "v.avi")
     with_images, _ = add_video(recording(), read_video(path))

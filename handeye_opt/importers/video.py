@@ -18,6 +18,8 @@ from .summary import ImportReport, finish
 
 FPS_TOLERANCE = 0.05
 """Largest relative difference between a video's frame rate and the frame rate of the recording it joins."""
+LONGEST_STEP_FACTOR = 1.5
+"""A recording step beyond this many median steps is a missing frame: a video cannot be paired by index."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,10 +218,20 @@ def _check_replace(recording: Recording, video: Video, replace: bool) -> None:
 
 def _check_frame_rate(recording: Recording, video: Video) -> float | None:
     """The recording's frame rate, Hz (None for one frame); refused when the video's differs by more than
-    :data:`FPS_TOLERANCE`, since video frame i is paired with recording frame i."""
+    :data:`FPS_TOLERANCE`, or when the recording lacks frames (a step beyond :data:`LONGEST_STEP_FACTOR`
+    median steps), since video frame i is paired with recording frame i."""
     if recording.n_frames < 2:
         return None
-    rate = 1.0 / float(np.median(np.diff(recording.time)))
+    steps = np.diff(recording.time)
+    rate = 1.0 / float(np.median(steps))
+    gap = int(np.argmax(steps))
+    if steps[gap] > LONGEST_STEP_FACTOR / rate:  # video frames are evenly spaced; from here on i is not i
+        raise ValidationError(
+            f"{video.source}: recording {recording.name!r} steps {steps[gap]:.4g} s after frame {gap} (median "
+            f"{1.0 / rate:.4g} s): it lacks frames there (an import dropped them), so video frame i would not be "
+            "recording frame i after it; import the images with the recording (e.g. from the bag), or add the "
+            "video to the part before the gap"
+        )
     if abs(video.fps - rate) > FPS_TOLERANCE * rate:
         raise ValidationError(
             f"{video.source}: the video is {video.fps:g} fps but recording {recording.name!r} has frames at "
