@@ -15,9 +15,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import logging
+import math
 import os
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +27,8 @@ from typing import Any
 from handeye_opt.errors import ValidationError
 from handeye_opt.recording import Recording
 from handeye_opt.recording_io import load_recording
+
+logger = logging.getLogger(__name__)
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -355,3 +359,25 @@ def check_cases(cases: list[Case]) -> list[Case]:
     if dup:
         raise ValidationError(f"case name {dup[0]!r} is used twice; case names must be unique")
     return cases
+
+
+def warn_scored_on_training(cases: Sequence[Case]) -> None:
+    """Log a warning for each case whose scene shares frames with one of its training recordings."""
+    for case in cases:
+        for spec in case.training:
+            if _overlap(case.scene, spec):
+                logger.warning(
+                    "case %s: the scene %s shares frames with the training recording %s, so a learned method is "
+                    "scored on frames it was trained on; split them (start/stop) or train on other recordings",
+                    case.name, case.scene.label, spec.label,
+                )  # fmt: skip
+
+
+def _overlap(a: RecordingSpec, b: RecordingSpec) -> bool:
+    """Whether two specs name the same recording (one file, or one preset run) and their splits share frames."""
+    if a.path is not None or b.path is not None:
+        same = a.path is not None and b.path is not None and Path(a.path).resolve() == Path(b.path).resolve()
+    else:
+        same = dataclasses.replace(a, start=None, stop=None) == dataclasses.replace(b, start=None, stop=None)
+    end_a, end_b = (math.inf if s.stop is None else s.stop for s in (a, b))
+    return same and max(a.start or 0, b.start or 0) < min(end_a, end_b)

@@ -48,7 +48,7 @@ from handeye_opt.methods import Method, available_methods
 from handeye_opt.recording import Recording
 
 from . import bounds
-from .cases import Case, RecordingSpec, file_digest
+from .cases import Case, RecordingSpec, file_digest, warn_scored_on_training
 from .config import CONFIG_NAME, CompareConfig, save_config
 
 log = logging.getLogger(__name__)
@@ -504,6 +504,8 @@ def plan(config: CompareConfig, out_dir: Path, registry: Mapping[str, type[Metho
             key = train_key(cls, spec_set, validation, settings)
             path = Path(out_dir).resolve() / MODELS_DIR / f"{name}-{key[:12]}.pt"
             trainings[(name, spec_set)] = TrainTask(name, cls, spec_set, validation, settings, key, str(path))
+    if trainings:
+        warn_scored_on_training(config.cases)
     if not trainings and any(c.training for c in config.cases):
         raise ValidationError(
             "the cases' training recordings (--train) would be unused: no method compared is trained here (a "

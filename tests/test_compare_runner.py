@@ -221,6 +221,24 @@ def test_a_methods_warnings_reach_the_record_and_the_report_and_survive_a_rescor
     assert "| b | warning-pnp | the board moved |" in (tmp_path / "report.md").read_text()
 
 
+def test_a_scene_that_is_also_a_training_recording_is_warned_of(files, tmp_path, caplog):
+    # compare X --train X scored the model on the frames it was trained on, without a word
+    from comparisons.runner import plan
+
+    same = CompareConfig(cases=tuple(cases_from_files([files["a"]], training=[files["a"]])), methods=("lstm",))
+    with caplog.at_level("WARNING"):
+        plan(same, tmp_path)
+    assert "shares frames with the training recording" in caplog.text
+    caplog.clear()
+    split = Case(
+        "s", RecordingSpec(preset="glove-suturing", frames=400, start=300),
+        training=(RecordingSpec(preset="glove-suturing", frames=400, stop=300),),
+    )  # fmt: skip
+    with caplog.at_level("WARNING"):
+        plan(CompareConfig(cases=(split,), methods=("lstm",)), tmp_path)
+    assert "shares frames" not in caplog.text
+
+
 def test_na_runs_count_as_na_on_every_compare_not_as_reused(files, tmp_path):
     config = _config(files, ["needs-images", "park-board", "pnp"], figures=False)
     first = compare(config, tmp_path, registry=REGISTRY, progress=False).summary
