@@ -278,10 +278,16 @@ def execute_training(task: TrainTask, progress: bool = False) -> dict[str, Any]:
     except MissingStreamError as exc:
         return {"status": "n/a", "key": task.key, "reason": str(exc)}
     except Exception as exc:  # reported on every run that needed this model
+        # the training numbers its recordings and names them by their internal name: give the case's labels
+        labels = "; ".join(
+            f"{role} {', '.join(f'{i + 1} = {spec.label}' for i, spec in enumerate(specs))}"
+            for role, specs in (("training", task.training), ("validation", task.validation))
+            if specs
+        )
         return {
             "status": "failed",
             "key": task.key,
-            "error": f"{type(exc).__name__}: {exc}",
+            "error": f"{type(exc).__name__}: {exc} (recordings: {labels})",
             "traceback": traceback.format_exc(),
         }
 

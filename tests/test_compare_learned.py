@@ -24,6 +24,21 @@ def _with_images(n: int, seed: int):
     return dataclasses.replace(rec, images=images)
 
 
+def test_a_refused_training_recording_is_named_by_its_case_label(tmp_path):
+    # the training said "training recording 2 ('synthetic')": the recording's internal name, which every
+    # simulated file shares
+    save_recording(_with_images(64, 7), tmp_path / "long.h5")
+    save_recording(_with_images(10, 8), tmp_path / "short.h5")
+    save_recording(_with_images(64, 9), tmp_path / "scene.h5")
+    training = (RecordingSpec(path=str(tmp_path / "long.h5")), RecordingSpec(path=str(tmp_path / "short.h5")))
+    case = Case("s", RecordingSpec(path=str(tmp_path / "scene.h5")), training=training)
+    settings = {"lstm": {"epochs": 1, "sequence_length": 16, "stride": 8}}
+    config = CompareConfig(cases=(case,), methods=("lstm",), training=settings, figures=False)
+    (record,) = compare(config, tmp_path / "out", progress=False).summary.records
+    assert record["status"] == "failed" and "training recording 2" in record["error"], record["error"]
+    assert "(recordings: training 1 = long, 2 = short; validation 1 = scene)" in record["error"]
+
+
 @pytest.mark.slow
 def test_one_training_serves_every_case_that_names_it(tmp_path):
     for name, seed in (("train", 7), ("s1", 8), ("s2", 9)):
