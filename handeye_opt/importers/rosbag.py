@@ -43,6 +43,7 @@ from ..geometry import check_transforms, interpolate_poses, inverse
 from ..recording import Recording
 from .poses import transforms_from_xyz_quat
 from .summary import ImportReport, finish, unique_increasing
+from .video import keeps_aspect, same_aspect_size
 
 logger = logging.getLogger(__name__)
 
@@ -320,12 +321,6 @@ def _check_timing(time_offset_s: float, max_gap_s: float | None) -> None:
         raise ParameterError(f"time_offset_s (--time-offset) is {time_offset_s!r}; expected a finite number of seconds")
     if max_gap_s is not None and not (np.isfinite(max_gap_s) and max_gap_s > 0):
         raise ParameterError(f"max_gap_s (--max-gap) is {max_gap_s!r}; expected a positive number of seconds")
-
-
-def _keeps_aspect(size: tuple[int, int], target: tuple[int, int]) -> bool:
-    """Whether ``target`` (width, height) px is ``size`` scaled by one factor, rounded to whole pixels."""
-    (w, h), (tw, th) = size, target
-    return max((tw - 0.5) / w, (th - 0.5) / h) <= min((tw + 0.5) / w, (th + 0.5) / h)
 
 
 def _coverage(time: NDArray, frames: NDArray, max_gap_s: float | None) -> NDArray[np.bool_]:
@@ -632,7 +627,7 @@ def import_dvrk_bag(
             f"{p}: images on {size_topic} are {size[0]}x{size[1]} but the camera is calibrated at "
             f"{camera.width}x{camera.height}"
         )
-        if not _keeps_aspect(camera.image_size, size):
+        if not keeps_aspect(camera.image_size, size):
             raise ValidationError(f"{mismatch}, another aspect ratio; pass their calibration (--camera CAMERA.yaml)")
         if image_size is None:
             raise ValidationError(
@@ -641,12 +636,11 @@ def import_dvrk_bag(
             )
     if image_size is not None:
         target = (int(image_size[0]), int(image_size[1]))
-        if not _keeps_aspect(size, target):
+        if not keeps_aspect(size, target):
             subject = f"images on {size_topic}" if frames is not None or size != camera.image_size else "camera"
-            same_aspect = f"{target[0]}x{round(target[0] * size[1] / size[0])}"
             raise ValidationError(
                 f"{p}: image_size (--size) {target[0]}x{target[1]} changes the aspect ratio of the {size[0]}x{size[1]} "
-                f"{subject}; pass a size of the same aspect ratio, e.g. {same_aspect}"
+                f"{subject}; pass a size of the same aspect ratio, e.g. {same_aspect_size(size, target[0])}"
             )
         if frames is not None and size != target:
             frames = np.stack([cv2.resize(f, target, interpolation=cv2.INTER_AREA) for f in frames])

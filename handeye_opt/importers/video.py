@@ -104,19 +104,23 @@ def read_video(
     return Video(np.stack(frames).astype(np.uint8), index_array / rate, rate, (width, height), str(p), index_array)
 
 
-def _keeps_aspect(size: tuple[int, int], target: tuple[int, int]) -> bool:
+def keeps_aspect(size: tuple[int, int], target: tuple[int, int]) -> bool:
     """Whether ``target`` (width, height) px is ``size`` scaled by one factor, rounded to whole pixels."""
     (w, h), (tw, th) = size, target
     return max((tw - 0.5) / w, (th - 0.5) / h) <= min((tw + 0.5) / w, (th + 0.5) / h)
 
 
+def same_aspect_size(source: tuple[int, int], width: int) -> str:
+    """``"WxH"``: the size of ``width`` px that keeps the aspect ratio of ``source`` (width, height) px."""
+    return f"{width}x{round(width * source[1] / source[0])}"
+
+
 def _check_keeps_aspect(path: Path, source: tuple[int, int], size: tuple[int, int]) -> None:
     """Refuse decoding a ``source`` (width, height) px video at a ``size`` of another aspect ratio."""
-    if not _keeps_aspect(source, size):
-        same_aspect = f"{size[0]}x{round(size[0] * source[1] / source[0])}"
+    if not keeps_aspect(source, size):
         raise ParameterError(
             f"{path}: size (--size) {size[0]}x{size[1]} changes the aspect ratio of the {source[0]}x{source[1]} "
-            f"video; pass a size of the same aspect ratio, e.g. {same_aspect}"
+            f"video; pass a size of the same aspect ratio, e.g. {same_aspect_size(source, size[0])}"
         )
 
 
@@ -253,15 +257,15 @@ def _check_frame_size(recording: Recording, video: Video) -> str:
     if decoded == camera.image_size:
         return ""
     fits = (
-        _keeps_aspect(camera.image_size, video.source_size)
-        and _keeps_aspect(camera.image_size, decoded)
+        keeps_aspect(camera.image_size, video.source_size)
+        and keeps_aspect(camera.image_size, decoded)
         and decoded[0] < camera.width
     )
     if fits:
         return f"{decoded[0]}x{decoded[1]}"
     source = f"{video.source_size[0]}x{video.source_size[1]}"
     frames = source if decoded == video.source_size else f"{decoded[0]}x{decoded[1]} (from a {source} video)"
-    if not _keeps_aspect(camera.image_size, video.source_size):
+    if not keeps_aspect(camera.image_size, video.source_size):
         fix = "another aspect ratio: add the video this camera recorded"
     else:
         fix = f"decode them at the recording's size (--size {camera.width}x{camera.height}) or below it"
