@@ -9,6 +9,13 @@ from synthetic import synthetic_recording
 
 from handeye_opt import Recording
 
+TINY_SETS = [
+    part
+    for setting in ("hidden_size=8", "head_sizes=16x8", "image_size=8x6", "sequence_length=8")
+    for part in ("--set", setting)
+]
+"""``handeye-opt train`` options for a network small enough to train in a test."""
+
 
 def recording_with_images(n: int, seed: int, *, image_size: tuple[int, int] = (64, 36), **kwargs) -> Recording:
     """``synthetic_recording(n, seed, **kwargs)`` with uniform-noise grayscale frames ``(n, h, w)``.

@@ -1,7 +1,7 @@
 """``handeye-opt train`` and ``solve --method lstm`` end to end, and the training settings' parsing."""
 
 import pytest
-from learned_synthetic import recording_with_images
+from learned_synthetic import TINY_SETS, recording_with_images
 
 from comparisons.learned import load_model, train
 from comparisons.learned.config import TrainConfig, parse_settings
@@ -38,14 +38,7 @@ def test_train_then_solve(capsys, rec_paths, tmp_path):
         "--epochs",
         "2",
         "--no-progress",
-        "--set",
-        "hidden_size=8",
-        "--set",
-        "head_sizes=16x8",
-        "--set",
-        "image_size=8x6",
-        "--set",
-        "sequence_length=8",
+        *TINY_SETS,
     )
     assert code == 0, err
     assert "validation reprojection" in out and "nominal hand-eye" in out

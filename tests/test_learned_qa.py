@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 import torch
-from learned_synthetic import recording_with_images
+from learned_synthetic import TINY_SETS, recording_with_images
 
 from comparisons.learned import CheckpointError, TrainConfig, load_model, save_model, train
 from comparisons.learned.checkpoint import _digest
@@ -16,16 +16,6 @@ from handeye_opt.cli.main import main
 from handeye_opt.errors import DegenerateMotionError, ParameterError, ValidationError
 
 TINY = dict(hidden_size=8, head_sizes=(16, 8), robot_sizes=(16, 16), image_size=(8, 6), sequence_length=8, stride=8)
-TINY_SETS = [
-    "--set",
-    "hidden_size=8",
-    "--set",
-    "head_sizes=16x8",
-    "--set",
-    "image_size=8x6",
-    "--set",
-    "sequence_length=8",
-]
 Z_FLIPPED = (1.0, 0, 0, 0, 0, -1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1)
 """A hand-eye convention that puts every point of the scene behind the camera."""
 
