@@ -59,6 +59,7 @@ class LearnedSession:
         self._last_pose: dict[str, np.ndarray] = {}
         self._poses_checked: set[str] = set()
         self._image_size = spec.image_size  # (width, height) px; the first image's if the spec has none
+        self._warned_outlying = False
         self._warned_time = False
         self.warnings: list[str] = []  # what the diagnostics' "warnings" hold (compare's report shows them)
         self.camera_as_trained = trained_on(spec.camera, model.cameras)
@@ -172,7 +173,8 @@ class LearnedSession:
     def diagnostics(self) -> dict[str, Any]:
         cfg = self.predictor.config
         outlying = self.predictor.outlying_fraction
-        if outlying > OUTLYING_WARNED and not any("training sigmas" in w for w in self.warnings):
+        if outlying > OUTLYING_WARNED and not self._warned_outlying:
+            self._warned_outlying = True
             self._warn(
                 f"method {self.method}: {100 * outlying:.0f} % of the inputs lie beyond {OUTLYING_SIGMAS:g} training "
                 "sigmas: these frames or kinematics are unlike the training recordings' (another session, scene or "
