@@ -25,7 +25,7 @@ from ..errors import ParameterError, RecordingFormatError, ValidationError
 from ..geometry import check_transforms, interpolate_poses, inverse, make_transform, project_to_so3
 from ..recording import Recording, Target
 from ._text import is_number, numeric_rows, read_text
-from .summary import ImportReport, finish, unique_increasing
+from .summary import ImportReport, check_time_offset, finish, unique_increasing
 
 logger = logging.getLogger(__name__)
 
@@ -547,10 +547,7 @@ def pose_recording(
             time_offset_s = found.offset_s
             note = f"time offset {found.offset_s:+.4f} s estimated (angular-speed correlation {found.correlation:.3f})"
         else:
-            if not math.isfinite(time_offset_s):
-                raise ParameterError(
-                    f"time_offset_s (--time-offset) is {time_offset_s!r}; expected a finite number of seconds"
-                )
+            check_time_offset(time_offset_s)
             note = f"time offset {time_offset_s:+.4f} s given"
         t_hand, T_base_hand, T_cam_target, report = synchronise(hand, target, time_offset_s, note=note)
         time = t_hand - time_offset_s

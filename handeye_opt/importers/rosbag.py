@@ -42,7 +42,7 @@ from ..errors import MissingStreamError, ParameterError, RecordingFormatError, V
 from ..geometry import check_transforms, interpolate_poses, inverse
 from ..recording import Recording
 from .poses import transforms_from_xyz_quat
-from .summary import ImportReport, finish, unique_increasing
+from .summary import ImportReport, check_time_offset, finish, unique_increasing
 from .video import keeps_aspect, same_aspect_size
 
 logger = logging.getLogger(__name__)
@@ -317,8 +317,7 @@ def _camera_from_info(msg: Any, topic: str, path: Path) -> Camera:
 
 def _check_timing(time_offset_s: float, max_gap_s: float | None) -> None:
     """Refuse a non-finite time offset and a gap limit that is not a positive number of seconds."""
-    if not np.isfinite(time_offset_s):
-        raise ParameterError(f"time_offset_s (--time-offset) is {time_offset_s!r}; expected a finite number of seconds")
+    check_time_offset(time_offset_s)
     if max_gap_s is not None and not (np.isfinite(max_gap_s) and max_gap_s > 0):
         raise ParameterError(f"max_gap_s (--max-gap) is {max_gap_s!r}; expected a positive number of seconds")
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import ValidationError
+from ..errors import ParameterError, ValidationError
 from ..recording import Recording
 
 logger = logging.getLogger(__name__)
@@ -61,6 +61,12 @@ class ImportReport:
             "dropped": dict(self.dropped),
             "notes": list(self.notes),
         }
+
+
+def check_time_offset(time_offset_s: float) -> None:
+    """Refuse a time offset (``--time-offset``, s) that is not a finite number of seconds."""
+    if not np.isfinite(time_offset_s):
+        raise ParameterError(f"time_offset_s (--time-offset) is {time_offset_s!r}; expected a finite number of seconds")
 
 
 def unique_increasing(time: ArrayLike, name: str) -> tuple[NDArray[np.intp], int]:
