@@ -12,6 +12,7 @@ from handeye_opt.factorgraph.factors import (
     axis_prior,
     constant_velocity_factor,
     detection_model,
+    linearised_constant_velocity_factor,
     linearised_factor,
     reprojection_factor,
 )
@@ -183,6 +184,26 @@ def test_constant_velocity_jacobians_match_finite_differences() -> None:
     whitened = [a / factor.noiseModel().sigmas()[:, None] for a in numerical_jacobians(factor, values)]
     for a, n in zip(analytic_jacobians(factor, values), whitened, strict=False):
         np.testing.assert_allclose(a, n, rtol=1e-5, atol=1e-4 * np.abs(n).max())
+    assert counters.exceptions == 0
+
+
+def test_linearised_constant_velocity_factor_is_gtsams_linearisation_of_the_nonlinear_one() -> None:
+    # the same rows as GTSAM's linearisation of the callback factor at the same point: both whiten the same
+    # arrays with the same model, so equal to rounding (a swapped or mis-scaled block is O(1) off)
+    keys = (pose_key(0), velocity_key(0), pose_key(1), velocity_key(1))
+    dt, density, jitter = 1 / 30, np.array([1e-4] * 3 + [1e-6] * 3), np.array([1e-8] * 3 + [1e-10] * 3)
+    values = gtsam.Values()
+    values.insert(keys[0], random_pose(0.3))
+    values.insert(keys[1], RNG.normal(size=6) * 0.01)
+    values.insert(keys[2], random_pose(0.3))
+    values.insert(keys[3], RNG.normal(size=6) * 0.01)
+    counters = CallbackCounters()
+    nonlinear = constant_velocity_factor(keys, dt, density, counters, jitter)
+    linear = linearised_constant_velocity_factor(keys, dt, density, values, jitter)
+    A, b = nonlinear.linearize(values).jacobian()
+    A_linear, b_linear = linear.linearize(values).jacobian()
+    np.testing.assert_allclose(A_linear, A, rtol=1e-12, atol=1e-12 * np.abs(A).max())
+    np.testing.assert_allclose(b_linear, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
     assert counters.exceptions == 0
 
 

@@ -279,26 +279,17 @@ def constant_velocity_factor(
     component to ``e1`` (pose jitter on top of the smooth drift); it also bounds the stiffness of the
     chain, which keeps Cholesky elimination (iSAM2's fast path) well posed.
     """
-    jitter = np.zeros(6) if jitter_density is None else jitter_density
-    sigmas = np.sqrt(np.concatenate([dt**3 / 12.0 * accel_density + dt * jitter, dt * accel_density]))
-    model = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+    model = _constant_velocity_noise(dt, accel_density, jitter_density)
     kx0, kv0, kx1, kv1 = keys
-    H_v0 = dt * _D_E1_D_V + _D_E2_D_V0
-    H_v1 = dt * _D_E1_D_V - _D_E2_D_V0
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> NDArray[np.float64]:
         counters.calls += 1
         try:
             X0, X1 = values.atPose3(kx0), values.atPose3(kx1)
-            V0, V1 = values.atVector(kv0), values.atVector(kv1)
-            H0, H1, HL = (np.empty((6, 6), order="F") for _ in range(3))
-            xi = gtsam.Pose3.Logmap(X0.between(X1, H0, H1), HL)
+            e, jacobians = _constant_velocity_error(X0, values.atVector(kv0), X1, values.atVector(kv1), dt)
             if H is not None:
-                H[0] = np.concatenate([HL @ H0, _ZEROS_6])
-                H[1] = H_v0
-                H[2] = np.concatenate([HL @ H1, _ZEROS_6])
-                H[3] = H_v1
-            return np.concatenate([xi - 0.5 * dt * (V0 + V1), V1 - V0])
+                H[0], H[1], H[2], H[3] = jacobians
+            return e
         except Exception:  # never raise from a callback
             counters.exceptions += 1
             if H is not None:
@@ -307,6 +298,59 @@ def constant_velocity_factor(
             return np.zeros(12)
 
     return gtsam.CustomFactor(model, list(keys), error)
+
+
+def linearised_constant_velocity_factor(
+    keys: tuple[int, int, int, int],
+    dt: float,
+    accel_density: NDArray[np.float64],
+    linearization: gtsam.Values,
+    jitter_density: NDArray[np.float64] | None = None,
+) -> gtsam.LinearContainerFactor:
+    """:func:`constant_velocity_factor` as GTSAM linearises it at ``linearization`` (which holds the four
+    ``keys``), as a ``gtsam.LinearContainerFactor`` (C++, evaluated in local coordinates about that point).
+
+    The error and its Jacobians are computed here, once. The wrapper's ``JacobianFactor`` takes at most
+    three keys, so a ``CustomFactor`` whose callback only returns them is linearised to the four-key
+    factor (60-90 us a frame, where linearising the nonlinear factor through its callback cost 90-130 us).
+    """
+    X0, X1 = linearization.atPose3(keys[0]), linearization.atPose3(keys[2])
+    V0, V1 = linearization.atVector(keys[1]), linearization.atVector(keys[3])
+    e, jacobians = _constant_velocity_error(X0, V0, X1, V1, dt)
+
+    def rows(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> NDArray[np.float64]:
+        if H is not None:
+            H[0], H[1], H[2], H[3] = jacobians
+        return e
+
+    factor = gtsam.CustomFactor(_constant_velocity_noise(dt, accel_density, jitter_density), list(keys), rows)
+    return gtsam.LinearContainerFactor(factor.linearize(linearization), linearization)
+
+
+def _constant_velocity_noise(
+    dt: float, accel_density: NDArray[np.float64], jitter_density: NDArray[np.float64] | None
+) -> gtsam.noiseModel.Diagonal:
+    """The diagonal noise of :func:`constant_velocity_factor`'s ``[e1; e2]`` over a step of ``dt`` s."""
+    jitter = np.zeros(6) if jitter_density is None else jitter_density
+    return gtsam.noiseModel.Diagonal.Sigmas(
+        np.sqrt(np.concatenate([dt**3 / 12.0 * accel_density + dt * jitter, dt * accel_density]))
+    )
+
+
+def _constant_velocity_error(
+    X0: gtsam.Pose3, V0: NDArray[np.float64], X1: gtsam.Pose3, V1: NDArray[np.float64], dt: float
+) -> tuple[NDArray[np.float64], tuple[NDArray[np.float64], ...]]:
+    """:func:`constant_velocity_factor`'s unwhitened error ``(12,)`` and its Jacobians ``(12, 6)`` in
+    ``X0, V0, X1, V1``."""
+    H0, H1, HL = (np.empty((6, 6), order="F") for _ in range(3))
+    xi = gtsam.Pose3.Logmap(X0.between(X1, H0, H1), HL)
+    jacobians = (
+        np.concatenate([HL @ H0, _ZEROS_6]),
+        dt * _D_E1_D_V + _D_E2_D_V0,
+        np.concatenate([HL @ H1, _ZEROS_6]),
+        dt * _D_E1_D_V - _D_E2_D_V0,
+    )
+    return np.concatenate([xi - 0.5 * dt * (V0 + V1), V1 - V0]), jacobians
 
 
 def velocity_prior(key: int, sigmas: NDArray[np.float64]) -> gtsam.NonlinearFactor:

@@ -18,7 +18,12 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from .factors import CallbackCounters, constant_velocity_factor, random_walk_factor
+from .factors import (
+    CallbackCounters,
+    constant_velocity_factor,
+    linearised_constant_velocity_factor,
+    random_walk_factor,
+)
 
 MOTION_MODELS = ("random-walk", "smooth")
 
@@ -109,10 +114,9 @@ class SmoothDrift:
         """
         keys = (pose_key(step - 1), velocity_key(step - 1), pose_key(step), velocity_key(step))
         jitter = np.array([self.jitter_rot**2] * 3 + [self.jitter_trans**2] * 3)
-        factor = constant_velocity_factor(keys, dt, self.accel_density, counters, jitter)
         if linearization is None:
-            return [factor]
-        return [gtsam.LinearContainerFactor(factor.linearize(linearization), linearization)]
+            return [constant_velocity_factor(keys, dt, self.accel_density, counters, jitter)]
+        return [linearised_constant_velocity_factor(keys, dt, self.accel_density, linearization, jitter)]
 
     def predict(
         self, T_prev: NDArray[np.float64], V_prev: NDArray[np.float64] | None, dt: float
