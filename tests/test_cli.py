@@ -1,5 +1,6 @@
 """The command line: core commands, and user errors as one line on stderr with exit status 2."""
 
+import argparse
 import dataclasses
 import json
 import re
@@ -133,7 +134,7 @@ def test_console_script_prints_no_traceback(tmp_path):
 def test_ctrl_c_while_the_commands_load_is_one_line_not_a_traceback(capsys, monkeypatch):
     from handeye_opt.cli import main as cli
 
-    def interrupted():
+    def interrupted(command=None):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "build_parser", interrupted)
@@ -206,3 +207,37 @@ def test_a_calibration_solve_prints_its_fit_and_a_score_without_truth_says_there
     save_recording(dataclasses.replace(rec, truth=None), tmp_path / "real.h5")
     code, out, _ = run(capsys, "score", str(tmp_path / "est.h5"), str(tmp_path / "real.h5"))
     assert code == 0 and "nothing to score against" in out and "detections with confidence" not in out
+
+
+def _commands(parser) -> set[str]:
+    (subparsers,) = (action for action in parser._actions if isinstance(action, argparse._SubParsersAction))
+    return set(subparsers.choices)
+
+
+def test_a_command_loads_its_own_entry_point_only():
+    # the entry points of simulate, compare and train import torch and matplotlib (seconds of start-up):
+    # a core command loads none, a plugin command its own, no command (help) or an unknown one all of them
+    from handeye_opt.cli.main import CORE_COMMANDS, _command_word, build_parser
+
+    core = set(CORE_COMMANDS)
+    assert _commands(build_parser("info")) == core
+    assert _commands(build_parser("export")) == core | {"export"}
+    everything = _commands(build_parser())
+    assert everything >= core | {"simulate", "import", "export", "train", "compare", "bench"}
+    assert _commands(build_parser("no-such-command")) == everything
+    assert _command_word(["-v", "-v", "solve", "rec.h5", "-m", "pnp"]) == "solve"
+    assert _command_word(["--version"]) is None
+
+
+def test_core_commands_start_without_torch_or_matplotlib(tmp_path):
+    code = (
+        "import sys\n"
+        "from handeye_opt.cli.main import main\n"
+        "assert main(['validate', sys.argv[1]]) == 0\n"
+        "print(sorted(m for m in ('torch', 'matplotlib') if m in sys.modules))\n"
+    )
+    path = tmp_path / "rec.h5"
+    save_recording(synthetic_recording(20, seed=1), path)
+    proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"

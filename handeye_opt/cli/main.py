@@ -137,7 +137,17 @@ def cmd_score(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+CORE_COMMANDS = ("info", "validate", "methods", "solve", "score")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of the core commands and the commands of the ``handeye_opt.commands`` entry points.
+
+    Loading a command's entry point imports its module, and those of ``simulate``, ``compare`` and
+    ``train`` import torch and matplotlib (seconds): given the ``command`` about to run, only the entry
+    point of that name is loaded (none for a core command). Without one, or for a name no entry point
+    has (an unknown command, whose error lists them all), every entry point is loaded.
+    """
     parser = argparse.ArgumentParser(
         prog="handeye-opt",
         description="Hand-eye calibration for surgical robots: simulate, import, solve, score, compare.",
@@ -181,7 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=cmd_score)
 
-    for ep in sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
+    plugins = sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name)
+    if command in CORE_COMMANDS:
+        plugins = []
+    elif any(ep.name == command for ep in plugins):
+        plugins = [ep for ep in plugins if ep.name == command]
+    for ep in plugins:
         try:
             ep.load()(sub)
         except Exception as exc:  # a broken plugin must not take the core commands down
@@ -197,7 +212,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
-        parser = build_parser()  # most of the start-up: it imports every command's module
+        parser = build_parser(_command_word(argv))  # most of the start-up: it imports the command's module
     except KeyboardInterrupt:
         print("handeye-opt: interrupted", file=sys.stderr)
         return 130
@@ -215,6 +230,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return 0
+
+
+def _command_word(argv: Sequence[str]) -> str | None:
+    """The command named on the command line: its first word that is not an option (the top-level options,
+    ``-v``, ``--version``, ``-h``, take no value); None if there is none."""
+    return next((arg for arg in argv if not arg.startswith("-")), None)
 
 
 if __name__ == "__main__":
