@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import stat
 import tempfile
 import threading
 import types
@@ -96,11 +97,31 @@ def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
 
 def _target(path: str | os.PathLike) -> Path:
     """The file to replace for ``path``: the file a symbolic link points to (the link is kept), else ``path``;
-    :class:`OutputError` for a folder."""
+    :class:`OutputError` for a folder, or for anything else that is not a regular file (a device such as
+    ``/dev/null``, a named pipe, a socket), which the rename would replace by a regular file."""
     target = Path(path)
     if not str(path) or target.is_dir():
         raise OutputError(f"output {str(path)!r}: is a folder, not a file; name the file to write")
-    return Path(os.path.realpath(target)) if target.is_symlink() else target
+    target = Path(os.path.realpath(target)) if target.is_symlink() else target
+    try:
+        mode = target.stat().st_mode
+    except OSError:  # absent (or unreadable, which writing it reports): nothing to replace
+        return target
+    if not stat.S_ISREG(mode):
+        kind = _FILE_KINDS.get(stat.S_IFMT(mode), "not a regular file")
+        raise OutputError(
+            f"output {str(path)!r}: is {kind}, not a regular file; the output is written beside it and renamed "
+            "over its path, which would replace it: name a regular file to write"
+        )
+    return target
+
+
+_FILE_KINDS = {
+    stat.S_IFCHR: "a character device",
+    stat.S_IFBLK: "a block device",
+    stat.S_IFIFO: "a named pipe (FIFO)",
+    stat.S_IFSOCK: "a socket",
+}
 
 
 def _temporary(path: str | os.PathLike, suffix: str) -> tuple[Path, Path]:

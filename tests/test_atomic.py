@@ -79,3 +79,18 @@ def test_checking_an_output_in_new_folders_makes_none_and_names_a_file_in_the_wa
         check_writable(tmp_path / "f" / "b" / "out.csv")
     write(tmp_path / "a" / "b" / "out.csv")  # the write itself makes them
     assert (tmp_path / "a" / "b" / "out.csv").read_text() == "x"
+
+
+def test_an_output_that_is_a_device_or_a_pipe_is_refused_not_replaced(tmp_path):
+    # the rename replaced them with a regular file: `-o /dev/null` run as root left no /dev/null
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    (tmp_path / "link.h5").symlink_to(fifo)
+    for path in (fifo, tmp_path / "link.h5"):
+        with pytest.raises(OutputError, match=r"is a named pipe \(FIFO\), not a regular file"):
+            check_writable(path)
+        with pytest.raises(OutputError, match="name a regular file to write"):
+            write(path)
+    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["link.h5", "out.fifo"]
+    with pytest.raises(OutputError, match="'/dev/null': is a character device"):
+        check_writable("/dev/null")
