@@ -131,7 +131,9 @@ def _cannot_run(name: str, method_cls: type[Method], calibration: RecordingSpec 
     if source == "training":
         return f"method {name} needs a trained model; pass --param {name}.model=MODEL.pt"
     if source == "calibration" and calibration is None:
-        return f"method {name} calibrates on a board session; pass --calibration REC"
+        return (
+            f"method {name} calibrates on a board session and the recording has no board poses; pass --calibration REC"
+        )
     return ""
 
 
@@ -170,7 +172,8 @@ def bench(
     methods : sequence of str, optional
         Default: every registered method.
     calibration : RecordingSpec, optional
-        Calibration session for methods that need board poses.
+        Calibration session for methods that need board poses; default: the recording itself if it is one
+        (it has board poses), as ``solve`` takes it.
     repeat : int
         Timed runs per method; the fastest is kept.
     params : dict
@@ -188,6 +191,8 @@ def bench(
     params = params or {}
     _check_params(names, registry, params)
     recording = spec.load()
+    if calibration is None and recording.has("target"):  # a board session: the calibration methods' own input
+        calibration = spec
     rows: list[BenchRow] = []
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload([__name__])
@@ -218,7 +223,8 @@ def format_bench(result: BenchResult) -> str:
     """A plain-text table of a benchmark (times, ratio to the fastest of the same kind, memory)."""
     lines = [
         f"bench on {result.recording} ({result.frames} frames); online: median time per frame, batch: time per "
-        "solve; ratio to the fastest of the same kind; memory: process peak RSS and its rise during the solve",
+        "solve; ratio to the fastest of the same kind (OpenCV's solvers count as batch); memory: process peak RSS "
+        "and its rise during the solve",
         f"{'method':<20} {'kind':<7} {'time':>14} {'ratio':>7} {'peak MB':>8} {'solve MB':>9}  notes",
     ]
     for r in result.rows:

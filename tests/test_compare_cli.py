@@ -101,6 +101,15 @@ def test_bench_times_each_method_in_its_own_process(files):
     assert "pnp" in text and " ms " in text and "150 frames" in text and "n/a" in text
 
 
+def test_bench_on_a_board_session_calibrates_on_it_and_says_why_when_a_recording_has_none(files):
+    # a board session as REC was answered "pass --calibration REC" for every AX=XB method; solve takes it
+    rows = {r.method: r for r in bench(RecordingSpec(path=files["board"]), methods=["tsai", "park"]).rows}
+    assert rows["tsai"].status == rows["park"].status == "ok", [r.reason for r in rows.values()]
+    assert rows["opencv-tsai"].status == "ok" and rows["opencv-tsai"].kind == "opencv"
+    (row,) = bench(RecordingSpec(path=files["a"]), methods=["park"]).rows
+    assert row.status == "n/a" and "has no board poses; pass --calibration REC" in row.reason
+
+
 def test_compare_on_simulated_presets(tmp_path, capsys):
     pytest.importorskip("handeye_opt.sim.simulate", reason="the simulator is absent")
     argv = [
