@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording
 
+from baselines.pnp import PnPMethod
 from handeye_opt.errors import DegenerateMotionError, ParameterError, ValidationError
 from handeye_opt.factorgraph import bounds
 from handeye_opt.factorgraph.methods import GtsamWindowMethod
@@ -333,6 +334,11 @@ def test_bad_parameters_raise_parameter_errors_naming_them() -> None:
         method.resolve_params({"window": None})
     with pytest.raises(ParameterError, match=r"sigma_px=None: give a value"):
         method.resolve_params({"sigma_px": None})
+    with pytest.raises(ParameterError, match=r"sigma_px='none': could not convert"):
+        method.resolve_params({"sigma_px": "none"})
+    # a parameter whose default is None takes it back from the command line (--param ransac_px=None)
+    for text in ("None", "none", ""):
+        assert PnPMethod().resolve_params({"ransac_px": text})["ransac_px"] is None
     with pytest.raises(ParameterError, match="window=1180591620717411303424: too large"):
         method.resolve_params({"window": "1180591620717411303424"})
     with pytest.raises(ParameterError, match=r"psm_correction_mm=1000000.0: must be <= 100"):

@@ -82,6 +82,10 @@ class Param:
     maximum: float | None = None
 
     def parse(self, name: str, value: Any) -> Any:
+        """``value`` (a string as ``--param`` gives it, or a value) checked and converted; None, or the strings
+        ``none`` and ``""`` (from the command line), give a parameter whose default is None that default."""
+        if self.default is None and isinstance(value, str) and value.strip().lower() in ("", "none"):
+            return None
         if value is None:
             if self.default is None:
                 return None
