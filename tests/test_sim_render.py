@@ -180,6 +180,10 @@ def test_blood_darkens_and_specularity_saturates_the_tissue() -> None:
         ({"noise": -1.0}, "render.noise"),
         ({"vignetting": 2.0}, "render.vignetting"),
         ({"texture_seed": 1.5}, "render.texture_seed"),
+        ({"texture_seed": -1}, "render.texture_seed: -1, expected an integer >= 0"),
+        ({"specular": "no"}, "render.specular: 'no' is not true or false"),
+        ({"tissue": "off"}, "render.tissue: 'off' is not true or false"),
+        ({"blood": 0}, "render.blood: 0 is not true or false"),
     ],
 )
 def test_bad_style_is_rejected(kwargs: dict, message: str) -> None:
@@ -203,3 +207,28 @@ def test_bad_inputs_are_rejected() -> None:
         render_frames(CAMERA, {"psm1": points}, None, RenderStyle(), seed=-1)
     with pytest.raises(ValidationError, match="not InstrumentPoints"):
         render_frames(CAMERA, {"psm1": points.wrist}, None, RenderStyle(), seed=0)
+    with pytest.raises(ValidationError, match="render_frames: instruments is a list, expected a mapping"):
+        render_frames(CAMERA, [points], None, RenderStyle(), seed=0)
+    for radius in ("0.004", True):
+        with pytest.raises(ValidationError, match=f"InstrumentPoints.shaft_radius_m: {radius!r}, expected a number"):
+            InstrumentPoints(points.shaft, points.wrist, points.jaw_pivot, points.jaw_tips, radius)
+
+
+@pytest.mark.parametrize(
+    "disc",
+    [(320.0, 180.0, -50.0), (320.0, 180.0, np.inf), (320.0, 180.0, 1e9), (np.nan, 180.0, 60.0), (np.inf, 180.0, 60.0)],
+)
+def test_bad_occluders_are_rejected(disc: tuple[float, float, float]) -> None:
+    occluders = np.full((2, 2, 3), np.nan)
+    occluders[1, 1] = disc
+    with pytest.raises(ValidationError, match=r"occluders\[1, 1\]: .*radius in \[0, 10000\]"):
+        render_frames(CAMERA, {}, occluders, RenderStyle(), seed=0)
+
+
+def test_empty_zero_and_largest_occluders_are_drawn() -> None:
+    occluders = np.array([[[np.nan] * 3, [960.0, 540.0, 0.0]], [[np.nan] * 3, [960.0, 540.0, 1e4]]])
+    style = RenderStyle(image_size=(64, 36), noise=0.0)
+    frames = render_frames(CAMERA, {}, occluders, style, seed=0)
+    background = render_frames(CAMERA, {}, np.full((1, 0, 3), np.nan), style, seed=0)[0]
+    np.testing.assert_array_equal(frames[0], background)  # no disc: the bare background
+    assert np.mean(frames[1] != background) > 0.9  # the scenarios' largest disc covers the view

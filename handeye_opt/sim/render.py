@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from ..camera import Camera
 from ..errors import ValidationError
+from . import checks
 
 logger = logging.getLogger(__name__)
 
@@ -42,6 +43,10 @@ _NOISE_BANK = 4  # noise fields drawn per call
 _NOISE_PAD = 32  # each frame takes a window offset by up to this many px
 _LIGHT_REFERENCE_M = 0.10  # instrument range at which the endoscope light gives the nominal brightness
 _LIGHT_RANGE = (0.7, 1.3)  # the auto-exposed brightness factor stays in this range
+# Largest occluder radius, full-resolution px: the scenarios' own cap (occluders.radius_px), 4.5 diagonals of a
+# 1920x1080 view. A larger disc cannot be meant, and its shadow ring's blur (sigma 4 % of the drawn radius) takes
+# seconds a frame at 1e4 drawn px, a minute at 1e5, and fails to allocate at 1e9.
+_MAX_OCCLUDER_RADIUS_PX = 1e4
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,8 +91,13 @@ class InstrumentPoints:
         counts = {name: array.shape[0] for name, array in arrays.items()}
         if len(set(counts.values())) != 1:
             raise ValidationError(f"InstrumentPoints: the arrays disagree on the number of frames: {counts}")
-        if not (np.isfinite(self.shaft_radius_m) and self.shaft_radius_m > 0):
-            raise ValidationError(f"InstrumentPoints.shaft_radius_m: {self.shaft_radius_m!r}, expected > 0 m")
+        radius = self.shaft_radius_m
+        if (
+            isinstance(radius, bool)
+            or not isinstance(radius, int | float | np.integer | np.floating)
+            or not (np.isfinite(radius) and radius > 0)
+        ):
+            raise ValidationError(f"InstrumentPoints.shaft_radius_m: {radius!r}, expected a number > 0 m")
 
     @property
     def n_frames(self) -> int:
@@ -145,8 +155,11 @@ class RenderStyle:
                 raise ValidationError(f"render.{name}: {value!r}, expected a number in [0, {high}]")
         if self.shaft_length_m <= 0:
             raise ValidationError("render.shaft_length_m: must be > 0 m")
-        if isinstance(self.texture_seed, bool) or not isinstance(self.texture_seed, int | np.integer):
-            raise ValidationError(f"render.texture_seed: {self.texture_seed!r}, expected an integer")
+        for name in ("specular", "blood", "tissue"):
+            checks.boolean(f"render.{name}", getattr(self, name))
+        seed = self.texture_seed
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValidationError(f"render.texture_seed: {seed!r}, expected an integer >= 0")
 
 
 # --------------------------------------------------------------------------- public entry point
@@ -170,8 +183,8 @@ def render_frames(
     instruments : mapping of str to InstrumentPoints
         The instruments' true points in the camera frame, all with the same N frames.
     occluders : (N, M, 3) array or None
-        Per-frame tissue discs ``(u, v, radius)`` in FULL-resolution pixels, NaN rows for none, drawn
-        as tissue-like blobs over the instruments (each blob covers its disc).
+        Per-frame tissue discs ``(u, v, radius)`` in FULL-resolution pixels, finite, radius in [0, 1e4],
+        all-NaN rows for none, drawn as tissue-like blobs over the instruments (each blob covers its disc).
     style : RenderStyle
         Size, texture, highlights, blood, noise.
     seed : int
@@ -192,6 +205,11 @@ def render_frames(
         raise ValidationError("render_frames: camera must be a handeye_opt.Camera")
     if not isinstance(style, RenderStyle):
         raise ValidationError("render_frames: style must be a RenderStyle")
+    if not isinstance(instruments, Mapping):
+        raise ValidationError(
+            f"render_frames: instruments is a {type(instruments).__name__}, expected a mapping of name to "
+            "InstrumentPoints, e.g. {'psm1': points}"
+        )
     for name, points in instruments.items():
         if not isinstance(points, InstrumentPoints):
             raise ValidationError(
@@ -202,6 +220,15 @@ def render_frames(
         occluders = np.asarray(occluders, dtype=np.float64)
         if occluders.ndim != 3 or occluders.shape[2] != 3:
             raise ValidationError(f"occluders: shape {occluders.shape}, expected (N, M, 3) discs (u, v, radius) px")
+        radii = occluders[..., 2]
+        disc = np.isfinite(occluders).all(axis=2) & (radii >= 0) & (radii <= _MAX_OCCLUDER_RADIUS_PX)
+        bad = np.argwhere(~(disc | np.isnan(occluders).all(axis=2)))
+        if bad.size:
+            i, m = bad[0]
+            raise ValidationError(
+                f"occluders[{i}, {m}]: {occluders[i, m].tolist()}, expected a disc (u, v, radius) px, finite, "
+                f"radius in [0, {_MAX_OCCLUDER_RADIUS_PX:g}], or an all-NaN row for none"
+            )
         counts["occluders"] = occluders.shape[0]
     if not counts:
         raise ValidationError("render_frames: nothing gives the number of frames (no instruments, no occluders)")
@@ -484,7 +511,7 @@ def _draw_occluders(image: NDArray[np.uint8], discs: NDArray[np.float64], sx: fl
     """Composite tissue-textured blobs covering the discs ``(M, 3)`` (full-resolution px) onto ``image``."""
     h, w = image.shape
     for u, v, r in discs:
-        if not (np.isfinite(u) and np.isfinite(v) and np.isfinite(r)) or r <= 0:
+        if np.isnan(r) or r == 0:  # an empty (all-NaN) row or a zero disc; render_frames checked the rest
             continue
         cu, cv_, radius = (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5, r * 0.5 * (sx + sy)
         outline = _blob_outline(cu, cv_, radius, seed=(int(u * 7919) ^ int(v * 104729)) & 0xFFFF)
