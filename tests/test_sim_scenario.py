@@ -5,6 +5,7 @@ import dataclasses
 import pytest
 
 from handeye_opt.errors import RecordingFormatError, ValidationError
+from handeye_opt.sim import simulate
 from handeye_opt.sim.scenario import (
     Scenario,
     load_preset,
@@ -149,3 +150,18 @@ def test_overrides_may_be_a_mapping_or_one_string_and_frames_errors_name_the_arg
     assert resolve_scenario("glove-suturing", overrides="detector.sigma_px=3.5").detector.sigma_px == 3.5
     with pytest.raises(ValidationError, match=r"^the frames argument: frames: 0 must be an integer >= 1"):
         resolve_scenario("glove-suturing", frames=0)
+
+
+def test_settings_a_kind_does_not_use_are_named_when_set_and_simulate_warns(caplog):
+    # a surgery preset turned into a calibration session, or a detector section in a calibration file, was
+    # simulated without a word about the settings it ignored
+    assert all(load_preset(name).ignored_settings() == [] for name in preset_names())
+    assert load_preset("glove-suturing").with_overrides(["kind=calibration"]).ignored_settings() == ["motion"]
+    assert load_preset("calibration-rcm").with_overrides(["detector.sigma_px=9", "fps=60"]).ignored_settings() == [
+        "fps",
+        "detector",
+    ]
+    with caplog.at_level("WARNING", logger="handeye_opt.sim.simulate"):
+        simulate("glove-suturing", frames=3, overrides=["calibration.n_views=12"])
+    (record,) = caplog.records
+    assert "a surgery scenario does not use calibration" in record.getMessage()

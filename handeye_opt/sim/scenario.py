@@ -30,6 +30,11 @@ from .rig import RigConfig
 
 KINDS = ("surgery", "calibration")
 """``surgery``: instruments tracked in the video; ``calibration``: a ChArUco session (:mod:`.calibration`)."""
+UNUSED_SETTINGS = {
+    "surgery": ("calibration",),
+    "calibration": ("frames", "fps", "ecm", "motion", "detector", "occluders", "render"),
+}
+"""The settings (sections and top-level keys) each kind of scenario does not use."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +100,13 @@ class Scenario:
             key, value = item if isinstance(item, tuple) else parse_override(item)
             _assign(data, key, value)
         return Scenario.from_dict(data, source=source)
+
+    def ignored_settings(self) -> list[str]:
+        """The settings this kind of scenario does not use (:data:`UNUSED_SETTINGS`) whose values differ from
+        the defaults: set for nothing (a surgery preset turned into a calibration session, a detector section
+        in a calibration file)."""
+        mine, default = self.to_dict(), Scenario().to_dict()
+        return [name for name in UNUSED_SETTINGS[self.kind] if mine[name] != default[name]]
 
     def merged(self, data: Mapping[str, Any], *, source: str) -> Scenario:
         """A copy with the values of nested mappings ``data`` (e.g. a TOML file) replacing its own."""

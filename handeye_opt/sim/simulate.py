@@ -355,6 +355,12 @@ def simulate(
         key = "calibration.n_views" if scenario.kind == "calibration" else "frames"
         scenario = scenario.with_overrides([(key, frames)], source="the frames argument")
     seed = _check_seed(seed)
+    ignored = scenario.ignored_settings()
+    if ignored:
+        logger.warning(
+            "%s: a %s scenario does not use %s; what the preset, the scenario file or the overrides set there is "
+            "ignored", scenario.name, scenario.kind, ", ".join(ignored),
+        )  # fmt: skip
     if scenario.kind == "calibration":
         return simulate_calibration(scenario, seed, progress, images=images)
     scene = simulate_scene(scenario, seed, progress=progress)
