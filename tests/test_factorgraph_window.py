@@ -13,7 +13,7 @@ from factorgraph_synthetic import synthetic_recording
 from baselines.pnp import PnPMethod
 from handeye_opt.errors import DegenerateMotionError, ParameterError, ValidationError
 from handeye_opt.factorgraph import bounds
-from handeye_opt.factorgraph.methods import GtsamWindowMethod
+from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
 from handeye_opt.methods.base import StreamSpec
 from handeye_opt.recording import Keypoint
 from handeye_opt.scoring import frame_errors, reference_errors_px
@@ -318,6 +318,24 @@ def test_time_offset_is_estimated_with_its_uncertainty() -> None:
     assert abs(diagnostics["time_offset_s"] - 0.04) < 0.2 * 0.04 + 4 * sigma
 
 
+def test_the_time_offset_survives_a_restart_and_no_arm_correction_takes_a_lag_for_arms_apart() -> None:
+    # a restart (here the declared changes a 4.5-frame lag sets off) re-added the offset's prior at zero:
+    # 150 ms read 9-10 ms; the window's own bias (above) allows 20 %, and a 2 ms sigma
+    recording, _ = synthetic_recording(400, seed=0, time_offset_s=0.15)
+    diagnostics = (
+        GtsamWindowMethod().solve(recording, time_offset=True, sigma_px=SIGMA_PX, psm_correction_auto=False).diagnostics
+    )
+    assert diagnostics["changes_detected"] >= 1
+    assert diagnostics["time_offset_s"] > 0.8 * 0.15 - 4 * diagnostics["time_offset_sigma_s"]
+    # the automatic arm test has no lag and read a 40 ms one as arms apart: the correction turned on and the
+    # offset read 2.0 +- 1.5 ms on this recording (36.0 without it); with a time offset it does not run
+    recording, _ = synthetic_recording(400, seed=12, time_offset_s=0.04)
+    for method in (GtsamWindowMethod(), GtsamBatchMethod()):
+        diagnostics = method.solve(recording, time_offset=True, sigma_px=SIGMA_PX).diagnostics
+        assert diagnostics["psm_correction_auto_on"] is False
+        assert abs(diagnostics["time_offset_s"] - 0.04) < 0.2 * 0.04 + 4 * diagnostics["time_offset_sigma_s"]
+
+
 def test_bad_parameters_raise_parameter_errors_naming_them() -> None:
     method = GtsamWindowMethod()
     with pytest.raises(ParameterError, match="smoother"):
@@ -346,7 +364,6 @@ def test_bad_parameters_raise_parameter_errors_naming_them() -> None:
 
 
 def test_methods_are_registered_under_their_names() -> None:
-    from handeye_opt.factorgraph.methods import GtsamBatchMethod
     from handeye_opt.methods import get_method
 
     assert isinstance(get_method("gtsam-window"), GtsamWindowMethod)

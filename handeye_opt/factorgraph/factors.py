@@ -358,6 +358,6 @@ def velocity_prior(key: int, sigmas: NDArray[np.float64]) -> gtsam.NonlinearFact
     return gtsam.PriorFactorVector(key, np.zeros(6), gtsam.noiseModel.Diagonal.Sigmas(sigmas))
 
 
-def offset_prior(key: int, sigma_s: float) -> gtsam.NonlinearFactor:
-    """Zero-mean prior on the time offset ``delta`` (1-vector, s)."""
-    return gtsam.PriorFactorVector(key, np.zeros(1), gtsam.noiseModel.Isotropic.Sigma(1, sigma_s))
+def offset_prior(key: int, sigma_s: float, mean_s: float = 0.0) -> gtsam.NonlinearFactor:
+    """Prior ``N(mean_s, sigma_s^2)`` on the time offset ``delta`` (1-vector, s)."""
+    return gtsam.PriorFactorVector(key, np.array([mean_s]), gtsam.noiseModel.Isotropic.Sigma(1, sigma_s))

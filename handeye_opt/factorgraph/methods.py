@@ -57,7 +57,8 @@ COMMON_PARAMS: dict[str, Param] = {
     "offset_sigma_ms": Param(100.0, "prior sigma of the time offset, ms", float, minimum=1e-3),
     "psm_correction_auto": Param(True, "with psm_correction_mm=0: turn the arm correction on (2 mm) when the start's "
                                  "joint fit (the window's again after 300 frames with detections) puts the arms "
-                                 "apart beyond chance (false alarm 1e-3) or more than 10 mm", parse_bool),
+                                 "apart beyond chance (false alarm 1e-3) or more than 10 mm; not with time_offset "
+                                 "(the test has no lag, and reads one as arms apart)", parse_bool),
 }  # fmt: skip
 
 WINDOW_PARAMS: dict[str, Param] = {
@@ -186,7 +187,7 @@ class GtsamWindowMethod(OnlineMethod):
             ),
             auto_arm_correction=(
                 ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, params["q_rot"], params["q_trans"])
-                if params["psm_correction_auto"] and params["psm_correction_mm"] == 0
+                if params["psm_correction_auto"] and params["psm_correction_mm"] == 0 and not params["time_offset"]
                 else None
             ),
         )
@@ -218,7 +219,7 @@ class GtsamBatchMethod(Method):
             covariance=params["covariance"],
             select_drift=params["select_drift"],
             psm_correction_sigma_m=params["psm_correction_mm"] * 1e-3,
-            psm_correction_auto=params["psm_correction_auto"],
+            psm_correction_auto=params["psm_correction_auto"] and not params["time_offset"],
             nominal_roll_rad=math.radians(params["nominal_roll_deg"]),
             nominal_tolerance_rad=math.radians(params["nominal_tolerance_deg"]),
         )

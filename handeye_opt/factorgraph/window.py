@@ -762,9 +762,9 @@ class WindowSession:
             values.insert(vkey, np.asarray(self._V if self._V is not None else np.zeros(6), dtype=np.float64))
             frame_keys[-1].append(vkey)
             graph.add(velocity_prior(vkey, self._g.motion.velocity_sigmas))
-        if self._g.estimate_offset:
+        if self._g.estimate_offset:  # what the stream has shown of the offset so far (the prior at the start)
             values.insert(OFFSET_KEY, np.array([self._offset[0]]))
-            graph.add(offset_prior(OFFSET_KEY, self._offset[1]))
+            graph.add(offset_prior(OFFSET_KEY, self._offset[1], self._offset[0]))
         self._frames_in_window.clear()
         self._frames_in_window.append((self._step, frames[0].index))
         self._frame_factors(graph, values, frames[0], key, T0)
