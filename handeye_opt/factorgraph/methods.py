@@ -63,8 +63,8 @@ COMMON_PARAMS: dict[str, Param] = {
 
 WINDOW_PARAMS: dict[str, Param] = {
     "window": Param(
-        30, "window length L, frames: the lag of the smoothed output; with isam2 and relinearize >= 0.1 the "
-        "causal estimate does not depend on it (linear factors marginalise exactly)", int, minimum=2,
+        30, "window length L, frames: the lag of the smoothed output; with isam2, relinearize >= 0.1 and no "
+        "time_offset the causal estimate does not depend on it (linear factors marginalise exactly)", int, minimum=2,
     ),  # fmt: skip
     "smoother": Param("isam2", "fixed-lag smoother: isam2 (incremental) or batch (LM over the window)", str,
                       choices=SMOOTHERS),
