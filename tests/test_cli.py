@@ -217,9 +217,9 @@ def _commands(parser) -> set[str]:
 def test_a_command_loads_its_own_entry_point_only():
     # the entry points of simulate, compare and train import torch and matplotlib (seconds of start-up):
     # a core command loads none, a plugin command its own, no command (help) or an unknown one all of them
-    from handeye_opt.cli.main import CORE_COMMANDS, _command_word, build_parser
+    from handeye_opt.cli.main import _command_word, build_parser
 
-    core = set(CORE_COMMANDS)
+    core = {"info", "validate", "methods", "solve", "score"}
     assert _commands(build_parser("info")) == core
     assert _commands(build_parser("export")) == core | {"export"}
     everything = _commands(build_parser())

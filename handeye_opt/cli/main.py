@@ -137,9 +137,6 @@ def cmd_score(args: argparse.Namespace) -> int:
     return 0
 
 
-CORE_COMMANDS = ("info", "validate", "methods", "solve", "score")
-
-
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser of the core commands and the commands of the ``handeye_opt.commands`` entry points.
 
@@ -192,7 +189,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.set_defaults(run=cmd_score)
 
     plugins = sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name)
-    if command in CORE_COMMANDS:
+    if command in sub.choices:  # a core command, added above
         plugins = []
     elif any(ep.name == command for ep in plugins):
         plugins = [ep for ep in plugins if ep.name == command]
