@@ -38,6 +38,14 @@ def joints_at(t):
     return q0 + rate * (np.atleast_1d(t)[:, None] - T0)
 
 
+def psm1_pose_bag(path):
+    """An open bag with ``/PSM1/measured_cp`` poses at the kinematics' times; the caller adds its frames."""
+    bag = BagWriter(path, 1)
+    for t in KIN_TIMES:
+        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    return bag
+
+
 def write_joints_bag(path, names, layout, *, names_after=None):
     """``/PSM1/measured_js`` with joint ``names`` and positions ``layout(q)``, and camera_info for the frame times.
 
@@ -126,9 +134,7 @@ def test_joint_states_without_names_take_the_documented_order_and_say_so(tmp_pat
 
 
 def test_no_images_still_checks_the_image_size_against_camera_info(tmp_path):
-    bag = BagWriter(tmp_path / "small.bag", 1)
-    for t in KIN_TIMES:
-        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    bag = psm1_pose_bag(tmp_path / "small.bag")
     for k, t in enumerate(FRAME_TIMES):
         bag.camera_info("/left/camera_info", t, BIG)
         bag.image("/left/image_raw", t, frame_image(k))
@@ -141,9 +147,7 @@ def test_no_images_still_checks_the_image_size_against_camera_info(tmp_path):
 
 
 def test_no_images_checks_a_compressed_topic_against_a_camera_file(tmp_path):
-    bag = BagWriter(tmp_path / "png.bag", 1)
-    for t in KIN_TIMES:
-        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    bag = psm1_pose_bag(tmp_path / "png.bag")
     for k, t in enumerate(FRAME_TIMES):
         ok, png = cv2.imencode(".png", frame_image(k))
         msg = bag.ts.types["sensor_msgs/msg/CompressedImage"](header=bag._header(t), format="png", data=png.reshape(-1))
@@ -156,9 +160,7 @@ def test_no_images_checks_a_compressed_topic_against_a_camera_file(tmp_path):
 
 
 def test_no_images_with_several_image_topics_says_the_size_was_not_checked(tmp_path):
-    bag = BagWriter(tmp_path / "stereo.bag", 1)
-    for t in KIN_TIMES:
-        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    bag = psm1_pose_bag(tmp_path / "stereo.bag")
     for k, t in enumerate(FRAME_TIMES):
         bag.camera_info("/left/camera_info", t, CAMERA)
         for side in ("left", "right"):
@@ -180,9 +182,7 @@ def test_a_gap_limit_that_removes_every_frame_is_named(tmp_path):
 
 
 def test_image_stamps_in_another_unit_are_refused_naming_both_spans(tmp_path):
-    bag = BagWriter(tmp_path / "ms.bag", 1)
-    for t in KIN_TIMES:
-        bag.pose("/PSM1/measured_cp", t, psm_pose(t)[0])
+    bag = psm1_pose_bag(tmp_path / "ms.bag")
     for k in range(FRAME_TIMES.size):
         bag.image("/left/image_raw", T0 + 1000 * k / 30.0, frame_image(k))  # ms stamps read as s
     bag.close()
