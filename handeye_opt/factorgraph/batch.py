@@ -80,7 +80,8 @@ class BatchConfig:
     ``psm_correction_sigma_m``: when positive, each arm's kinematic points are shifted by a constant
     3-vector in the ECM frame, estimated with this zero-mean prior (m); 0 leaves the kinematics as given,
     unless ``psm_correction_auto`` turns the correction on (2 mm) for arms apart beyond chance or more
-    than 10 mm (:func:`~handeye_opt.factorgraph.arm_correction.disagreement_calls_for_correction`).
+    than 10 mm (:func:`~handeye_opt.factorgraph.arm_correction.disagreement_calls_for_correction`); not
+    with the graph's time offset.
     """
 
     graph: GraphConfig
@@ -431,7 +432,8 @@ def _initial_pose(
     # with one arm its shift is a translation of the hand-eye: nothing to correct, as in the window
     sigma_m = config.psm_correction_sigma_m if len(psms) >= 2 else 0.0
     corrected = sigma_m > 0.0
-    auto = not corrected and config.psm_correction_auto
+    # not with the time offset: the test has no lag, and took a 40 ms one for arms apart (8 of 10 synthetic solves)
+    auto = not corrected and config.psm_correction_auto and not g.estimate_offset
     fit = None
     pose_covariance = np.diag(np.asarray(g.prior_sigmas) ** 2)
     if len(psms) >= 2 and (init is not None or corrected or auto):

@@ -187,7 +187,7 @@ class GtsamWindowMethod(OnlineMethod):
             ),
             auto_arm_correction=(
                 ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, params["q_rot"], params["q_trans"])
-                if params["psm_correction_auto"] and params["psm_correction_mm"] == 0 and not params["time_offset"]
+                if params["psm_correction_auto"] and params["psm_correction_mm"] == 0
                 else None
             ),
         )
@@ -219,7 +219,7 @@ class GtsamBatchMethod(Method):
             covariance=params["covariance"],
             select_drift=params["select_drift"],
             psm_correction_sigma_m=params["psm_correction_mm"] * 1e-3,
-            psm_correction_auto=params["psm_correction_auto"] and not params["time_offset"],
+            psm_correction_auto=params["psm_correction_auto"],
             nominal_roll_rad=math.radians(params["nominal_roll_deg"]),
             nominal_tolerance_rad=math.radians(params["nominal_tolerance_deg"]),
         )

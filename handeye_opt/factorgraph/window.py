@@ -125,7 +125,7 @@ class WindowConfig:
     """Without ``arm_correction``: the correction turned on when the arms disagree beyond chance
     (:data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_FALSE_ALARM`) or by more than
     :data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_WARNED_MM`, at the start or in the second
-    test once the first 300 frames with detections are in."""
+    test once the first 300 frames with detections are in; not with the graph's time offset."""
 
 
 @dataclass(frozen=True)
@@ -206,11 +206,12 @@ class WindowSession:
         self._shift_refreshes = 0
         if config.arm_correction is not None and len(self._arm_psms) >= 2:
             self._arms = self._arm_filter(config.arm_correction)
-        # the automatic correction's second look, once the first 300 frames with detections are in; not with
-        # the time offset, which its test does not model (a 40 ms lag read as arms apart, chi-square 24-74 on
-        # the synthetic rig) and whose estimate the restart would drop
-        retest = config.auto_arm_correction is not None and not self._g.estimate_offset
-        self._retest = StartSample() if retest and self._arms is None and len(self._arm_psms) >= 2 else None
+        # the automatic correction, tested at the start and, once the first 300 frames with detections are in,
+        # again; not with the time offset, which its test does not model (a 40 ms lag read as arms apart,
+        # chi-square 24-74 on the synthetic rig) and whose estimate the second test's restart would drop
+        self._auto_arms = None if self._g.estimate_offset else config.auto_arm_correction
+        retest = self._auto_arms is not None and self._arms is None and len(self._arm_psms) >= 2
+        self._retest = StartSample() if retest else None
         self._arm_tests: list[dict[str, Any]] = []  # every second test, in the diagnostics
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
@@ -397,10 +398,8 @@ class WindowSession:
                 # disagree by centimetres (setup-joint errors) may still agree on one once each is shifted
                 if self._arms is not None:
                     return self._try_joint_start(self._arms, frames)
-                if self.config.auto_arm_correction is not None and len(self._arm_psms) >= 2:
-                    return self._try_joint_start(
-                        self._arm_filter(self.config.auto_arm_correction), frames, DISAGREEMENT_WARNED_MM
-                    )
+                if self._auto_arms is not None and len(self._arm_psms) >= 2:
+                    return self._try_joint_start(self._arm_filter(self._auto_arms), frames, DISAGREEMENT_WARNED_MM)
                 return False
             if not init.accepted:
                 # a usable guess, output until the graph starts: on a narrow view the arms' kinematic errors
@@ -417,7 +416,7 @@ class WindowSession:
             prior_cov = 4.0 * init.covariance
             arms = self._arms
             if arms is None and len(self._arm_psms) >= 2 and self._check_disagreement(frames, init.T_cam_ecm):
-                arms = self._arm_filter(self.config.auto_arm_correction)
+                arms = self._arm_filter(self._auto_arms)
             fit = self._joint_fit(arms, _arm_detections(frames), init.T_cam_ecm) if arms is not None else None
             if fit is not None:
                 self._start_arms(arms, fit)
@@ -584,7 +583,7 @@ class WindowSession:
         self._report_disagreement(fit)
         chi2_value = fit.disagreement_chi2
         self._stats["arm_disagreement_chi2"] = round(chi2_value, 1)
-        if self.config.auto_arm_correction is not None:
+        if self._auto_arms is not None:
             return disagreement_calls_for_correction(
                 self._stats["arm_disagreement_mm"], chi2_value, arms.degrees_of_freedom
             )
@@ -666,7 +665,7 @@ class WindowSession:
     def _turn_correction_on(self, drift: DriftTolerantFit, when: str) -> None:
         """The automatic correction from the second test's fit: its shifts, applied from the next frame, the
         window's pose and covariance; said in the log as tested ``when``."""
-        self._arms = self._arm_filter(self.config.auto_arm_correction)
+        self._arms = self._arm_filter(self._auto_arms)
         self._arms.start_from_fit(drift.fit)
         self._arms.start(self._T, self._cov)  # the shifts as fitted, the pose as the window's
         self._applied_shifts = self._arms.shifts.copy()
