@@ -50,6 +50,7 @@ def check(rows, consumed, *, sees_detections=True):
         assert not any(k.endswith("_frame") for k in row["diagnostics"]), row  # nor frame numbers
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # nor does numpy warn of a fault's values on the way
 def test_gtsam_window_survives_every_fault(scene):
     # exact kinematics: the detector's 2.5 px is the noise model, every other parameter the default; the
     # jump of the true hand-eye is held out by the robust kernel until change detection restarts the window

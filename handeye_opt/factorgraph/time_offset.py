@@ -21,7 +21,8 @@ def central_velocities(points_ecm: NDArray[np.float64], time_s: NDArray[np.float
     """Central-difference velocities ``(N, K, 3)`` m/s of points ``(N, K, 3)`` m at times ``(N,)`` s (0 if unknown)."""
     if len(time_s) < 2:
         return np.zeros_like(points_ecm)
-    v = np.gradient(points_ecm, time_s, axis=0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        v = np.gradient(points_ecm, time_s, axis=0)
     return np.where(np.isfinite(v), v, 0.0)
 
 
@@ -31,5 +32,6 @@ def backward_velocities(
     """Causal velocities ``(K, 3)`` m/s from this frame's and the previous frame's points (0 if unknown)."""
     if previous_ecm is None or previous_ecm.shape != points_ecm.shape:
         return np.zeros_like(points_ecm)
-    v = (points_ecm - previous_ecm) / dt
+    with np.errstate(invalid="ignore", over="ignore"):  # non-finite kinematics (a fault) give 0, as unknown
+        v = (points_ecm - previous_ecm) / dt
     return np.where(np.isfinite(v), v, 0.0)
