@@ -21,8 +21,9 @@ from handeye_opt.factorgraph.arm_correction import (
 )
 from handeye_opt.factorgraph.factors import LeanCamera
 from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
+from handeye_opt.factorgraph.time_offset import central_velocities
 from handeye_opt.geometry import inverse, make_transform, se3_log, so3_exp
-from handeye_opt.scoring import frame_errors
+from handeye_opt.scoring import frame_errors, reference_errors_px
 from handeye_opt.sim import simulate
 
 SIGMA_PX = 2.5  # the synthetic rig's detector noise
@@ -274,7 +275,7 @@ def test_the_arms_disagreement_is_reported_at_the_start_and_acted_on_beyond_chan
 @pytest.mark.parametrize(("frames", "drift"), [(1000, False), (1000, True), (300, True)])
 def test_exact_kinematics_leave_the_automatic_correction_off(frames: int, drift: bool) -> None:
     # arms that agree: the start's test finds their fitted disagreement within chance (measured chi-square
-    # 0.0-0.8 for the window, 0.1-9.7 for the batch on seeds 0-5 of 300-2000 frames, constant and drifting,
+    # 0.0-6.0 for the window, 0.1-10.9 for the batch on seeds 0-5 of 300-2000 frames, constant and drifting,
     # against 16.3), so neither method corrects. The 300-frame drift is the synthetic rig's fastest (its
     # ramp spans the recording): a constant pose fitted to the batch's first 300 frames took it for a
     # disagreement (chi-square 111 on seed 1), which the batch's drift-tolerant test does not
@@ -285,7 +286,7 @@ def test_exact_kinematics_leave_the_automatic_correction_off(frames: int, drift:
         assert estimate.diagnostics["arm_disagreement_chi2"] < 16.3
         assert not estimate.diagnostics["psm_correction_auto_on"] and estimate.psm_correction_m is None
     # the window's second test, once 300 frames with detections are in, is the batch's on the same frames
-    # (measured 0.2-9.7 on seeds 0-7 of 600 and 1500 frames, constant and drifting)
+    # (measured 0.1-11.0 on seeds 0-5 of 600-2000 frames, constant and drifting)
     if frames >= 1000:
         assert 300 <= window.diagnostics["arm_retest_frame"] < 320
         assert window.diagnostics["arm_retest_chi2"] < 16.3
@@ -363,6 +364,33 @@ def test_a_change_before_the_second_test_restarts_its_sample(seed: int, jump_fra
     assert np.mean(error) < 0.5e-3
 
 
+EXACT_KINEMATICS = [
+    f"kinematic_error.{key}={value}"
+    for key, value in {
+        "arm_offset_deg": "[0,0]", "insertion_offset_mm": "[0,0]", "roll_offset_deg": "[0,0]",
+        "wrist_offset_deg": "[0,0]", "backlash_deg": "[0,0]", "deflection_mm": 0, "suj_rotation_deg": 0,
+        "ecm_offset_deg": 0, "ecm_insertion_offset_mm": 0, "suj_translation_mm": 0,
+    }.items()
+]  # fmt: skip
+"""Simulator overrides that zero every kinematic error of a preset."""
+
+
+def test_changes_that_keep_the_second_test_from_running_are_warned_of(caplog) -> None:
+    # glove-suturing with only 5 mm of setup-joint translation error per arm, seed 8: the start's test
+    # finds the arms within chance (chi-square 3.6), then the arms set off seven changes in 460 frames,
+    # each too soon after the last for the second test (100 frames with detections before its onset), which
+    # never runs; the hand-eye stays 193 px off (9-72 px on 29 other seeds). The third such change is warned
+    # of, naming the fix
+    overrides = [*EXACT_KINEMATICS, "kinematic_error.suj_translation_mm=5"]
+    recording = simulate("glove-suturing", frames=600, seed=8, overrides=overrides)
+    with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
+        d = GtsamWindowMethod().solve(recording, sigma_px=2.5).diagnostics
+    assert d["changes_detected"] >= 3 and d["arm_retests_starved"] >= 3 and d["arm_retests"] == []
+    starved = [r.getMessage() for r in caplog.records if "too soon after the last" in r.getMessage()]
+    assert len(starved) == 1 and "set psm_correction_mm" in starved[0]
+    assert f"declared by frame {d['change_frames'][2]}" in starved[0]
+
+
 def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
     # frames with detections on every 3rd frame (two arms' tips), as a stream: full after 300 of them, its
     # sample the batch's start_sample of the same detections, each at its frame's time on the stream's clock
@@ -388,40 +416,91 @@ def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
 
 
 def _start_test_inputs(recording):
-    """The batch's start test's inputs on ``recording``: its filter, the PnP pose, the sample and its times."""
+    """The batch's start test's inputs on ``recording``: its filter, the PnP pose, the sample (with the points'
+    central-difference velocities, as the batch's) and its times."""
     names = list(recording.keypoints)
     points = np.concatenate([recording.points_ecm(n) for n in names])
+    velocities = np.concatenate([central_velocities(recording.points_ecm(n), recording.time) for n in names])
     pixels = np.concatenate([recording.keypoints[n].pixels for n in names])
     arm = np.concatenate([np.full(recording.n_frames, recording.keypoints[n].psm != "psm1") for n in names])
     frame = np.tile(np.arange(recording.n_frames), len(names))
     ok = np.isfinite(pixels).all(axis=1)
     sample = start_sample(frame[ok])
     detections = ArmDetections(
-        points[ok][sample], arm[ok][sample].astype(np.intp), pixels[ok][sample], np.full(len(sample), SIGMA_PX)
-    )
+        points[ok][sample], arm[ok][sample].astype(np.intp), pixels[ok][sample], np.full(len(sample), SIGMA_PX),
+        velocities[ok][sample],
+    )  # fmt: skip
     camera = LeanCamera.from_camera(recording.camera)
     arms = ArmCorrectionFilter(2, ArmCorrectionConfig(2e-3, 0.0, 0.0), camera, "cauchy", None)
     return arms, recording.truth.T_cam_ecm[0], detections, recording.time[frame[ok][sample]]
+
+
+def _without_velocities(detections: ArmDetections) -> ArmDetections:
+    return ArmDetections(detections.points_ecm, detections.arm, detections.pixels, detections.sigmas)
+
+
+ARM_OFFSET_M = np.array([3.0, -2.0, 1.0]) * 1e-3  # psm1's kinematics 3.7 mm off
 
 
 @pytest.mark.parametrize("seed", [2, 6])
 def test_the_drift_tolerant_test_takes_a_drift_as_a_drift_and_an_arms_offset_as_a_disagreement(seed: int) -> None:
     # on the first 300 frames of a 300-frame drifting recording (exact kinematics) a constant pose's fit
     # reads the drift as a disagreement (chi-square 136 and 196 on seeds 2 and 6); with a velocity of the
-    # pose in the test it is within chance (measured 5.1 and 3.4, 1.4-14.7 on seeds 0-7, against 16.3). An
-    # arm offset by 3.7 mm stays far beyond it (measured 1119 and 728 on constant recordings of 600 frames)
+    # pose in the test it is within chance (measured 2.4 and 2.4, 0.8-9.1 on seeds 0-7, against 16.3). An
+    # arm offset by 3.7 mm stays far beyond it (measured 1118 and 743 on constant recordings of 600 frames)
     pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
     for recording, agree in (
         (synthetic_recording(300, seed, drift=True)[0], True),
-        (with_arm_offset(synthetic_recording(600, seed)[0], "psm1", np.array([3.0, -2.0, 1.0]) * 1e-3), False),
+        (with_arm_offset(synthetic_recording(600, seed)[0], "psm1", ARM_OFFSET_M), False),
     ):
         arms, T_start, detections, times_s = _start_test_inputs(recording)
+        detections = _without_velocities(detections)
         fit = arms.joint_fit(T_start, pose_covariance, detections)
-        tolerant = arms.drift_tolerant_fit(fit, T_start, pose_covariance, detections, times_s).chi2
+        tolerant = arms.tolerant_fit(fit, T_start, pose_covariance, detections, times_s).chi2
         if agree:
             assert fit.disagreement_chi2 > 50.0 and tolerant < 16.3
         else:
             assert tolerant > 200.0
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_the_tests_take_a_lag_of_the_video_as_a_lag_and_an_arms_offset_as_a_disagreement(seed: int) -> None:
+    # the video 40 ms behind the kinematics (exact), constant hand-eye, 600 frames: a constant pose's fit,
+    # and the drift-tolerant one, read the lag as arms apart (chi-square 56 and 70; 225 and 56 with the
+    # drift); with the lag in the test, through the points' velocities, within chance (measured 1.2 and 1.5
+    # with the drift, 0.8 and 2.5 without; 0.4-2.6 and 0.8-5.9 on seeds 0-7, against 16.3). An arm 3.7 mm off
+    # stays far beyond it (measured 475 and 902 with the drift, 990 and 1005 without)
+    pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
+    for offset_m in (None, ARM_OFFSET_M):
+        recording = synthetic_recording(600, seed, time_offset_s=0.04)[0]
+        if offset_m is not None:
+            recording = with_arm_offset(recording, "psm1", offset_m)
+        arms, T_start, detections, times_s = _start_test_inputs(recording)
+        fit = arms.joint_fit(T_start, pose_covariance, detections)
+        blind = arms.tolerant_fit(fit, T_start, pose_covariance, _without_velocities(detections), times_s).chi2
+        with_drift = arms.tolerant_fit(fit, T_start, pose_covariance, detections, times_s).chi2
+        lag_only = arms.tolerant_fit(fit, T_start, pose_covariance, detections).chi2
+        if offset_m is None:
+            assert fit.disagreement_chi2 > 40.0 and blind > 40.0
+            assert with_drift < 16.3 and lag_only < 16.3
+        else:
+            assert with_drift > 200.0 and lag_only > 200.0
+
+
+def test_a_lag_of_the_video_is_not_taken_for_arms_apart() -> None:
+    # the video 40 ms behind the kinematics (exact), 700 frames, seed 3: before the tests allowed for a lag,
+    # the window's second test and the batch's read it as arms apart (chi-square 55 in each; 8 of 10 seeds
+    # turned the correction on in each method), and the correction took the lag for shifts (reference
+    # error 8.8 and 8.2 px from frame 100). Now both stay off (measured chi-square 0.4 and 1.7 in the
+    # window, 2.4 in the batch) and read 5.3 and 4.2 px, the lag's own cost to a hand-eye without it
+    recording = synthetic_recording(700, seed=3, time_offset_s=0.04)[0]
+    for method, params in ((GtsamWindowMethod(), {}), (GtsamBatchMethod(), {"covariance": False})):
+        estimate = method.solve(recording, sigma_px=SIGMA_PX, **params)
+        d = estimate.diagnostics
+        assert not d["psm_correction_auto_on"] and d["arm_disagreement_chi2"] < 16.3
+        assert all(test["chi2"] < 16.3 for test in d.get("arm_retests", []))
+        reference_px = reference_errors_px(estimate.T_cam_ecm, recording.truth.T_cam_ecm, recording)[100:]
+        assert rms(np.asarray(reference_px)) < 6.5
 
 
 @pytest.mark.parametrize(

@@ -50,21 +50,29 @@ class ArmCorrectionConfig:
 @dataclass(frozen=True)
 class ArmDetections:
     """Used detections for the arm correction: their uncorrected kinematic points ``(K, 3)`` m in the ECM
-    frame, each one's arm ``(K,)`` (index into the filter's arms), pixels ``(K, 2)`` and sigmas ``(K,)`` px."""
+    frame, each one's arm ``(K,)`` (index into the filter's arms), pixels ``(K, 2)`` and sigmas ``(K,)`` px;
+    for the tests of the arms' disagreement the points' velocities ``(K, 3)`` m/s in the ECM frame, through
+    which a lag of the video behind the kinematics acts (None: not known, no lag allowed for)."""
 
     points_ecm: NDArray[np.float64]
     arm: NDArray[np.intp]
     pixels: NDArray[np.float64]
     sigmas: NDArray[np.float64]
+    velocities_ecm: NDArray[np.float64] | None = None
 
     @classmethod
     def concatenate(cls, parts: list[ArmDetections]) -> ArmDetections:
-        """Several frames' detections as one set."""
-        return cls(*(np.concatenate([getattr(part, f.name) for part in parts]) for f in fields(cls)))
+        """Several frames' detections as one set (velocities only if every part has them)."""
+
+        def joined(name: str) -> NDArray[np.float64] | None:
+            values = [getattr(part, name) for part in parts]
+            return None if any(value is None for value in values) else np.concatenate(values)
+
+        return cls(*(joined(f.name) for f in fields(cls)))
 
     def take(self, indices: NDArray[np.intp]) -> ArmDetections:
         """The detections at ``indices``."""
-        return ArmDetections(*(getattr(self, f.name)[indices] for f in fields(self)))
+        return ArmDetections(*(None if (v := getattr(self, f.name)) is None else v[indices] for f in fields(self)))
 
 
 @dataclass(frozen=True)
@@ -95,17 +103,18 @@ class JointFit:
 
 
 @dataclass(frozen=True)
-class DriftTolerantFit:
-    """A joint fit of the hand-eye and the arms' shifts to several frames' detections with the hand-eye
-    drifting at a constant velocity: ``fit``, the pose and shifts at the detections' mean time
-    ``mean_time_s`` (its covariance the marginal of pose and contrasts, the velocity integrated out)."""
+class TolerantFit:
+    """A joint fit of the hand-eye and the arms' shifts to several frames' detections with the test's
+    nuisances allowed for (:meth:`ArmCorrectionFilter.tolerant_fit`): ``fit``, the pose and shifts (at the
+    detections' mean time ``mean_time_s`` with a drift, else NaN), its covariance the marginal of pose and
+    contrasts (the nuisances integrated out)."""
 
     fit: JointFit
     mean_time_s: float
 
     @property
     def chi2(self) -> float:
-        """:attr:`JointFit.disagreement_chi2` with the drift allowed for."""
+        """:attr:`JointFit.disagreement_chi2` with the nuisances allowed for."""
         return self.fit.disagreement_chi2
 
 
@@ -123,14 +132,27 @@ setup-joint errors of 15 mm per arm)."""
 
 DISAGREEMENT_FALSE_ALARM = 1e-3
 """Arms whose start's test puts them apart beyond this chance for kinematics that agree turn the
-automatic correction on, however few mm apart: :attr:`JointFit.disagreement_chi2` in the window,
-:attr:`DriftTolerantFit.chi2` in the batch and the window's second test; the threshold for two arms is
+automatic correction on, however few mm apart: :attr:`TolerantFit.chi2`, lag-tolerant in the window's
+start, drift- and lag-tolerant in the batch and the window's second test; the threshold for two arms is
 chi-square 16.3 on 3 degrees of freedom."""
 
 DRIFT_SIGMA = 1e-2
-"""The drift-tolerant test's zero-mean prior on the hand-eye's velocity over its sample (the batch's and the
+"""The drift-tolerant tests' zero-mean prior on the hand-eye's velocity over its sample (the batch's and the
 window's second; rad/s, m/s per axis): weak, ten times the smooth model's prior on the initial drift rate,
 so the data decide it."""
+
+
+LAG_SIGMA_S = 0.033
+"""The tests' zero-mean prior on a constant lag of the video behind the kinematics over their sample (s),
+acting through the kinematic points' velocities as ``time_offset``'s: a frame at 30 fps. Where the sample
+determines the lag (a 40 ms one over 300 frames of the synthetic rig) it barely matters; on a short
+start buffer, where the arms' mean velocities let a lag pass for arms apart, it keeps the test's power
+(glove-suturing with 5 mm setup-joint errors, seed 5, 44 frames: chi-square 18.3, 15.9 under 100 ms,
+23.9 without the lag)."""
+
+
+TOLERANT_ITERATIONS = 5
+"""Gauss-Newton steps of a test's fit with its nuisances, from the constant pose's joint fit."""
 
 
 DISAGREEMENT_DETECTIONS = 120
@@ -373,74 +395,98 @@ class ArmCorrectionFilter:
             return None
         return JointFit(T, contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T))
 
-    def drift_tolerant_fit(
+    def tolerant_fit(
         self,
         fit: JointFit,
         T_start: NDArray[np.float64],
         pose_covariance: NDArray[np.float64],
         detections: ArmDetections,
-        times_s: NDArray[np.float64],
-    ) -> DriftTolerantFit | None:
+        times_s: NDArray[np.float64] | None = None,
+        iterations: int = TOLERANT_ITERATIONS,
+    ) -> TolerantFit | None:
         """``fit`` (a :meth:`joint_fit` from ``T_start (4, 4)`` under ``pose_covariance (6, 6)`` to
-        ``detections`` seen at ``times_s (K,)`` s) with the hand-eye allowed to drift over the detections'
-        span, and its :attr:`~DriftTolerantFit.chi2`; None if it fails.
+        ``detections``) with a lag of the video behind the kinematics allowed for where the detections
+        carry velocities, and a drift of the hand-eye over their span where their times ``times_s (K,)`` s
+        are given; its :attr:`~TolerantFit.chi2`; None if it fails. It is up to ``iterations``
+        Gauss-Newton steps from ``fit`` with the nuisances added, which enter linearly (to first order).
 
-        A constant pose's fit takes a drift for a disagreement: over the first 300 frames, chi-square
-        11-228 on 8 drifting synthetic recordings of 300 frames with exact kinematics, 1.0-6.2 with this.
-        It is one Gauss-Newton step from ``fit`` with a constant velocity ``v`` of the pose added (the pose
-        at ``tau`` s from the detections' mean time ``T retract(xi + tau v)``, to first order in ``v``) under
-        the zero-mean prior :data:`DRIFT_SIGMA`. A velocity also takes up part of a true disagreement, where
-        the arms' kinematic errors make the apparent hand-eye wander: on the window's start buffer of
-        glove-suturing seed 0 (180 frames) chi-square 4.2 against 30.3 without it, so the window's start,
-        whose buffer on the synthetic rig is 6-30 frames, keeps the constant test.
+        The lag ``delta`` moves each point by ``delta v`` (``v`` its velocity) under the zero-mean prior
+        :data:`LAG_SIGMA_S`. A constant pose's fit takes a lag for a disagreement: the prostatectomy
+        preset's own 20 ms video lag, with exact arms, put the window's tests beyond the false alarm of 1e-3
+        on 3 of 40 recordings (chi-square up to 175), and the batch's on 1 of 10; with the lag, on none.
+
+        The drift is a constant velocity ``w`` of the pose (the pose at ``tau`` s from the detections' mean
+        time ``T retract(xi + tau w)``, to first order in ``w``) under the zero-mean prior
+        :data:`DRIFT_SIGMA`. A constant pose's fit takes a drift for a disagreement too: over the first 300
+        frames, chi-square 11-228 on 8 drifting synthetic recordings of 300 frames with exact kinematics,
+        0.2-3.4 in the batch's test. A velocity also takes up part of a true disagreement, where the arms'
+        kinematic errors make the apparent hand-eye wander: on the window's start buffer of glove-suturing
+        seed 0 (181 frames) chi-square 4.7 with it, against 27.2 with the lag only, so the window's start,
+        whose buffer on the synthetic rig is 6-30 frames, allows for the lag only.
         """
-        rows = self._rows(fit.T_cam_ecm, fit.shifts, detections)
-        if rows is None:
-            return None
         pose_and_shifts = self._prior_information(pose_covariance)
         if pose_and_shifts is None:
             return None
-        J, r, valid = rows
-        mean_time_s = float(times_s[valid].mean())
-        tau = np.repeat(times_s[valid] - mean_time_s, 2)  # two rows per detection
-        J = np.concatenate([J, J[:, :6] * tau[:, None]], axis=1)
         n = self._size
-        prior_information = np.zeros((n + 6, n + 6))
-        prior_information[:n, :n] = pose_and_shifts
-        prior_information[n:, n:] = np.eye(6) / DRIFT_SIGMA**2
-        deviation = np.concatenate([
-            gtsam.Pose3(T_start).localCoordinates(gtsam.Pose3(fit.T_cam_ecm)), fit.contrasts, np.zeros(6)
-        ])  # fmt: skip
-        try:
-            information = prior_information + J.T @ J
-            step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
-            covariance = np.linalg.inv(information)[:n, :n]
-        except np.linalg.LinAlgError:
-            return None
-        T = gtsam.Pose3(fit.T_cam_ecm).retract(step[:6]).matrix()
-        contrasts = fit.contrasts + step[6:n]
-        drift = DriftTolerantFit(
+        T, contrasts, mean_time_s = fit.T_cam_ecm, fit.contrasts, math.nan
+        for _ in range(iterations):
+            rows = self._rows(T, self._shifts_of(contrasts), detections)
+            if rows is None:
+                return None
+            J, r, valid = rows
+            columns, nuisance_sigmas = [J], []
+            if detections.velocities_ecm is not None:  # d(pixel)/d(point) is the translation block, as a shift's
+                per_point = J[:, 3:6].reshape(-1, 2, 3)
+                columns.append(np.einsum("mij,mj->mi", per_point, detections.velocities_ecm[valid]).reshape(-1, 1))
+                nuisance_sigmas.append(LAG_SIGMA_S)
+            if times_s is not None:
+                if math.isnan(mean_time_s):
+                    mean_time_s = float(times_s[valid].mean())
+                tau = np.repeat(times_s[valid] - mean_time_s, 2)  # two rows per detection
+                columns.append(J[:, :6] * tau[:, None])
+                nuisance_sigmas.extend([DRIFT_SIGMA] * 6)
+            J = np.concatenate(columns, axis=1)
+            prior_information = np.zeros((J.shape[1], J.shape[1]))
+            prior_information[:n, :n] = pose_and_shifts
+            prior_information[n:, n:] = np.diag(np.asarray(nuisance_sigmas, dtype=np.float64) ** -2.0)
+            # the nuisances enter linearly (to first order), so each step solves for them afresh from zero
+            deviation = np.concatenate([
+                gtsam.Pose3(T_start).localCoordinates(gtsam.Pose3(T)), contrasts, np.zeros(len(nuisance_sigmas))
+            ])  # fmt: skip
+            try:
+                information = prior_information + J.T @ J
+                step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
+                covariance = np.linalg.inv(information)[:n, :n]
+            except np.linalg.LinAlgError:
+                return None
+            T = gtsam.Pose3(T).retract(step[:6]).matrix()
+            contrasts = contrasts + step[6:n]
+            if not np.isfinite(T).all():
+                return None
+            if np.abs(step[:n]).max() < 1e-7:  # rad, m
+                break
+        tolerant = TolerantFit(
             JointFit(T, contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T)), mean_time_s
         )
-        return drift if math.isfinite(drift.chi2) else None
+        return tolerant if math.isfinite(tolerant.chi2) else None
 
-    def drift_tolerant_test(
+    def tolerant_test(
         self,
         T_start: NDArray[np.float64],
         pose_covariance: NDArray[np.float64],
         detections: ArmDetections,
-        times_s: NDArray[np.float64],
+        times_s: NDArray[np.float64] | None = None,
         *,
         T_nominal: NDArray[np.float64] | None = None,
         max_deviation_rad: float = math.pi,
-    ) -> DriftTolerantFit | None:
-        """The drift-tolerant test of the arms' disagreement on ``detections`` seen at ``times_s (K,)`` s:
-        the :meth:`joint_fit` from ``T_start (4, 4)`` under ``pose_covariance (6, 6)`` (and the nominal
-        check), then :meth:`drift_tolerant_fit`; None if either fails."""
+    ) -> TolerantFit | None:
+        """The test of the arms' disagreement on ``detections``: the :meth:`joint_fit` from ``T_start (4, 4)``
+        under ``pose_covariance (6, 6)`` (and the nominal check), then :meth:`tolerant_fit` (drift-tolerant
+        given the detections' times ``times_s (K,)`` s); None if either fails."""
         fit = self.joint_fit(
             T_start, pose_covariance, detections, T_nominal=T_nominal, max_deviation_rad=max_deviation_rad
         )
-        return None if fit is None else self.drift_tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
+        return None if fit is None else self.tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
 
     def _prior_information(self, pose_covariance: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Information ``(6 + 3 (A - 1),) * 2`` of the joint fit's priors: the pose's ``pose_covariance (6, 6)``

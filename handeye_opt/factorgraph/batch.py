@@ -398,7 +398,10 @@ def _initial_pose(
     """
     g = config.graph
     names = tuple(recording.keypoints)
-    points = np.concatenate([recording.points_ecm(k) for k in names])
+    points_by_keypoint = [recording.points_ecm(k) for k in names]
+    points = np.concatenate(points_by_keypoint)
+    # the test's lag acts through these (central differences, as the time offset's)
+    velocities = np.concatenate([central_velocities(p, recording.time) for p in points_by_keypoint])
     pixels = np.concatenate([recording.keypoints[k].pixels for k in names])
     confidence = np.concatenate([recording.keypoints[k].confidence for k in names])
     psms = tuple(dict.fromkeys(recording.keypoints[k].psm for k in names))
@@ -410,6 +413,7 @@ def _initial_pose(
     problems = unusable_data(counts.as_dict(), recording.camera.image_size)
     detected = int(np.isfinite(pixels).all(axis=1).sum())
     points, pixels, sigmas, arm = points[use], pixels[use], detection_sigmas(g, confidence[use]), arm[use]
+    velocities = velocities[use]
     frame = frame[use]
     if not len(points):
         raise DegenerateMotionError(
@@ -432,7 +436,8 @@ def _initial_pose(
     # with one arm its shift is a translation of the hand-eye: nothing to correct, as in the window
     sigma_m = config.psm_correction_sigma_m if len(psms) >= 2 else 0.0
     corrected = sigma_m > 0.0
-    # not with the time offset: the test has no lag, and took a 40 ms one for arms apart (8 of 10 synthetic solves)
+    # not with the time offset, as in the window: the test allows for a lag to first order about zero, about a
+    # frame (a 150 ms lag turned the window's on for 3 of 10 synthetic recordings, the batch's for 0 of 6)
     auto = not corrected and config.psm_correction_auto and not g.estimate_offset
     fit = None
     pose_covariance = np.diag(np.asarray(g.prior_sigmas) ** 2)
@@ -452,9 +457,10 @@ def _initial_pose(
             # on the first frames only (start_sample): over a whole recording the test's drift term, one
             # velocity, would not follow a drift that turns
             start = start_sample(frame)
-            drift = arms.drift_tolerant_test(
-                init.T_cam_ecm, pose_covariance, ArmDetections(points[start], arm[start], pixels[start], sigmas[start]),
-                recording.time[frame[start]], T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad,
+            sample = ArmDetections(points[start], arm[start], pixels[start], sigmas[start], velocities[start])
+            drift = arms.tolerant_test(
+                init.T_cam_ecm, pose_covariance, sample, recording.time[frame[start]],
+                T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad,
             )  # fmt: skip
             if drift is None:
                 logger.debug("gtsam-batch: the start's test of the arms' disagreement found no fit")

@@ -58,7 +58,7 @@ COMMON_PARAMS: dict[str, Param] = {
     "psm_correction_auto": Param(True, "with psm_correction_mm=0: turn the arm correction on (2 mm) when the start's "
                                  "joint fit (the window's again after 300 frames with detections) puts the arms "
                                  "apart beyond chance (false alarm 1e-3) or more than 10 mm; not with time_offset "
-                                 "(the test has no lag, and reads one as arms apart)", parse_bool),
+                                 "(the test allows for a lag of about a frame only)", parse_bool),
 }  # fmt: skip
 
 WINDOW_PARAMS: dict[str, Param] = {

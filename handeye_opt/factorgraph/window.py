@@ -34,9 +34,9 @@ from .arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
-    DriftTolerantFit,
     JointFit,
     StartSample,
+    TolerantFit,
     disagreement_calls_for_correction,
     disagreement_warning,
     largest_difference_mm,
@@ -83,6 +83,10 @@ from .prequential import (
 from .time_offset import OFFSET_KEY, backward_velocities
 
 logger = logging.getLogger(__name__)
+
+_STARVED_TESTS_WARNED = 3
+"""Declared changes that restart the second test's sample before it can test the arms, of which the third
+is warned of (changes every ~200 frames are what arms 3.7 mm apart set off on the synthetic rig)."""
 
 SMOOTHERS = ("isam2", "batch")
 INITIALISERS = ("pnp", "nominal")
@@ -207,8 +211,8 @@ class WindowSession:
         if config.arm_correction is not None and len(self._arm_psms) >= 2:
             self._arms = self._arm_filter(config.arm_correction)
         # the automatic correction, tested at the start and, once the first 300 frames with detections are in,
-        # again; not with the time offset, which its test does not model (a 40 ms lag read as arms apart,
-        # chi-square 24-74 on the synthetic rig) and whose estimate the second test's restart would drop
+        # again; not with the time offset: the tests allow for a lag to first order about zero, and a 150 ms
+        # one (4.5 frames) read as arms apart on 3 of 10 synthetic recordings, against none at 40 ms
         self._auto_arms = None if self._g.estimate_offset else config.auto_arm_correction
         retest = self._auto_arms is not None and self._arms is None and len(self._arm_psms) >= 2
         self._retest = StartSample() if retest else None
@@ -222,6 +226,7 @@ class WindowSession:
             "long_pauses": 0,
             "gate_resets": 0, "longest_blackout": 0, "last_error": None, "switched_to_qr": False,
             "changes_detected": 0, "last_change_frame": None, "last_change_onset_frame": None,
+            "arm_retests_starved": 0,
             "change_restart_failures": 0, "change_check_errors": 0,
             "static_choice": self._static is not None, "frames_static_output": 0, "static_resets": 0,
         }  # fmt: skip
@@ -287,7 +292,9 @@ class WindowSession:
         self._counts.used += int(use.sum())
         self._count_blackout(int(use.sum()))
         if self._retest is not None:
-            detections = ArmDetections(pending.points_ecm, pending.arm, pending.pixels, pending.sigmas)
+            detections = ArmDetections(
+                pending.points_ecm, pending.arm, pending.pixels, pending.sigmas, pending.velocities_ecm
+            )
             self._retest.add(frame.index, dt, detections)
         static_predicted = None
         if initialised:
@@ -572,14 +579,17 @@ class WindowSession:
 
     def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
         """Without the arm correction, the joint fit it would start from (under the guesses' arm sigma),
-        once at the start on every k-th buffered frame: how far apart the arms' kinematics are. Whether
-        the correction turns on (``auto_arm_correction``, and the arms apart beyond chance or more than
-        10 mm); else a warning beyond 10 mm."""
+        once at the start on every k-th buffered frame, tolerant of a lag of the video: how far apart the
+        arms' kinematics are. Whether the correction turns on (``auto_arm_correction``, and the arms apart
+        beyond chance or more than 10 mm); else a warning beyond 10 mm."""
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
         stride = max(1, math.ceil(sum(len(f.sigmas) for f in frames) / DISAGREEMENT_DETECTIONS))
-        fit = self._joint_fit(arms, _arm_detections(frames[::stride]), T_cam_ecm)
-        if fit is None:
+        detections = _arm_detections(frames[::stride])
+        joint = self._joint_fit(arms, detections, T_cam_ecm)
+        tolerant = None if joint is None else arms.tolerant_fit(joint, T_cam_ecm, self._prior_cov, detections)
+        if tolerant is None:
             return False
+        fit = tolerant.fit
         self._report_disagreement(fit)
         chi2_value = fit.disagreement_chi2
         self._stats["arm_disagreement_chi2"] = round(chi2_value, 1)
@@ -599,8 +609,9 @@ class WindowSession:
     def _second_test(self, frame: _PendingFrame) -> None:
         """The automatic correction's second test, at ``frame``, once 300 frames with detections are in
         (since the stream's first, or the last declared change): ``gtsam-batch``'s, a joint fit to every
-        k-th of them, tolerant of a drift. The start's test sees only the frames buffered before the start
-        (6-30 on the synthetic rig), where arms 3.7 mm apart were within chance on 4 of 4 recordings.
+        k-th of them, tolerant of a drift and a lag. The start's test sees only the frames buffered before
+        the start (6-30 on the synthetic rig), where arms 3.7 mm apart were within chance on 4 of 4
+        recordings.
 
         Arms apart beyond chance, or more than 10 mm, turn the correction on, and the window restarts as at
         the start from the fit: the uncorrected window's pose is the compromise between the arms, hundreds
@@ -630,6 +641,8 @@ class WindowSession:
         enough = self._retest.frames >= DISAGREEMENT_MIN_FRAMES
         drift = self._test_arms_again(frame.index, T_before) if enough else None
         if drift is None:
+            if not enough:
+                self._starved_tests()
             self._retest.restart()
             return
         self._retest = None
@@ -642,13 +655,28 @@ class WindowSession:
                 self._restart_smoother(frame, init.T_cam_ecm, 4.0 * init.covariance)
         self._turn_correction_on(drift, f"before the change declared at frame {frame.index}")
 
-    def _test_arms_again(self, index: int, T_start: NDArray[np.float64]) -> DriftTolerantFit | None:
-        """The drift-tolerant test of the arms' disagreement on the sample, from ``T_start (4, 4)`` at frame
-        ``index`` (recorded in the diagnostics: the latest test's ``arm_retest_*``, and every test in
+    def _starved_tests(self) -> None:
+        """Count a declared change that restarted the second test's sample before it had frames enough to
+        test (``arm_retests_starved``); at the :data:`_STARVED_TESTS_WARNED`-th, say that the arms may be
+        what sets the changes off. On glove-suturing with 5 mm of setup-joint error per arm (seed 8), seven
+        changes in 460 frames kept the test from ever running, and the hand-eye stayed 193 px off (9-72
+        px on 29 other seeds, where a test ran)."""
+        self._stats["arm_retests_starved"] += 1
+        if self._stats["arm_retests_starved"] == _STARVED_TESTS_WARNED:
+            logger.warning(
+                "gtsam-window: %d changes of the hand-eye declared by frame %d, each too soon after the last (fewer "
+                "than %d frames with detections) for the arms' second test: arms whose kinematics disagree set "
+                "such changes off. If the camera did not move, set psm_correction_mm (e.g. 2)",
+                _STARVED_TESTS_WARNED, self._stats["last_change_frame"], DISAGREEMENT_MIN_FRAMES,
+            )  # fmt: skip
+
+    def _test_arms_again(self, index: int, T_start: NDArray[np.float64]) -> TolerantFit | None:
+        """The drift- and lag-tolerant test of the arms' disagreement on the sample, from ``T_start (4, 4)``
+        at frame ``index`` (recorded in the diagnostics: the latest test's ``arm_retest_*``, and every test in
         ``arm_retests``); its fit when the arms are apart beyond chance or more than 10 mm, else None."""
         sample, times_s = self._retest.sample()
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
-        drift = arms.drift_tolerant_test(
+        drift = arms.tolerant_test(
             T_start, self._prior_cov, sample, times_s,
             T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
         )  # fmt: skip
@@ -662,7 +690,7 @@ class WindowSession:
         )
         return drift if calls else None
 
-    def _turn_correction_on(self, drift: DriftTolerantFit, when: str) -> None:
+    def _turn_correction_on(self, drift: TolerantFit, when: str) -> None:
         """The automatic correction from the second test's fit: its shifts, applied from the next frame, the
         window's pose and covariance; said in the log as tested ``when``."""
         self._arms = self._arm_filter(self._auto_arms)
@@ -966,8 +994,11 @@ class WindowSession:
 
     # ------------------------------------------------------------------ per-frame data handling
     def _velocities(self, points: NDArray[np.float64], dt: float) -> NDArray[np.float64] | None:
-        """Backward-difference velocities of the keypoints' ECM points ``(K, 3)`` m/s (time offset only)."""
-        if not self._g.estimate_offset:
+        """Backward-difference velocities of the keypoints' ECM points ``(K, 3)`` m/s: for the time offset,
+        and for the tests of the arms' disagreement (their lag) until the window starts and while the second
+        test is pending; else None."""
+        testing = self._retest is not None or self._stats["init_frame"] is None
+        if not (self._g.estimate_offset or testing):
             return None
         velocities = backward_velocities(points, self._prev_points, dt)
         self._prev_points = points.copy()
@@ -1020,7 +1051,9 @@ class WindowSession:
 
 def _arm_detections(frames: list[_PendingFrame]) -> ArmDetections:
     """The frames' detections as one set, each with its arm."""
-    return ArmDetections.concatenate([ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas) for f in frames])
+    return ArmDetections.concatenate(
+        [ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas, f.velocities_ecm) for f in frames]
+    )
 
 
 def _without_detections(frame: _PendingFrame) -> _PendingFrame:
