@@ -380,14 +380,14 @@ def test_changes_that_keep_the_second_test_from_running_are_warned_of(caplog) ->
     # finds the arms within chance (chi-square 3.6), then the arms set off seven changes in 460 frames,
     # each too soon after the last for the second test (100 frames with detections before its onset), which
     # never runs; the hand-eye stays 193 px off (9-72 px on 29 other seeds). The third such change is warned
-    # of, naming the fix
+    # of, naming the fixes (an unmodelled lag of the video sets such changes off too)
     overrides = [*EXACT_KINEMATICS, "kinematic_error.suj_translation_mm=5"]
     recording = simulate("glove-suturing", frames=600, seed=8, overrides=overrides)
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
         d = GtsamWindowMethod().solve(recording, sigma_px=2.5).diagnostics
     assert d["changes_detected"] >= 3 and d["arm_retests_starved"] >= 3 and d["arm_retests"] == []
     starved = [r.getMessage() for r in caplog.records if "too soon after the last" in r.getMessage()]
-    assert len(starved) == 1 and "set psm_correction_mm" in starved[0]
+    assert len(starved) == 1 and "set psm_correction_mm" in starved[0] and "time_offset=true" in starved[0]
     assert f"declared by frame {d['change_frames'][2]}" in starved[0]
 
 

@@ -658,15 +658,17 @@ class WindowSession:
     def _starved_tests(self) -> None:
         """Count a declared change that restarted the second test's sample before it had frames enough to
         test (``arm_retests_starved``); at the :data:`_STARVED_TESTS_WARNED`-th, say that the arms may be
-        what sets the changes off. On glove-suturing with 5 mm of setup-joint error per arm (seed 8), seven
-        changes in 460 frames kept the test from ever running, and the hand-eye stayed 193 px off (9-72
-        px on 29 other seeds, where a test ran)."""
+        what sets the changes off, or a lag of the video the window does not model. On glove-suturing with
+        5 mm of setup-joint error per arm (seed 8), seven changes in 460 frames kept the test from ever
+        running, and the hand-eye stayed 193 px off (9-72 px on 29 other seeds, where a test ran); a 100 ms
+        lag with exact arms set off 5-7 changes on 6 of 10 synthetic recordings."""
         self._stats["arm_retests_starved"] += 1
         if self._stats["arm_retests_starved"] == _STARVED_TESTS_WARNED:
             logger.warning(
                 "gtsam-window: %d changes of the hand-eye declared by frame %d, each too soon after the last (fewer "
-                "than %d frames with detections) for the arms' second test: arms whose kinematics disagree set "
-                "such changes off. If the camera did not move, set psm_correction_mm (e.g. 2)",
+                "than %d frames with detections) for the arms' second test. If the camera did not move, arms whose "
+                "kinematics disagree set such changes off (set psm_correction_mm, e.g. 2), or a video that lags "
+                "the kinematics by frames (set time_offset=true)",
                 _STARVED_TESTS_WARNED, self._stats["last_change_frame"], DISAGREEMENT_MIN_FRAMES,
             )  # fmt: skip
 
