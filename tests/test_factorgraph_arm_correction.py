@@ -503,6 +503,17 @@ def test_a_lag_of_the_video_is_not_taken_for_arms_apart() -> None:
         assert rms(np.asarray(reference_px)) < 6.5
 
 
+def test_the_batchs_10_mm_rule_is_the_lag_tolerant_tests() -> None:
+    # 120 frames, the video 40 ms behind exact kinematics, seed 1: the joint fit over every detection puts
+    # the arms 10.2 mm apart, and its 10 mm rule turned the correction on although the test, with the lag
+    # allowed for, finds them within chance (chi-square 0.7); the reference error was 28.4 px, 11.9 px
+    # uncorrected. The rule now reads the test's fit
+    recording = synthetic_recording(120, seed=1, time_offset_s=0.04)[0]
+    d = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False).diagnostics
+    assert d["arm_disagreement_mm"] > 10.0 and d["arm_disagreement_chi2"] < 16.3
+    assert not d["psm_correction_auto_on"]
+
+
 @pytest.mark.parametrize(
     ("frames_with_detections", "keypoints"),
     [(np.arange(0, 1200, 4), 2), (np.arange(1, 1200, 2), 3), (np.arange(0, 1200, 2), 3), (np.arange(350, 1200), 4)],

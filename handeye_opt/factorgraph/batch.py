@@ -467,6 +467,9 @@ def _initial_pose(
             else:
                 chi2_value = drift.chi2
                 info["arm_disagreement_chi2"] = round(chi2_value, 1)
+                # the 10 mm rule too is the test's, with the lag and drift allowed for: on 120 frames of the
+                # synthetic rig a 40 ms lag put the arms 10.2 mm apart in the joint fit (chi-square 0.7)
+                difference_mm = largest_difference_mm(drift.fit.shifts)
         if (
             not corrected
             and auto
