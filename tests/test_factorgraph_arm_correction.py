@@ -514,6 +514,23 @@ def test_the_batchs_10_mm_rule_is_the_lag_tolerant_tests() -> None:
     assert not d["psm_correction_auto_on"]
 
 
+def test_with_a_time_offset_arms_apart_are_warned_of(caplog) -> None:
+    # time_offset=true keeps the automatic correction off; an arm 3.7 mm off (40 ms lag, 400 frames, seed 12)
+    # went unsaid although the batch's test read chi-square 354. Now it is warned of, naming the fix; the
+    # same recording with exact arms (chi-square 1.4) is not
+    for offset_m, warned in ((ARM_OFFSET_M, True), (None, False)):
+        recording = synthetic_recording(400, seed=12, time_offset_s=0.04)[0]
+        if offset_m is not None:
+            recording = with_arm_offset(recording, "psm1", offset_m)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.batch"):
+            d = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, time_offset=True, covariance=False).diagnostics
+        messages = [r.getMessage() for r in caplog.records if "with time_offset=true" in r.getMessage()]
+        assert not d["psm_correction_auto_on"]
+        assert (d["arm_disagreement_chi2"] > 16.3) == warned
+        assert len(messages) == int(warned) and all("set psm_correction_mm" in m for m in messages)
+
+
 @pytest.mark.parametrize(
     ("frames_with_detections", "keypoints"),
     [(np.arange(0, 1200, 4), 2), (np.arange(1, 1200, 2), 3), (np.arange(0, 1200, 2), 3), (np.arange(350, 1200), 4)],

@@ -261,6 +261,23 @@ def disagreement_warning(method: str, difference_mm: float) -> str | None:
     )
 
 
+def offset_disagreement_warning(
+    method: str, difference_mm: float, chi2_value: float, degrees_of_freedom: int
+) -> str | None:
+    """With ``time_offset=true``, where the correction does not turn itself on: the warning for arms that the
+    start's test puts apart (:func:`disagreement_calls_for_correction`), or None. Without it the arms went
+    unsaid: the batch read chi-square 396 for an arm 3.7 mm off on the synthetic rig, and ended 27.1 px off
+    against 24.7 px with the automatic correction."""
+    if not disagreement_calls_for_correction(difference_mm, chi2_value, degrees_of_freedom):
+        return None
+    return (
+        f"{method}: the start's test puts the arms' kinematics {difference_mm:.1f} mm apart, beyond chance "
+        f"(chi-square {chi2_value:.0f}); with time_offset=true the arm correction does not turn itself on: set "
+        "psm_correction_mm (e.g. 2) if the arms' kinematics err; a video lagging them by more than about two "
+        "frames reads as arms apart too"
+    )
+
+
 def log_auto_correction(
     logger: logging.Logger, method: str, difference_mm: float, sigma_m: float, when: str = "at the start"
 ) -> None:

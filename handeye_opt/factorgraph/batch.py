@@ -35,6 +35,7 @@ from .arm_correction import (
     largest_difference_mm,
     log_auto_correction,
     millimetres_by_psm,
+    offset_disagreement_warning,
     start_sample,
 )
 from .factors import (
@@ -478,6 +479,10 @@ def _initial_pose(
             corrected, sigma_m = True, UNCORRECTED_ARM_SIGMA_M
             info["psm_correction_auto_on"] = True
             log_auto_correction(logger, "gtsam-batch", difference_mm, sigma_m)
+        elif not corrected and config.psm_correction_auto and g.estimate_offset:  # off for the time offset
+            warning = offset_disagreement_warning("gtsam-batch", difference_mm, chi2_value, arms.degrees_of_freedom)
+            if warning is not None:
+                logger.warning(warning)
         elif not corrected and difference_mm > DISAGREEMENT_WARNED_MM:
             logger.warning(disagreement_warning("gtsam-batch", difference_mm))
     if corrected and fit is not None:  # the graph's own model, where a PnP on disagreeing arms is biased

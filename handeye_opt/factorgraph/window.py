@@ -42,6 +42,7 @@ from .arm_correction import (
     largest_difference_mm,
     log_auto_correction,
     millimetres_by_psm,
+    offset_disagreement_warning,
 )
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
 from .factors import (
@@ -593,11 +594,13 @@ class WindowSession:
         self._report_disagreement(fit)
         chi2_value = fit.disagreement_chi2
         self._stats["arm_disagreement_chi2"] = round(chi2_value, 1)
+        difference_mm = self._stats["arm_disagreement_mm"]
         if self._auto_arms is not None:
-            return disagreement_calls_for_correction(
-                self._stats["arm_disagreement_mm"], chi2_value, arms.degrees_of_freedom
-            )
-        warning = disagreement_warning("gtsam-window", self._stats["arm_disagreement_mm"])
+            return disagreement_calls_for_correction(difference_mm, chi2_value, arms.degrees_of_freedom)
+        if self.config.auto_arm_correction is not None:  # off only for the time offset: say what the test saw
+            warning = offset_disagreement_warning("gtsam-window", difference_mm, chi2_value, arms.degrees_of_freedom)
+        else:
+            warning = disagreement_warning("gtsam-window", difference_mm)
         if warning is not None:
             logger.warning(warning)
         return False
