@@ -582,7 +582,8 @@ class WindowSession:
         """Without the arm correction, the joint fit it would start from (under the guesses' arm sigma),
         once at the start on every k-th buffered frame, tolerant of a lag of the video: how far apart the
         arms' kinematics are. Whether the correction turns on (``auto_arm_correction``, and the arms apart
-        beyond chance or more than 10 mm); else a warning beyond 10 mm."""
+        beyond chance or more than 10 mm); else a warning: with the automatic correction off for the time
+        offset, for arms it would have turned on for; without it, beyond 10 mm."""
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
         stride = max(1, math.ceil(sum(len(f.sigmas) for f in frames) / DISAGREEMENT_DETECTIONS))
         detections = _arm_detections(frames[::stride])
