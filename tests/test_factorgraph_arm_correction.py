@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import gtsam
@@ -501,6 +502,52 @@ def test_a_lag_of_the_video_is_not_taken_for_arms_apart() -> None:
         assert all(test["chi2"] < 16.3 for test in d.get("arm_retests", []))
         reference_px = reference_errors_px(estimate.T_cam_ecm, recording.truth.T_cam_ecm, recording)[100:]
         assert rms(np.asarray(reference_px)) < 6.5
+
+
+def test_a_lag_that_keeps_a_pnp_start_from_the_nominal_rig_is_not_taken_for_arms_apart() -> None:
+    # the video 100 ms behind exact kinematics, seed 1: the nominal check refuses the window's first PnP
+    # starts (7 of them), and its joint fit from the nominal rig, untested, put the arms 26 mm apart and
+    # turned the correction on at frame 51; the hand-eye read 214 px from frame 100, 22.6 px without the
+    # correction. The 10 mm rule there now reads the start's test, whose lag term puts them 0.5-2.3 mm
+    # apart (measured); the window waits for a PnP start, whose test finds them within chance (chi-square
+    # 3.6), and its estimate is the uncorrected one
+    recording = synthetic_recording(600, seed=1, time_offset_s=0.1)[0]
+    automatic = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX)
+    plain = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
+    d = automatic.diagnostics
+    assert d["init_refused_nominal"] > 0 and not d["init_joint_fit"] and not d["psm_correction_auto_on"]
+    assert d["arm_disagreement_chi2"] < 16.3
+    np.testing.assert_array_equal(automatic.T_cam_ecm, plain.T_cam_ecm)
+
+
+def test_the_batch_corrects_arms_apart_that_keep_a_pnp_from_the_nominal_rig() -> None:
+    # glove-suturing with 3 mm of setup-joint error per arm, 300 frames, seed 2: no PnP pose over all the
+    # detections is within the nominal check, and the joint fit from the nominal rig puts the arms 8.8 mm
+    # apart, short of the 10 mm rule; untested, the batch refused the recording (the window corrected it).
+    # The start's test now runs from the nominal rig (measured chi-square 2379): beyond chance, it turns
+    # the correction on. The window can wait for a PnP start on more frames, the batch cannot. Its tips,
+    # placed with its shifts, are nearer than the true hand-eye's with the recorded kinematics (measured
+    # 0.44 of them; 0.16-0.50 with 15 mm per arm, below). Uncorrected it is still refused, and the error
+    # names the parameter
+    recording = simulate("glove-suturing", frames=300, seed=2, overrides=["kinematic_error.suj_translation_mm=3"])
+    automatic = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False)
+    d = automatic.diagnostics
+    assert d["psm_correction_auto_on"] and d["init_joint_fit"] and d["arm_disagreement_chi2"] > 16.3
+    truth = dataclasses.replace(automatic, T_cam_ecm=recording.truth.T_cam_ecm, online=False, psm_correction_m=None)
+    assert tip_rms_mm(automatic, recording, start=0) < 0.6 * tip_rms_mm(truth, recording, start=0)
+    with pytest.raises(DegenerateMotionError, match=r"no PnP pose .*psm_correction_mm \(e.g. 2\)"):
+        GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False, psm_correction_auto=False)
+
+
+def test_a_batch_refused_after_the_automatic_test_says_what_the_test_found() -> None:
+    # exact arms, the video 300 ms behind, 120 frames, seed 0: no PnP pose is within the nominal check. The
+    # joint fit from the nominal rig, untested, put the arms 18 mm apart and turned the correction on, which
+    # took the lag for shifts (reference error 146 px). The test from the nominal rig finds them within
+    # chance (measured 5.3 mm, chi-square 15.1), so the correction stays off and the batch refuses; the
+    # error says the correction was tried, and what it saw
+    recording = synthetic_recording(120, seed=0, time_offset_s=0.3)[0]
+    with pytest.raises(DegenerateMotionError, match=r"no PnP pose .*test, from the nominal rig.* within chance"):
+        GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False)
 
 
 def test_the_batchs_10_mm_rule_is_the_lag_tolerant_tests() -> None:

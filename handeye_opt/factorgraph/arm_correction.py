@@ -92,6 +92,11 @@ class JointFit:
         return self.covariance[:6, :6]
 
     @property
+    def degrees_of_freedom(self) -> int:
+        """Number of contrasts fitted, ``3 (A - 1)``: :attr:`disagreement_chi2`'s degrees of freedom."""
+        return len(self.contrasts)
+
+    @property
     def disagreement_chi2(self) -> float:
         """How far beyond chance the arms are apart: the contrasts' squared Mahalanobis distance from zero
         in their posterior covariance, chi-square with ``3 (A - 1)`` degrees of freedom (or less, under the

@@ -440,7 +440,7 @@ def _initial_pose(
     # not with the time offset, as in the window: the test allows for a lag to first order about zero, about a
     # frame (a 150 ms lag turned the window's on for 3 of 10 synthetic recordings, the batch's for 0 of 6)
     auto = not corrected and config.psm_correction_auto and not g.estimate_offset
-    fit = None
+    fit, difference_mm = None, math.nan
     pose_covariance = np.diag(np.asarray(g.prior_sigmas) ** 2)
     if len(psms) >= 2 and (init is not None or corrected or auto):
         lean = LeanCamera.from_camera(recording.camera)
@@ -454,13 +454,16 @@ def _initial_pose(
     if fit is not None:
         difference_mm = info["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
         chi2_value = math.nan  # not tested
-        if not corrected and init is not None:
+        if not corrected:
             # on the first frames only (start_sample): over a whole recording the test's drift term, one
-            # velocity, would not follow a drift that turns
+            # velocity, would not follow a drift that turns. From the nominal rig where no PnP pose was
+            # within its tolerance, as the joint fit: arms centimetres apart keep a PnP from it, but so may
+            # a lag of the video, which the test allows for
             start = start_sample(frame)
             sample = ArmDetections(points[start], arm[start], pixels[start], sigmas[start], velocities[start])
             drift = arms.tolerant_test(
-                init.T_cam_ecm, pose_covariance, sample, recording.time[frame[start]],
+                init.T_cam_ecm if init is not None else T_nominal, pose_covariance, sample,
+                recording.time[frame[start]],
                 T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad,
             )  # fmt: skip
             if drift is None:
@@ -492,10 +495,17 @@ def _initial_pose(
         return init.T_cam_ecm, None, sigma_m, info
     if problems:
         raise DegenerateMotionError(f"gtsam-batch on recording {recording.name!r}: {'; '.join(problems)}")
+    tested = ""
+    if auto and info["arm_disagreement_chi2"] is not None:  # the automatic correction looked, and stayed off
+        tested = (
+            f" (the automatic correction's test, from the nominal rig with a lag and a drift allowed for, put the "
+            f"arms {difference_mm:.1f} mm apart at chi-square {info['arm_disagreement_chi2']:g}: within chance and "
+            f"within {DISAGREEMENT_WARNED_MM:g} mm)"
+        )
     raise DegenerateMotionError(
         f"recording {recording.name!r}: no PnP pose of the hand-eye fits its {int(use.sum())} usable "
         f"detections within {np.degrees(config.nominal_tolerance_rad):.0f} deg of the nominal rig; record "
         "more frames with the instruments moving through the view, lower min_confidence, set "
         "nominal_roll_deg / nominal_tolerance_deg for a camera mounted differently, or, for arms whose "
-        "kinematics disagree by centimetres (poses through the setup joints), psm_correction_mm (e.g. 2)"
+        f"kinematics disagree by centimetres (poses through the setup joints), psm_correction_mm (e.g. 2){tested}"
     )

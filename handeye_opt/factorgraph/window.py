@@ -406,8 +406,16 @@ class WindowSession:
                 # disagree by centimetres (setup-joint errors) may still agree on one once each is shifted
                 if self._arms is not None:
                     return self._try_joint_start(self._arms, frames)
+                # automatically for arms more than 10 mm apart in the start's test, whose lag term keeps a
+                # lagging video from counting (a 100 ms lag, which also keeps a PnP from the nominal rig, put
+                # exact arms 26 mm apart in the joint fit alone, and the hand-eye then read 214 px). Arms
+                # less far apart are left to a later PnP start: from the first buffers they started worse
+                # (6 of 20 preset recordings, 2-15 px more from frame 100)
                 if self._auto_arms is not None and len(self._arm_psms) >= 2:
-                    return self._try_joint_start(self._arm_filter(self._auto_arms), frames, DISAGREEMENT_WARNED_MM)
+                    test = self._start_test(frames, self._T_nominal)
+                    if test is None or not largest_difference_mm(test.fit.shifts) > DISAGREEMENT_WARNED_MM:
+                        return False
+                    return self._try_joint_start(self._arm_filter(self._auto_arms), frames)
                 return False
             if not init.accepted:
                 # a usable guess, output until the graph starts: on a narrow view the arms' kinematic errors
@@ -474,17 +482,13 @@ class WindowSession:
         self._start(frames, self._T, prior_cov, axis_prior_allowed=True)
         self._change.reset()
 
-    def _try_joint_start(
-        self, arms: ArmCorrectionFilter, frames: list[_PendingFrame], min_difference_mm: float = 0.0
-    ) -> bool:
+    def _try_joint_start(self, arms: ArmCorrectionFilter, frames: list[_PendingFrame]) -> bool:
         """The arm correction's joint fit from the nominal rig, when no single pose was within the nominal
         tolerance; it starts the window under the PnP's acceptance (the reference std of its detections
-        alone, at the fitted pose and shifts, within 10 px) and its nominal check. An automatic correction
-        (``arms`` not yet the session's) starts only when it puts two arms more than ``min_difference_mm``
-        apart."""
+        alone, at the fitted pose and shifts, within 10 px) and its nominal check."""
         detections = _arm_detections(frames)
         fit = self._joint_fit(arms, detections, self._T_nominal)
-        if fit is None or not largest_difference_mm(fit.shifts) > min_difference_mm:
+        if fit is None:
             return False
         points = detections.points_ecm + fit.shifts[detections.arm]
         pixels, sigmas = detections.pixels, detections.sigmas
@@ -578,28 +582,35 @@ class WindowSession:
             T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
         )  # fmt: skip
 
-    def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
-        """Without the arm correction, the joint fit it would start from (under the guesses' arm sigma),
-        once at the start on every k-th buffered frame, tolerant of a lag of the video: how far apart the
-        arms' kinematics are. Whether the correction turns on (``auto_arm_correction``, and the arms apart
-        beyond chance or more than 10 mm); else a warning: with the automatic correction off for the time
-        offset, for arms it would have turned on for; without it, beyond 10 mm."""
+    def _start_test(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> TolerantFit | None:
+        """The start's test of the arms' disagreement, without the arm correction: the joint fit it would
+        start from ``T_cam_ecm`` (the PnP's pose, or the nominal rig's where no PnP pose was within its
+        tolerance; under the guesses' arm sigma) on every k-th buffered frame, tolerant of a lag of the
+        video; its mm and chi-square are the diagnostics' ``arm_disagreement_*``. None if the fit fails."""
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
         stride = max(1, math.ceil(sum(len(f.sigmas) for f in frames) / DISAGREEMENT_DETECTIONS))
         detections = _arm_detections(frames[::stride])
         joint = self._joint_fit(arms, detections, T_cam_ecm)
         tolerant = None if joint is None else arms.tolerant_fit(joint, T_cam_ecm, self._prior_cov, detections)
-        if tolerant is None:
+        if tolerant is not None:
+            self._report_disagreement(tolerant.fit)
+            self._stats["arm_disagreement_chi2"] = round(tolerant.chi2, 1)
+        return tolerant
+
+    def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
+        """The start's test (:meth:`_start_test`) from the PnP's pose ``T_cam_ecm``: whether the correction
+        turns on (``auto_arm_correction``, and the arms apart beyond chance or more than 10 mm); else a
+        warning: with the automatic correction off for the time offset, for arms it would have turned on
+        for; without it, beyond 10 mm."""
+        test = self._start_test(frames, T_cam_ecm)
+        if test is None:
             return False
-        fit = tolerant.fit
-        self._report_disagreement(fit)
-        chi2_value = fit.disagreement_chi2
-        self._stats["arm_disagreement_chi2"] = round(chi2_value, 1)
+        chi2_value, degrees_of_freedom = test.chi2, test.fit.degrees_of_freedom
         difference_mm = self._stats["arm_disagreement_mm"]
         if self._auto_arms is not None:
-            return disagreement_calls_for_correction(difference_mm, chi2_value, arms.degrees_of_freedom)
+            return disagreement_calls_for_correction(difference_mm, chi2_value, degrees_of_freedom)
         if self.config.auto_arm_correction is not None:  # off only for the time offset: say what the test saw
-            warning = offset_disagreement_warning("gtsam-window", difference_mm, chi2_value, arms.degrees_of_freedom)
+            warning = offset_disagreement_warning("gtsam-window", difference_mm, chi2_value, degrees_of_freedom)
         else:
             warning = disagreement_warning("gtsam-window", difference_mm)
         if warning is not None:
