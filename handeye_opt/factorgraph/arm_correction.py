@@ -450,35 +450,35 @@ class ArmCorrectionFilter:
         if pose_and_shifts is None:
             return None
         n = self._size
+        lag = detections.velocities_ecm is not None
+        drift = times_s is not None
+        nuisance_sigmas = [LAG_SIGMA_S] * lag + [DRIFT_SIGMA] * (6 * drift)
+        prior_information = np.zeros((n + len(nuisance_sigmas),) * 2)
+        prior_information[:n, :n] = pose_and_shifts
+        prior_information[n:, n:] = np.diag(np.asarray(nuisance_sigmas, dtype=np.float64) ** -2.0)
         T, contrasts, mean_time_s = fit.T_cam_ecm, fit.contrasts, math.nan
         for _ in range(iterations):
             rows = self._rows(T, self._shifts_of(contrasts), detections)
             if rows is None:
                 return None
             J, r, valid = rows
-            columns, nuisance_sigmas = [J], []
-            if detections.velocities_ecm is not None:  # d(pixel)/d(point) is the translation block, as a shift's
+            columns = [J]
+            if lag:  # d(pixel)/d(point) is the translation block, as a shift's
                 per_point = J[:, 3:6].reshape(-1, 2, 3)
                 columns.append(np.einsum("mij,mj->mi", per_point, detections.velocities_ecm[valid]).reshape(-1, 1))
-                nuisance_sigmas.append(LAG_SIGMA_S)
-            if times_s is not None:
+            if drift:
                 if math.isnan(mean_time_s):
                     mean_time_s = float(times_s[valid].mean())
                 tau = np.repeat(times_s[valid] - mean_time_s, 2)  # two rows per detection
                 columns.append(J[:, :6] * tau[:, None])
-                nuisance_sigmas.extend([DRIFT_SIGMA] * 6)
             J = np.concatenate(columns, axis=1)
-            prior_information = np.zeros((J.shape[1], J.shape[1]))
-            prior_information[:n, :n] = pose_and_shifts
-            prior_information[n:, n:] = np.diag(np.asarray(nuisance_sigmas, dtype=np.float64) ** -2.0)
             # the nuisances enter linearly (to first order), so each step solves for them afresh from zero
             deviation = np.concatenate([
                 gtsam.Pose3(T_start).localCoordinates(gtsam.Pose3(T)), contrasts, np.zeros(len(nuisance_sigmas))
             ])  # fmt: skip
+            information = prior_information + J.T @ J
             try:
-                information = prior_information + J.T @ J
                 step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
-                covariance = np.linalg.inv(information)[:n, :n]
             except np.linalg.LinAlgError:
                 return None
             T = gtsam.Pose3(T).retract(step[:6]).matrix()
@@ -487,6 +487,10 @@ class ArmCorrectionFilter:
                 return None
             if np.abs(step[:n]).max() < 1e-7:  # rad, m
                 break
+        try:  # at the last step's linearisation
+            covariance = np.linalg.inv(information)[:n, :n]
+        except np.linalg.LinAlgError:
+            return None
         tolerant = TolerantFit(
             JointFit(T, contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T)), mean_time_s
         )

@@ -442,13 +442,13 @@ def _initial_pose(
     auto = not corrected and config.psm_correction_auto and not g.estimate_offset
     fit, difference_mm = None, math.nan
     pose_covariance = np.diag(np.asarray(g.prior_sigmas) ** 2)
+    T_start = init.T_cam_ecm if init is not None else T_nominal  # the joint fit's and the test's
     if len(psms) >= 2 and (init is not None or corrected or auto):
         lean = LeanCamera.from_camera(recording.camera)
         fit_sigma_m = sigma_m if corrected else UNCORRECTED_ARM_SIGMA_M
         arms = ArmCorrectionFilter(len(psms), ArmCorrectionConfig(fit_sigma_m, 0.0, 0.0), lean, g.robust, g.robust_k)
         fit = arms.joint_fit(
-            init.T_cam_ecm if init is not None else T_nominal, pose_covariance,
-            ArmDetections(points, arm, pixels, sigmas), T_nominal=T_nominal,
+            T_start, pose_covariance, ArmDetections(points, arm, pixels, sigmas), T_nominal=T_nominal,
             max_deviation_rad=config.nominal_tolerance_rad,
         )  # fmt: skip
     if fit is not None:
@@ -462,8 +462,7 @@ def _initial_pose(
             start = start_sample(frame)
             sample = ArmDetections(points[start], arm[start], pixels[start], sigmas[start], velocities[start])
             drift = arms.tolerant_test(
-                init.T_cam_ecm if init is not None else T_nominal, pose_covariance, sample,
-                recording.time[frame[start]],
+                T_start, pose_covariance, sample, recording.time[frame[start]],
                 T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad,
             )  # fmt: skip
             if drift is None:

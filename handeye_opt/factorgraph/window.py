@@ -293,10 +293,7 @@ class WindowSession:
         self._counts.used += int(use.sum())
         self._count_blackout(int(use.sum()))
         if self._retest is not None:
-            detections = ArmDetections(
-                pending.points_ecm, pending.arm, pending.pixels, pending.sigmas, pending.velocities_ecm
-            )
-            self._retest.add(frame.index, dt, detections)
+            self._retest.add(frame.index, dt, _frame_detections(pending))
         static_predicted = None
         if initialised:
             # the frame's residuals at the prediction: the static choice's score and the graph's factors
@@ -605,8 +602,8 @@ class WindowSession:
         test = self._start_test(frames, T_cam_ecm)
         if test is None:
             return False
-        chi2_value, degrees_of_freedom = test.chi2, test.fit.degrees_of_freedom
-        difference_mm = self._stats["arm_disagreement_mm"]
+        difference_mm, chi2_value = largest_difference_mm(test.fit.shifts), test.chi2
+        degrees_of_freedom = test.fit.degrees_of_freedom
         if self._auto_arms is not None:
             return disagreement_calls_for_correction(difference_mm, chi2_value, degrees_of_freedom)
         if self.config.auto_arm_correction is not None:  # off only for the time offset: say what the test saw
@@ -1066,11 +1063,14 @@ class WindowSession:
         self._stats["longest_blackout"] = max(self._stats["longest_blackout"], self._blackout)
 
 
+def _frame_detections(frame: _PendingFrame) -> ArmDetections:
+    """The frame's used detections (uncorrected points, with their velocities if computed), each with its arm."""
+    return ArmDetections(frame.points_ecm, frame.arm, frame.pixels, frame.sigmas, frame.velocities_ecm)
+
+
 def _arm_detections(frames: list[_PendingFrame]) -> ArmDetections:
     """The frames' detections as one set, each with its arm."""
-    return ArmDetections.concatenate(
-        [ArmDetections(f.points_ecm, f.arm, f.pixels, f.sigmas, f.velocities_ecm) for f in frames]
-    )
+    return ArmDetections.concatenate([_frame_detections(f) for f in frames])
 
 
 def _without_detections(frame: _PendingFrame) -> _PendingFrame:
