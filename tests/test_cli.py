@@ -215,7 +215,7 @@ def _commands(parser) -> set[str]:
 
 
 def test_a_command_loads_its_own_entry_point_only():
-    # the entry points of simulate, compare and train import torch and matplotlib (seconds of start-up):
+    # an entry point's module can be slow to import (compare's loads matplotlib and every method):
     # a core command loads none, a plugin command its own, no command (help) or an unknown one all of them
     from handeye_opt.cli.main import _command_word, build_parser
 
@@ -240,4 +240,26 @@ def test_core_commands_start_without_torch_or_matplotlib(tmp_path):
     save_recording(synthetic_recording(20, seed=1), path)
     proc = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+
+
+@pytest.mark.parametrize(
+    ("argv", "printed"),
+    [(["methods"], "lstm-fixed"), (["simulate", "--help"], "--preset"), (["train", "--help"], "--resume")],
+)
+def test_listing_the_methods_and_the_help_of_simulate_and_train_load_neither_torch_nor_matplotlib(argv, printed):
+    # the registry lists the learned methods without their network, the simulator's configuration loads
+    # without its forward kinematics, and train registers without its trainer: torch alone took ~2 s of each
+    code = (
+        "import sys\n"
+        "from handeye_opt.cli.main import main\n"
+        "try:\n"
+        f"    assert main({argv!r}) == 0\n"
+        "except SystemExit as exc:\n"
+        "    assert exc.code == 0\n"
+        "print(sorted(m for m in ('torch', 'matplotlib') if m in sys.modules))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert printed in proc.stdout
     assert proc.stdout.strip().splitlines()[-1] == "[]"

@@ -253,7 +253,7 @@ def test_a_model_with_non_finite_weights_is_refused(model_file, tmp_path):
 
 
 def test_a_model_knows_its_training_camera(trained, model_file, data, caplog):
-    from comparisons.learned.methods import trained_on
+    from comparisons.learned.session import trained_on
 
     camera = data[0][0].camera
     assert trained.cameras == [[*map(float, camera.image_size), *camera.K[[0, 1, 0, 1], [0, 1, 2, 2]]]]
@@ -294,14 +294,14 @@ def test_a_session_reports_inputs_unlike_the_training_data(model_file, data, cap
     """The share of inputs beyond 10 training sigmas: ~0 on a recording like the training ones; with both
     instruments 0.3 m off (positions the network never saw) it is their 6 translation features' share of
     the 16 x 9 + 24 inputs, and above the warning level it is warned of."""
-    from comparisons.learned import methods
+    from comparisons.learned import session
 
     rec = data[1][0]
     assert solve(rec, "lstm", model=str(model_file)).diagnostics["outlying_inputs"] < 1e-3
     shifted = {psm: T.copy() for psm, T in rec.T_ecm_psm.items()}
     for T in shifted.values():
         T[:, :3, 3] += 0.3
-    monkeypatch.setattr(methods, "OUTLYING_WARNED", 0.02)
+    monkeypatch.setattr(session, "OUTLYING_WARNED", 0.02)
     with caplog.at_level("WARNING"):
         est = solve(dataclasses.replace(rec, T_ecm_psm=shifted), "lstm", model=str(model_file))
     assert est.diagnostics["outlying_inputs"] == pytest.approx(6 / (16 * 9 + 24), abs=1e-4)

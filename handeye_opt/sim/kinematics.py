@@ -13,15 +13,16 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import cache
 from importlib import resources
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pytorch_kinematics as pk
-import torch
 from numpy.typing import ArrayLike, NDArray
-from pytorch_kinematics.urdf_parser_py.urdf import URDF
 
 from ..errors import ValidationError
 from .dh import ECM_CLASSIC, ECM_SCOPES, PSM_CLASSIC_LND, PSM_JAW_RANGE
+
+if TYPE_CHECKING:
+    import pytorch_kinematics as pk
 
 PSM_JOINT_NAMES: tuple[str, ...] = tuple(link.name for link in PSM_CLASSIC_LND)
 """PSM joints in order: yaw, pitch, insertion, roll, wrist_pitch, wrist_yaw (as dVRK ``measured_js``)."""
@@ -81,8 +82,14 @@ def _chain(key: str) -> pk.Chain:
 
     pytorch-kinematics parses URDF origins through float32, which costs ~1e-8 m over the PSM's 0.4 m;
     the joint offsets are therefore re-set from the URDF's own numbers in float64 before the chain's
-    static structures are built.
+    static structures are built. torch and pytorch-kinematics are imported here, on the first forward
+    pass, not with the module: the simulator's configuration and constants import this module, and
+    loading torch takes ~2 s of every command that only reads them (``handeye-opt simulate --help``).
     """
+    import pytorch_kinematics as pk
+    import torch
+    from pytorch_kinematics.urdf_parser_py.urdf import URDF
+
     text = resources.files("handeye_opt.sim").joinpath("urdf").joinpath(_URDF_FILES[key]).read_text()
     origins = {j.child: j.origin for j in URDF.from_xml_string(text).joints}
     root = pk.build_chain_from_urdf(text)._root.to(device="cpu", dtype=torch.float64)
@@ -115,6 +122,8 @@ def _one_torch_thread() -> Iterator[None]:
     The FK kernels are small element-wise operations; on a busy machine torch's intra-op threads
     only contend (measured 4-5x slower with 2 threads than with 1 under load).
     """
+    import torch
+
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -125,6 +134,8 @@ def _one_torch_thread() -> Iterator[None]:
 
 def _fk(key: str, q: NDArray[np.float64], links: list[str]) -> dict[str, NDArray[np.float64]]:
     """One batched forward pass, over each run of repeated rows of ``q`` once (a resting arm)."""
+    import torch
+
     chain = _chain(key)
     new_run = np.ones(q.shape[0], dtype=bool)
     new_run[1:] = (q[1:] != q[:-1]).any(axis=1)
