@@ -16,6 +16,7 @@ from handeye_opt.factorgraph.arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
+    SampleSegment,
     StartSample,
     start_sample,
     zero_sum_basis,
@@ -335,8 +336,8 @@ def test_a_window_started_from_the_nominal_rig_is_corrected_by_the_second_test()
     assert d["init_frame"] == 0 and d["arm_disagreement_chi2"] is None
     assert 290 <= d["arm_retest_frame"] < 320 and d["arm_retest_chi2"] > 200.0 and d["psm_correction_auto_on"]
     assert d["arm_retests"] == [
-        {"frame": d["arm_retest_frame"], "frames": 300, "chi2": d["arm_retest_chi2"], "mm": d["arm_retest_mm"],
-         "correction_on": True}
+        {"frame": d["arm_retest_frame"], "frames": 300, "segments": 1, "chi2": d["arm_retest_chi2"],
+         "mm": d["arm_retest_mm"], "correction_on": True}
     ]  # fmt: skip
     uncorrected = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, init="nominal", psm_correction_auto=False)
     assert tip_rms_mm(estimate, recording, start=600) < 1.0 < 3.0 < tip_rms_mm(uncorrected, recording, start=600)
@@ -376,20 +377,69 @@ EXACT_KINEMATICS = [
 """Simulator overrides that zero every kinematic error of a preset."""
 
 
-def test_changes_that_keep_the_second_test_from_running_are_warned_of(caplog) -> None:
+def test_changes_before_the_second_test_are_tested_over_the_segments_between_them() -> None:
     # glove-suturing with only 5 mm of setup-joint translation error per arm, seed 8: the start's test
-    # finds the arms within chance (chi-square 3.6), then the arms set off seven changes in 460 frames,
-    # each too soon after the last for the second test (100 frames with detections before its onset), which
-    # never runs; the hand-eye stays 193 px off (9-72 px on 29 other seeds). The third such change is warned
-    # of, naming the fixes (an unmodelled lag of the video sets such changes off too)
+    # finds the arms within chance (chi-square 3.6), then the arms set off changes of the hand-eye every
+    # 40-110 frames. Tested on the frames since the last change only, the second test never had 100 frames
+    # with detections: seven changes in 460 frames, the correction never on, tips 19.6 mm off after frame
+    # 300. Each change now closes a segment of the sample, fitted with a pose of its own: at the second
+    # change (frame 198) two segments, 161 frames, put the arms 6.9 mm apart (chi-square 643), the
+    # correction turns on, no change is declared after it, and the tips placed with its shifts are 0.51 mm off
     overrides = [*EXACT_KINEMATICS, "kinematic_error.suj_translation_mm=5"]
     recording = simulate("glove-suturing", frames=600, seed=8, overrides=overrides)
+    estimate = GtsamWindowMethod().solve(recording, sigma_px=2.5)
+    d = estimate.diagnostics
+    assert d["arm_disagreement_chi2"] < 16.3 and d["psm_correction_auto_on"]
+    (test,) = d["arm_retests"]
+    assert test["segments"] >= 2 and test["chi2"] > 100.0 and test["correction_on"]
+    assert test["frame"] == d["change_frames"][-1] and d["changes_detected"] <= 3
+    uncorrected = GtsamWindowMethod().solve(recording, sigma_px=2.5, psm_correction_auto=False)
+    assert uncorrected.diagnostics["changes_detected"] >= 5
+    assert tip_rms_mm(estimate, recording, start=300) < 1.5 < 10.0 < tip_rms_mm(uncorrected, recording, start=300)
+
+
+def test_changes_that_keep_the_second_test_from_running_are_warned_of(caplog) -> None:
+    # a video 100 ms behind exact kinematics (beyond the tests' lag model) sets off changes of the
+    # hand-eye, on seed 8 seven in 600 frames, four of them before the second test had 100 frames with
+    # detections since the last (its three tests, on two to four segments, find the arms within chance,
+    # chi-square 0.3-3.2). The third such change is warned of, naming the fixes
+    recording, _ = synthetic_recording(600, seed=8, time_offset_s=0.1)
     with caplog.at_level(logging.WARNING, logger="handeye_opt.factorgraph.window"):
-        d = GtsamWindowMethod().solve(recording, sigma_px=2.5).diagnostics
-    assert d["changes_detected"] >= 3 and d["arm_retests_starved"] >= 3 and d["arm_retests"] == []
-    starved = [r.getMessage() for r in caplog.records if "too soon after the last" in r.getMessage()]
+        d = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX).diagnostics
+    assert d["arm_retests_starved"] >= 3 and not d["psm_correction_auto_on"]
+    assert all(test["chi2"] < 16.3 for test in d["arm_retests"])
+    starved = [r.getMessage() for r in caplog.records if "before the arms' second test had" in r.getMessage()]
     assert len(starved) == 1 and "set psm_correction_mm" in starved[0] and "time_offset=true" in starved[0]
-    assert f"declared by frame {d['change_frames'][2]}" in starved[0]
+    assert any(f"declared by frame {frame}," in starved[0] for frame in d["change_frames"])
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_the_segmented_test_fits_a_pose_per_segment_and_the_arms_across_them(seed: int) -> None:
+    # the camera knocked at frame 150 of 300 (exact kinematics): one pose over both sides, even with a drift
+    # and a lag allowed for, reads the jump as arms apart (chi-square 28.0 and 148.0 on seeds 4 and 5); a
+    # pose per side with the arms' shifts shared leaves them within chance (2.3 and 0.4, 0.1-2.3 on seeds
+    # 0-5). psm1's kinematics 3.7 mm off are found across the sides (chi-square 585 and 398), the shifts
+    # within 1.5 sigma of -b / 2 and b / 2 (0.3-1.5 sigma on seeds 0-5)
+    pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
+    for offset in (False, True):
+        recording = with_jump(synthetic_recording(300, seed)[0], 150)
+        if offset:
+            recording = with_arm_offset(recording, "psm1", ARM_OFFSET_M)
+        arms, T_start, detections, times_s = _start_test_inputs(recording)
+        one_pose = arms.tolerant_test(T_start, pose_covariance, detections, times_s)
+        sides = [np.flatnonzero(times_s < recording.time[150]), np.flatnonzero(times_s >= recording.time[150])]
+        segments = [
+            SampleSegment(recording.truth.T_cam_ecm[frame], detections.take(side), times_s[side])
+            for frame, side in zip((0, 150), sides, strict=True)
+        ]
+        segmented = arms.segmented_test(segments, pose_covariance)
+        if not offset:
+            assert one_pose.chi2 > 16.3 > 5.0 > segmented.chi2
+            continue
+        assert segmented.chi2 > 200.0
+        arms.start_from_fit(segmented.fit)
+        sigmas = arms.shift_sigmas()
+        assert np.all(np.abs(segmented.fit.shifts - np.stack([-ARM_OFFSET_M, ARM_OFFSET_M]) / 2) < 4.0 * sigmas)
 
 
 def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
@@ -402,18 +452,45 @@ def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
         points = np.full((k, 3), float(index))
         sample.add(index, dt, ArmDetections(points, np.arange(k), np.zeros((k, 2)), np.ones(k)))
         assert sample.full == (index >= 897)
-    detections, times_s = sample.sample()
+    T_open = make_transform(np.eye(3), np.array([0.0, 0.0, 0.1]))
+    (segment,) = sample.sample(T_open)
     frame = np.repeat(np.arange(0, 900, 3), 2)
     chosen = start_sample(frame)
-    np.testing.assert_array_equal(detections.points_ecm[:, 0], frame[chosen])
-    np.testing.assert_allclose(times_s, (frame[chosen] + 1) * dt)
-    assert sample.clock_s == pytest.approx(1200 * dt)
+    np.testing.assert_array_equal(segment.detections.points_ecm[:, 0], frame[chosen])
+    np.testing.assert_allclose(segment.times_s, (frame[chosen] + 1) * dt)
+    np.testing.assert_array_equal(segment.T_start, T_open)
+    assert sample.clock_s == pytest.approx(1200 * dt) and sample.segments == 1
     # a change from frame 600 on: the frames after it come out, those before stay
     after = sample.split_at(600)
     np.testing.assert_array_equal(after.points_ecm[:, 0], np.repeat(np.arange(600, 900, 3), 2))
     assert sample.frames == 200 and not sample.full
     sample.restart()
     assert sample.frames == 0 and sample.split_at(0) is None and sample.clock_s == pytest.approx(1200 * dt)
+
+
+def test_the_sample_keeps_the_segments_between_declared_changes() -> None:
+    # 2 detections on every frame; changes declared with onsets at frames 40 and 100: three segments, each
+    # fitted from its own start pose (the last from the pose the test is given), each sampled to about 120
+    # detections; a split inside a closed segment shortens it, a restart drops them all
+    sample = StartSample()
+    for index in range(150):
+        sample.add(index, 0.1, ArmDetections(np.full((2, 3), float(index)), np.arange(2), np.zeros((2, 2)), np.ones(2)))
+    poses = [make_transform(np.eye(3), np.array([0.0, 0.0, z])) for z in (0.1, 0.2, 0.3)]
+    sample.close_segment(40, poses[0])
+    sample.close_segment(100, poses[1])
+    sample.close_segment(100, poses[2])  # nothing since the last: no segment
+    assert sample.segments == 3 and sample.frames_before(100) == 100
+    segments = sample.sample(poses[2])
+    assert [len(s.detections.sigmas) for s in segments] == [80, 120, 100]  # all of 300 (< 3 x 120) detections
+    for segment, pose, (first, last) in zip(segments, poses, [(0, 39), (40, 99), (100, 149)], strict=True):
+        np.testing.assert_array_equal(segment.T_start, pose)
+        assert segment.detections.points_ecm[:, 0].min() == first and segment.detections.points_ecm[:, 0].max() == last
+        np.testing.assert_allclose(segment.times_s, np.repeat(np.arange(first, last + 1) + 1, 2) * 0.1)
+    sample.split_at(70)
+    assert sample.segments == 2 and sample.frames == 70
+    assert [len(s.detections.sigmas) for s in sample.sample(poses[2])] == [80, 60]
+    sample.restart()
+    assert sample.segments == 0 and sample.frames == 0
 
 
 def _start_test_inputs(recording):

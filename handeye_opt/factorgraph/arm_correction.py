@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import gtsam
@@ -170,20 +171,20 @@ them (since its start, or its last declared change); the window's start tests it
 300 frames)."""
 
 DISAGREEMENT_MIN_FRAMES = 100
-"""A change of the hand-eye declared before the window's second test has its frames before the change
-tested when there are at least this many with detections (arms whose kinematics disagree set off changes
-every ~200 frames, so the test would otherwise wait for 300 frames without one)."""
+"""A change of the hand-eye declared before the window's second test has the frames before it tested (in
+the segments since the last test) when at least this many have detections (arms whose kinematics disagree
+set off changes every ~200 frames, so the test would otherwise wait for 300 frames without one)."""
 
 
-def start_sample(frame: NDArray[np.intp]) -> NDArray[np.intp]:
+def start_sample(frame: NDArray[np.intp], detections: int = DISAGREEMENT_DETECTIONS) -> NDArray[np.intp]:
     """Indices of the detections, given each one's frame index ``(K,)``, that the start's test of the arms'
     disagreement fits: those of every k-th of the first :data:`DISAGREEMENT_FRAMES` frames with
-    detections, about :data:`DISAGREEMENT_DETECTIONS` of them."""
+    detections, about ``detections`` of them."""
     frames = np.unique(frame)[:DISAGREEMENT_FRAMES]  # sorted
     if not len(frames):
         return np.zeros(0, dtype=np.intp)
     early = np.flatnonzero(frame <= frames[-1])
-    stride = max(1, math.ceil(len(early) / DISAGREEMENT_DETECTIONS))
+    stride = max(1, math.ceil(len(early) / detections))
     return early[np.searchsorted(frames, frame[early]) % stride == 0]
 
 
@@ -195,15 +196,27 @@ def disagreement_calls_for_correction(difference_mm: float, chi2_value: float, d
     return difference_mm > DISAGREEMENT_WARNED_MM or beyond_chance
 
 
+@dataclass(frozen=True)
+class SampleSegment:
+    """The detections of a test's sample between two declared changes of the hand-eye, their times ``(K,)`` s,
+    and the pose ``(4, 4)`` its joint fit starts from (:meth:`ArmCorrectionFilter.segmented_test`)."""
+
+    T_start: NDArray[np.float64]
+    detections: ArmDetections
+    times_s: NDArray[np.float64]
+
+
 class StartSample:
     """A stream's detections over its first :data:`DISAGREEMENT_FRAMES` frames with detections (uncorrected
     kinematic points), for the window's second test of the arms' disagreement, the batch's
-    (:func:`start_sample` of them, tolerant of a drift)."""
+    (:func:`start_sample` of them, tolerant of a drift), in segments that the window closes at each
+    declared change of the hand-eye (:meth:`close_segment`)."""
 
     def __init__(self) -> None:
         self._parts: list[ArmDetections] = []
         self._frames: list[int] = []
         self._times: list[float] = []
+        self._closed: list[tuple[int, NDArray[np.float64]]] = []  # each closed segment's frames and start pose
         self._clock_s = 0.0
 
     @property
@@ -220,17 +233,41 @@ class StartSample:
         """Time of the last frame added (s from the stream's first)."""
         return self._clock_s
 
+    @property
+    def segments(self) -> int:
+        """Segments held: those closed, and the open one if it has frames."""
+        return len(self._closed) + int(self.frames > sum(count for count, _ in self._closed))
+
+    def close_segment(self, index: int, T_cam_ecm: NDArray[np.float64]) -> None:
+        """Close the open segment before frame ``index`` (the onset of a declared change of the hand-eye),
+        its test's fit to start from ``T_cam_ecm (4, 4)``; the frames from ``index`` on open the next. A
+        segment without frames is not kept."""
+        count = self.frames_before(index) - sum(count for count, _ in self._closed)
+        if count > 0:
+            self._closed.append((count, np.array(T_cam_ecm, dtype=np.float64)))
+
+    def frames_before(self, index: int) -> int:
+        """Frames with detections held from before frame ``index``."""
+        return sum(1 for frame in self._frames if frame < index)
+
     def split_at(self, index: int) -> ArmDetections | None:
         """Take out the frames from ``index`` on, those after the onset of a declared change of the hand-eye
         (one pose cannot fit them with those before: the test would read the jump as arms apart); their
-        detections, None if there are none."""
-        kept = sum(1 for frame in self._frames if frame < index)  # in time order
+        detections, None if there are none. Closed segments keep the frames left of them."""
+        kept = self.frames_before(index)  # in time order
         after = self._parts[kept:]
         del self._parts[kept:], self._frames[kept:], self._times[kept:]
+        closed, total = [], 0
+        for count, T in self._closed:
+            if total >= kept:
+                break
+            closed.append((min(count, kept - total), T))
+            total += closed[-1][0]
+        self._closed = closed
         return ArmDetections.concatenate(after) if after else None
 
     def restart(self) -> None:
-        """Drop every frame held (a new sample after a declared change), keeping the clock."""
+        """Drop every frame and segment held (a new sample after a declared change), keeping the clock."""
         self.split_at(-1)
 
     def add(self, index: int, dt: float, detections: ArmDetections) -> None:
@@ -242,11 +279,22 @@ class StartSample:
             self._frames.append(index)
             self._times.append(self._clock_s)
 
-    def sample(self) -> tuple[ArmDetections, NDArray[np.float64]]:
-        """The test's sample (:func:`start_sample`) and each of its detections' time ``(K,)`` s."""
+    def sample(self, T_open: NDArray[np.float64]) -> list[SampleSegment]:
+        """The test's sample (:func:`start_sample`), about :data:`DISAGREEMENT_DETECTIONS` detections for each
+        segment, by segment; the open segment's fit starts from ``T_open (4, 4)``."""
         counts = [len(part.sigmas) for part in self._parts]
-        chosen = start_sample(np.repeat(self._frames, counts))
-        return ArmDetections.concatenate(self._parts).take(chosen), np.repeat(self._times, counts)[chosen]
+        closed = [count for count, _ in self._closed]
+        segment_of_frame = np.repeat(np.arange(len(closed) + 1), [*closed, self.frames - sum(closed)])
+        starts = [T for _, T in self._closed] + [np.array(T_open, dtype=np.float64)]
+        chosen = start_sample(np.repeat(self._frames, counts), DISAGREEMENT_DETECTIONS * self.segments)
+        detections = ArmDetections.concatenate(self._parts).take(chosen)
+        times_s = np.repeat(self._times, counts)[chosen]
+        segment = np.repeat(segment_of_frame, counts)[chosen]
+        return [
+            SampleSegment(starts[s], detections.take(np.flatnonzero(segment == s)), times_s[segment == s])
+            for s in range(len(starts))
+            if (segment == s).any()
+        ]
 
 
 def largest_difference_mm(shifts_m: NDArray[np.float64]) -> float:
@@ -446,55 +494,8 @@ class ArmCorrectionFilter:
         seed 0 (181 frames) chi-square 4.7 with it, against 27.2 with the lag only, so the window's start,
         whose buffer on the synthetic rig is 6-30 frames, allows for the lag only.
         """
-        pose_and_shifts = self._prior_information(pose_covariance)
-        if pose_and_shifts is None:
-            return None
-        n = self._size
-        lag = detections.velocities_ecm is not None
-        drift = times_s is not None
-        nuisance_sigmas = [LAG_SIGMA_S] * lag + [DRIFT_SIGMA] * (6 * drift)
-        prior_information = np.zeros((n + len(nuisance_sigmas),) * 2)
-        prior_information[:n, :n] = pose_and_shifts
-        prior_information[n:, n:] = np.diag(np.asarray(nuisance_sigmas, dtype=np.float64) ** -2.0)
-        T, contrasts, mean_time_s = fit.T_cam_ecm, fit.contrasts, math.nan
-        for _ in range(iterations):
-            rows = self._rows(T, self._shifts_of(contrasts), detections)
-            if rows is None:
-                return None
-            J, r, valid = rows
-            columns = [J]
-            if lag:  # d(pixel)/d(point) is the translation block, as a shift's
-                per_point = J[:, 3:6].reshape(-1, 2, 3)
-                columns.append(np.einsum("mij,mj->mi", per_point, detections.velocities_ecm[valid]).reshape(-1, 1))
-            if drift:
-                if math.isnan(mean_time_s):
-                    mean_time_s = float(times_s[valid].mean())
-                tau = np.repeat(times_s[valid] - mean_time_s, 2)  # two rows per detection
-                columns.append(J[:, :6] * tau[:, None])
-            J = np.concatenate(columns, axis=1)
-            # the nuisances enter linearly (to first order), so each step solves for them afresh from zero
-            deviation = np.concatenate([
-                gtsam.Pose3(T_start).localCoordinates(gtsam.Pose3(T)), contrasts, np.zeros(len(nuisance_sigmas))
-            ])  # fmt: skip
-            information = prior_information + J.T @ J
-            try:
-                step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
-            except np.linalg.LinAlgError:
-                return None
-            T = gtsam.Pose3(T).retract(step[:6]).matrix()
-            contrasts = contrasts + step[6:n]
-            if not np.isfinite(T).all():
-                return None
-            if np.abs(step[:n]).max() < 1e-7:  # rad, m
-                break
-        try:  # at the last step's linearisation
-            covariance = np.linalg.inv(information)[:n, :n]
-        except np.linalg.LinAlgError:
-            return None
-        tolerant = TolerantFit(
-            JointFit(T, contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T)), mean_time_s
-        )
-        return tolerant if math.isfinite(tolerant.chi2) else None
+        segment = (T_start, fit.T_cam_ecm, detections, times_s)
+        return self._tolerant_steps([segment], fit.contrasts, pose_covariance, iterations)
 
     def tolerant_test(
         self,
@@ -513,6 +514,115 @@ class ArmCorrectionFilter:
             T_start, pose_covariance, detections, T_nominal=T_nominal, max_deviation_rad=max_deviation_rad
         )
         return None if fit is None else self.tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
+
+    def segmented_test(
+        self,
+        segments: Sequence[SampleSegment],
+        pose_covariance: NDArray[np.float64],
+        *,
+        T_nominal: NDArray[np.float64] | None = None,
+        max_deviation_rad: float = math.pi,
+    ) -> TolerantFit | None:
+        """The drift- and lag-tolerant test over ``segments`` of a stream between declared changes of the
+        hand-eye: a pose and a drift per segment, each pose from the segment's own :meth:`joint_fit` from its
+        start pose (under ``pose_covariance (6, 6)`` and the nominal check), the arms' shifts and the
+        video's lag shared, as a knocked camera leaves the arms' kinematics as they were. One pose over
+        them all would read the changes as arms apart. The fit returned is the last segment's pose (at its
+        detections' mean time) with the shared shifts, its covariance the marginal of the two. None if a
+        segment's joint fit or the whole fit fails."""
+        fits = [
+            self.joint_fit(segment.T_start, pose_covariance, segment.detections, T_nominal=T_nominal,
+                           max_deviation_rad=max_deviation_rad)
+            for segment in segments
+        ]  # fmt: skip
+        if not fits or any(fit is None for fit in fits):
+            return None
+        contrasts = fits[0].contrasts
+        if len(fits) > 1:  # the shared shifts start from the segments' own, each weighted by its information
+            informations = [np.linalg.inv(fit.covariance[6:, 6:]) for fit in fits]
+            weighted = sum(information @ fit.contrasts for information, fit in zip(informations, fits, strict=True))
+            contrasts = np.linalg.solve(sum(informations), weighted)
+        starts = [(s.T_start, fit.T_cam_ecm, s.detections, s.times_s) for s, fit in zip(segments, fits, strict=True)]
+        return self._tolerant_steps(starts, contrasts, pose_covariance, TOLERANT_ITERATIONS)
+
+    def _tolerant_steps(
+        self,
+        segments: list[tuple[NDArray[np.float64], NDArray[np.float64], ArmDetections, NDArray[np.float64] | None]],
+        contrasts: NDArray[np.float64],
+        pose_covariance: NDArray[np.float64],
+        iterations: int,
+    ) -> TolerantFit | None:
+        """Gauss-Newton steps of the tests' fit with its nuisances (:meth:`tolerant_fit`) over segments of
+        (start pose, pose, detections, their times or None: no drift) from the shared ``contrasts``. The
+        state is each segment's pose tangent (under ``pose_covariance`` about its start), the contrasts, the
+        lag where every segment's detections carry velocities, and each segment's drift where times are
+        given; its fit that of the last segment's pose."""
+        prior = self._prior_information(pose_covariance)
+        if prior is None:
+            return None
+        count, shared = len(segments), self._size - 6
+        lag = all(detections.velocities_ecm is not None for _, _, detections, _ in segments)
+        drift = all(times_s is not None for *_, times_s in segments)
+        n = 6 * count + shared  # the poses, then the contrasts; then the nuisances
+        nuisance_sigmas = [LAG_SIGMA_S] * lag + [DRIFT_SIGMA] * (6 * count * drift)
+        size = n + len(nuisance_sigmas)
+        prior_information = np.zeros((size, size))
+        for s in range(count):
+            prior_information[6 * s : 6 * s + 6, 6 * s : 6 * s + 6] = prior[:6, :6]
+        prior_information[6 * count : n, 6 * count : n] = prior[6:, 6:]
+        prior_information[n:, n:] = np.diag(np.asarray(nuisance_sigmas, dtype=np.float64) ** -2.0)
+        starts = [gtsam.Pose3(T_start) for T_start, *_ in segments]
+        poses = [T for _, T, _, _ in segments]
+        mean_times_s = [math.nan] * count
+        for _ in range(iterations):
+            shifts = self._shifts_of(contrasts)
+            blocks, residual = [], []
+            for s, (_, _, detections, times_s) in enumerate(segments):
+                rows = self._rows(poses[s], shifts, detections)
+                if rows is None:
+                    return None
+                J, r, valid = rows
+                block = np.zeros((len(r), size))
+                block[:, 6 * s : 6 * s + 6] = J[:, :6]
+                block[:, 6 * count : n] = J[:, 6:]
+                if lag:  # d(pixel)/d(point) is the translation block, as a shift's
+                    per_point = J[:, 3:6].reshape(-1, 2, 3)
+                    block[:, n] = np.einsum("mij,mj->mi", per_point, detections.velocities_ecm[valid]).reshape(-1)
+                if drift:
+                    if math.isnan(mean_times_s[s]):
+                        mean_times_s[s] = float(times_s[valid].mean())
+                    tau = np.repeat(times_s[valid] - mean_times_s[s], 2)  # two rows per detection
+                    column = n + lag + 6 * s
+                    block[:, column : column + 6] = J[:, :6] * tau[:, None]
+                blocks.append(block)
+                residual.append(r)
+            J, r = np.concatenate(blocks), np.concatenate(residual)
+            # the nuisances enter linearly (to first order), so each step solves for them afresh from zero
+            deviation = np.concatenate([
+                *(start.localCoordinates(gtsam.Pose3(T)) for start, T in zip(starts, poses, strict=True)),
+                contrasts, np.zeros(len(nuisance_sigmas)),
+            ])  # fmt: skip
+            information = prior_information + J.T @ J
+            try:
+                step = -np.linalg.solve(information, prior_information @ deviation + J.T @ r)
+            except np.linalg.LinAlgError:
+                return None
+            poses = [gtsam.Pose3(T).retract(step[6 * s : 6 * s + 6]).matrix() for s, T in enumerate(poses)]
+            contrasts = contrasts + step[6 * count : n]
+            if not all(np.isfinite(T).all() for T in poses):
+                return None
+            if np.abs(step[:n]).max() < 1e-7:  # rad, m
+                break
+        last = np.r_[6 * count - 6 : 6 * count, 6 * count : n]  # the last pose and the contrasts
+        try:  # at the last step's linearisation
+            covariance = np.linalg.inv(information)[np.ix_(last, last)]
+        except np.linalg.LinAlgError:
+            return None
+        tolerant = TolerantFit(
+            JointFit(poses[-1], contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T)),
+            mean_times_s[-1],
+        )
+        return tolerant if math.isfinite(tolerant.chi2) else None
 
     def _prior_information(self, pose_covariance: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """Information ``(6 + 3 (A - 1),) * 2`` of the joint fit's priors: the pose's ``pose_covariance (6, 6)``

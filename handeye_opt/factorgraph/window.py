@@ -86,8 +86,8 @@ from .time_offset import OFFSET_KEY, backward_velocities
 logger = logging.getLogger(__name__)
 
 _STARVED_TESTS_WARNED = 3
-"""Declared changes that restart the second test's sample before it can test the arms, of which the third
-is warned of (changes every ~200 frames are what arms 3.7 mm apart set off on the synthetic rig)."""
+"""Declared changes that come before the second test's sample has frames enough to test the arms, of which
+the third is warned of (changes every ~200 frames are what arms 3.7 mm apart set off on the synthetic rig)."""
 
 SMOOTHERS = ("isam2", "batch")
 INITIALISERS = ("pnp", "nominal")
@@ -644,17 +644,21 @@ class WindowSession:
 
     def _test_before_change(self, frame: _PendingFrame, onset: int, T_before: NDArray[np.float64]) -> None:
         """On a change declared at ``frame`` (from frame ``onset``; the window's pose was ``T_before``) before
-        the second test: the test on the frames before the onset, if at least 100 have detections, else a
-        fresh sample. Arms apart (whose disagreement is what sets off such early changes) turn the
-        correction on, and the window restarts from a PnP on the frames since the onset with the fitted
-        shifts applied; the change's restart fitted them uncorrected, and the correction's filter took the
-        difference for shifts (8 sigma off on one synthetic recording)."""
+        the second test: the sample's segment before the onset is closed, to be fitted from ``T_before``,
+        and the test runs on the frames before the onset once at least 100 have detections, one pose per
+        segment (a sample that restarted at each change never filled where changes came every 40-110
+        frames); after a test that finds the arms agree the sample starts afresh. Arms apart (whose
+        disagreement is what sets off such early changes) turn the correction on, and the window restarts
+        from a PnP on the frames since the onset with the fitted shifts applied; the change's restart
+        fitted them uncorrected, and the correction's filter took the difference for shifts (8 sigma off
+        on one synthetic recording)."""
+        self._retest.close_segment(onset, T_before)
+        if self._retest.frames_before(onset) < DISAGREEMENT_MIN_FRAMES:
+            self._starved_tests()
+            return
         recent = self._retest.split_at(onset)
-        enough = self._retest.frames >= DISAGREEMENT_MIN_FRAMES
-        drift = self._test_arms_again(frame.index, T_before) if enough else None
+        drift = self._test_arms_again(frame.index, T_before)
         if drift is None:
-            if not enough:
-                self._starved_tests()
             self._retest.restart()
             return
         self._retest = None
@@ -668,19 +672,18 @@ class WindowSession:
         self._turn_correction_on(drift, f"before the change declared at frame {frame.index}")
 
     def _starved_tests(self) -> None:
-        """Count a declared change that restarted the second test's sample before it had frames enough to
-        test (``arm_retests_starved``); at the :data:`_STARVED_TESTS_WARNED`-th, say that the arms may be
-        what sets the changes off, or a lag of the video the window does not model. On glove-suturing with
-        5 mm of setup-joint error per arm (seed 8), seven changes in 460 frames kept the test from ever
-        running, and the hand-eye stayed 193 px off (9-72 px on 29 other seeds, where a test ran); a 100 ms
-        lag with exact arms set off 5-7 changes on 6 of 10 synthetic recordings."""
+        """Count a declared change that came before the second test's sample had frames enough to test
+        (``arm_retests_starved``); at the :data:`_STARVED_TESTS_WARNED`-th, say that the arms may be what
+        sets the changes off, or a lag of the video the window does not model (a 100 ms lag with exact arms
+        set off 1-9 changes on 29 of 30 synthetic recordings of 600 frames, 3 or more of them before a
+        test could run on 17)."""
         self._stats["arm_retests_starved"] += 1
         if self._stats["arm_retests_starved"] == _STARVED_TESTS_WARNED:
             logger.warning(
-                "gtsam-window: %d changes of the hand-eye declared by frame %d, each too soon after the last (fewer "
-                "than %d frames with detections) for the arms' second test. If the camera did not move, arms whose "
-                "kinematics disagree set such changes off (set psm_correction_mm, e.g. 2), or a video that lags "
-                "the kinematics by frames (set time_offset=true)",
+                "gtsam-window: %d changes of the hand-eye declared by frame %d, each before the arms' second test "
+                "had %d frames with detections to test. If the camera did not move, arms whose kinematics "
+                "disagree set such changes off (set psm_correction_mm, e.g. 2), or a video that lags the "
+                "kinematics by frames (set time_offset=true)",
                 _STARVED_TESTS_WARNED, self._stats["last_change_frame"], DISAGREEMENT_MIN_FRAMES,
             )  # fmt: skip
 
@@ -688,20 +691,19 @@ class WindowSession:
         """The drift- and lag-tolerant test of the arms' disagreement on the sample, from ``T_start (4, 4)``
         at frame ``index`` (recorded in the diagnostics: the latest test's ``arm_retest_*``, and every test in
         ``arm_retests``); its fit when the arms are apart beyond chance or more than 10 mm, else None."""
-        sample, times_s = self._retest.sample()
+        segments = self._retest.sample(T_start)
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
-        drift = arms.tolerant_test(
-            T_start, self._prior_cov, sample, times_s,
-            T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
-        )  # fmt: skip
+        drift = arms.segmented_test(
+            segments, self._prior_cov, T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad
+        )
         difference_mm = chi2 = None
         calls = False
         if drift is not None:
             difference_mm, chi2 = largest_difference_mm(drift.fit.shifts), round(drift.chi2, 1)
             calls = disagreement_calls_for_correction(difference_mm, drift.chi2, arms.degrees_of_freedom)
-        self._arm_tests.append(
-            {"frame": index, "frames": self._retest.frames, "chi2": chi2, "mm": difference_mm, "correction_on": calls}
-        )
+        test = {"frame": index, "frames": self._retest.frames, "segments": len(segments)}
+        test.update(chi2=chi2, mm=difference_mm, correction_on=calls)
+        self._arm_tests.append(test)
         return drift if calls else None
 
     def _turn_correction_on(self, drift: TolerantFit, when: str) -> None:
