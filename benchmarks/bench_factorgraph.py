@@ -409,10 +409,12 @@ def coverage_table(seeds: int, frames: int) -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
     walk = (WINDOW_DEFAULTS["q_rot"], WINDOW_DEFAULTS["q_trans"])
+    forced = {**EXACT, "psm_correction_mm": 2.0}  # the arm correction on, the arms exact
     rows = (  # one sample per seed for a static estimate (its frames share one error): many short seeds
         ("gtsam-batch", "constant", {}, EXACT, True, (600, seeds), "one"),
         ("gtsam-window", "random walk (window's q)", {"walk": walk}, EXACT, True, (frames, 5), "frames"),
         ("gtsam-window", "constant", {}, EXACT, False, (frames, 5), "frames"),
+        ("gtsam-window arm-corrected", "random walk (window's q)", {"walk": walk}, forced, True, (frames, 5), "frames"),
         ("gtsam-window smooth", "smooth ramp", {"drift": True}, SYNTHETIC_WINDOW, False, (frames, 5), "frames"),
         ("gtsam-batch", "smooth ramp", {"drift": True}, EXACT, False, (frames, 5), "frames"),
     )

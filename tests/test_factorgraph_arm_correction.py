@@ -116,6 +116,19 @@ def test_the_window_recovers_an_arms_offset_and_the_hand_eye_with_it(seed: int) 
     assert rms(np.concatenate([k["tip_error_mm"][late] for k in recorded.values()])) > 1.5
 
 
+@pytest.mark.parametrize("seed", [2, 3])
+def test_with_the_arm_correction_the_windows_ellipsoid_holds_the_truth(seed: int) -> None:
+    # exact arms, the correction forced on (2 mm), a constant truth, 1000 frames: the smoother's covariance
+    # took the applied shifts as exact while the pose carried the errors of every shift applied since the
+    # start, and its 95 % ellipsoid held the truth on 37 % and 0 % of the frames from 100 (ANEES 17 and 20).
+    # The correction filter's second moment about the output holds it on 100 % of them (ANEES 0.58, 0.75)
+    recording, _ = synthetic_recording(1000, seed=seed)
+    estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_mm=2.0)
+    xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
+    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
+    assert np.mean(d2 <= 12.59) > 0.9 and d2.mean() / 6 < 1.5  # chi-square 6 at 95 %
+
+
 def synthetic_detections(frames: int, seed: int, b: np.ndarray):
     """The synthetic rig's detections over ``frames`` with psm1's points shifted by ``b`` (m): the
     recording, the stacked :class:`ArmDetections` and the filter's camera."""
