@@ -117,6 +117,31 @@ def test_residual_jacobians_match_finite_differences() -> None:
     np.testing.assert_allclose(analytic, numeric, rtol=1e-6, atol=1e-6 * np.abs(analytic).max())
 
 
+@pytest.mark.parametrize("robust", [None, "cauchy", "huber"])
+def test_residuals_on_arrays_are_those_point_by_point(robust) -> None:
+    # many detections (a test's sample) go through arrays, a frame's few point by point: the same values to
+    # rounding, with a point behind the camera, a missing pixel and an outlier among them
+    recording, _ = synthetic_recording(40, seed=2)
+    names = list(recording.keypoints)
+    points = np.concatenate([recording.points_ecm(n) for n in names])
+    pixels = np.concatenate([recording.keypoints[n].pixels for n in names])
+    use = np.isfinite(pixels).all(axis=1)
+    points, pixels = points[use][:60], pixels[use][:60].copy()
+    pixels[3] = np.nan
+    pixels[7] += 80.0
+    T = recording.truth.T_cam_ecm[0].copy()
+    points[11] = np.linalg.inv(T)[:3, :3] @ (np.array([0.0, 0.0, -0.05]) - T[:3, 3])  # 5 cm behind the camera
+    sigmas = np.linspace(2.0, 4.0, len(points))
+    camera = LeanCamera.from_camera(recording.camera)
+    whole = residuals(T, points, pixels, sigmas, camera, with_jacobian=True, robust=robust)
+    chunks = [slice(i, i + 10) for i in range(0, len(points), 10)]  # point by point below 40
+    parts = [residuals(T, points[c], pixels[c], sigmas[c], camera, with_jacobian=True, robust=robust) for c in chunks]
+    assert np.isnan(whole.distance[[3, 11]]).all() and whole.weighted == (robust is not None)
+    for name in ("distance", "whitened", "jacobian"):
+        expected = np.concatenate([getattr(part, name) for part in parts])
+        np.testing.assert_allclose(getattr(whole, name), expected, rtol=1e-12, atol=1e-12)
+
+
 def test_prediction_costs_score_only_detections_in_front_of_both_poses() -> None:
     recording, _ = synthetic_recording(50, seed=0)
     graph = _graph()

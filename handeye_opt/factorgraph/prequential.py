@@ -28,6 +28,11 @@ _ZERO_ROWS = ((0.0,) * 6, (0.0,) * 6)
 _MIN_EFFECTIVE_FRAMES = 10.0
 """The drift model is not chosen on fewer (effective) scored frames than this."""
 
+_ARRAYS_FROM = 40
+"""From this many detections :func:`residuals` runs on arrays, below it point by point: its cost on arrays
+hardly grows with the detections (~0.35 ms for 4 to 120 on a loaded machine, point by point 0.05 and 0.7),
+so a test's sample of ~120 takes half the time, one frame's few a seventh."""
+
 
 @dataclass(frozen=True)
 class StaticChoiceConfig:
@@ -77,8 +82,13 @@ def residuals(
 
     Point by point in scalar arithmetic with the factors' camera (:func:`.factors.reprojection_factor`'s
     model): for the few detections of one frame several times faster than array operations, and run on
-    every frame. The pose Jacobian is ``J_pi [-R [p]_x, R] = [p x (J_pi R), J_pi R]`` row by row.
+    every frame; on arrays from :data:`_ARRAYS_FROM` detections (the tests' samples and joint fits). The
+    pose Jacobian is ``J_pi [-R [p]_x, R] = [p x (J_pi R), J_pi R]`` row by row.
     """
+    if len(points_ecm) >= _ARRAYS_FROM:
+        return _array_residuals(
+            T_cam_ecm, points_ecm, pixels, sigmas, camera, with_jacobian=with_jacobian, robust=robust, robust_k=robust_k
+        )
     (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz) = T_cam_ecm[:3].tolist()
     if robust is not None:
         width = DEFAULT_ROBUST_K[robust] if robust_k is None else robust_k
@@ -120,6 +130,45 @@ def residuals(
         np.array(jacobian, dtype=np.float64).reshape(k, 2, 6) if with_jacobian else None,
         robust is not None,
     )
+
+
+def _array_residuals(
+    T_cam_ecm: NDArray[np.float64],
+    points_ecm: NDArray[np.float64],
+    pixels: NDArray[np.float64],
+    sigmas: NDArray[np.float64],
+    camera: LeanCamera,
+    *,
+    with_jacobian: bool,
+    robust: str | None,
+    robust_k: float | None,
+) -> Residuals:
+    """:func:`residuals` on arrays: the same model (the camera's scalar formulas broadcast) and values."""
+    R = T_cam_ecm[:3, :3]
+    X, Y, Z = (points_ecm @ R.T + T_cam_ecm[:3, 3]).T
+    in_front = Z > 1e-6  # NaN compares false: behind the camera, no residual
+    u, v, (a, b, c, d, e, f) = camera.project(X, Y, np.where(in_front, Z, 1.0))
+    wu, wv = (u - pixels[:, 0]) / sigmas, (v - pixels[:, 1]) / sigmas
+    distance = np.where(in_front, np.hypot(wu, wv), np.nan)
+    valid = np.isfinite(distance)
+    root_weight = np.ones_like(distance)
+    if robust is not None:
+        width = DEFAULT_ROBUST_K[robust] if robust_k is None else robust_k
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if robust == "cauchy":
+                root_weight = width / np.sqrt(width * width + distance * distance)
+            else:
+                root_weight = np.where(distance <= width, 1.0, np.sqrt(width / distance))
+    root_weight = np.where(valid, root_weight, 0.0)
+    whitened = np.where(valid[:, None], np.stack([wu, wv], axis=1) * root_weight[:, None], 0.0)
+    jacobian = None
+    if with_jacobian:
+        J_pi = np.stack([np.stack([a, b, c], axis=1), np.stack([d, e, f], axis=1)], axis=1)  # (K, 2, 3)
+        scale = np.where(valid, root_weight / sigmas, 0.0)
+        translation = (J_pi @ R) * scale[:, None, None]
+        rotation = np.cross(points_ecm[:, None, :], translation)
+        jacobian = np.where(valid[:, None, None], np.concatenate([rotation, translation], axis=2), 0.0)
+    return Residuals(distance, whitened, jacobian, robust is not None)
 
 
 def weighted_rows(at: Residuals) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None:
