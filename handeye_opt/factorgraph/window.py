@@ -651,7 +651,7 @@ class WindowSession:
         of frames of its random walk from the corrected one. The fit's pose is that of the sample's mean
         time, its covariance inflated 4x as at the start and grown by the motion model's process noise
         from then to this frame (carrying it along the fitted velocity was worse on 6 of 9 recordings
-        with an arm offset: the velocity takes up part of the disagreement). This frame costs 15-25 ms (the
+        with an arm offset: the velocity takes up part of the disagreement). This frame costs 10-25 ms (the
         fit), once.
         """
         drift = self._test_arms_again(frame.index, self._T)
