@@ -110,7 +110,7 @@ def test_train_options_given_twice_a_replaced_state_and_validating_on_training_a
 ):
     # --set epochs was dropped for --epochs; a state was replaced and --train X --val X passed without a word;
     # --resume without a state was refused only after every frame had been read
-    import comparisons.learned.train_command as learned_cli
+    import comparisons.learned._train_command as learned_cli
 
     model = tmp_path / "m.pt"
     args = ["train", "-m", "lstm-fixed", "--train", str(rec_paths[0]), "-o", str(model), "--no-progress"]

@@ -1,7 +1,7 @@
 """``handeye-opt train``: fit the ``lstm`` or ``lstm-fixed`` network on recordings and write the model file.
 
 This module only registers the command, so that ``handeye-opt --help`` and ``train --help`` do not load
-torch (~2 s); the work is in :mod:`.train_command`.
+torch (~2 s); the work is in :mod:`._train_command`.
 """
 
 from __future__ import annotations
@@ -45,6 +45,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from .train_command import run_train
+    from ._train_command import run_train
 
     return run_train(args)
