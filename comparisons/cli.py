@@ -9,8 +9,6 @@ from pathlib import Path
 
 from handeye_opt.errors import ValidationError
 
-from .api import compare, tabulate
-from .bench import bench, format_bench
 from .cases import RecordingSpec, cases_from_files, cases_from_presets
 from .config import CompareConfig, load_config, parse_param_overrides, parse_variants
 from .paper import paper_config
@@ -123,6 +121,8 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
 
 
 def run_compare(args: argparse.Namespace) -> int:
+    from .api import compare, tabulate  # the harness loads every method and matplotlib: not for the help
+
     if args.retabulate:
         described = _given(args, *COMPARISON_OPTIONS) + (["recordings"] if args.recordings else [])
         if described:
@@ -198,6 +198,8 @@ def register_compare(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_bench(args: argparse.Namespace) -> int:
+    from .bench import bench, format_bench  # as compare's harness
+
     if bool(args.recording) == bool(args.preset):
         raise ValidationError("give a recording or --preset NAME (with --frames N)")
     spec = (

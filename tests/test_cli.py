@@ -245,11 +245,18 @@ def test_core_commands_start_without_torch_or_matplotlib(tmp_path):
 
 @pytest.mark.parametrize(
     ("argv", "printed"),
-    [(["methods"], "lstm-fixed"), (["simulate", "--help"], "--preset"), (["train", "--help"], "--resume")],
+    [
+        (["methods"], "lstm-fixed"),
+        (["--help"], "simulate"),
+        (["simulate", "--help"], "--preset"),
+        (["train", "--help"], "--resume"),
+        (["compare", "--help"], "--retabulate"),
+    ],
 )
-def test_listing_the_methods_and_the_help_of_simulate_and_train_load_neither_torch_nor_matplotlib(argv, printed):
+def test_listing_the_methods_and_the_help_load_neither_torch_nor_matplotlib(argv, printed):
     # the registry lists the learned methods without their network, the simulator's configuration loads
-    # without its forward kinematics, and train registers without its trainer: torch alone took ~2 s of each
+    # without its forward kinematics, train and compare register without their trainer and harness: torch
+    # alone took ~2 s of each, and the help of every command 4.6 s
     code = (
         "import sys\n"
         "from handeye_opt.cli.main import main\n"

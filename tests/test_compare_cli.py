@@ -164,12 +164,12 @@ def test_bench_shows_its_progress_unless_asked_not_to(files, capsys):
 
 
 def test_an_interrupted_compare_says_how_to_continue(files, tmp_path, capsys, monkeypatch):
-    from comparisons import cli
+    from comparisons import api
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "compare", interrupted)
+    monkeypatch.setattr(api, "compare", interrupted)
     assert main(["compare", files["a"], "--methods", "pnp", "--no-progress", "--out", str(tmp_path)]) == 130
     err = capsys.readouterr().err
     assert f"saved in {tmp_path}; the same command again continues from them" in err

@@ -140,8 +140,8 @@ def cmd_score(args: argparse.Namespace) -> int:
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser of the core commands and the commands of the ``handeye_opt.commands`` entry points.
 
-    Loading a command's entry point imports its module, and that of ``compare`` imports matplotlib and
-    every method (a second or more): given the ``command`` about to run, only the entry
+    Loading a command's entry point imports its module (the harness, torch and matplotlib load only when
+    a command runs, but a module can still cost a second): given the ``command`` about to run, only the entry
     point of that name is loaded (none for a core command). Without one, or for a name no entry point
     has (an unknown command, whose error lists them all), every entry point is loaded.
     """
