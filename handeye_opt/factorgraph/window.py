@@ -259,17 +259,13 @@ class WindowSession:
         if self._arms is None:
             return out
         shifts = np.zeros((len(self._arm_psms), 3)) if applied is None else applied
-        covariance = out.covariance
-        if self._arms.started and self._stats["init_frame"] is not None:
-            covariance = self._arm_covariance(out.T_cam_ecm)
-        return replace(
-            out, covariance=covariance, psm_correction_m=dict(zip(self._arm_psms, shifts.copy(), strict=True))
-        )
+        return replace(out, psm_correction_m=dict(zip(self._arm_psms, shifts.copy(), strict=True)))
 
-    def _arm_covariance(self, T: NDArray[np.float64]) -> NDArray[np.float64]:
-        """With the arm correction, the covariance of the output ``T (4, 4)``: the correction filter's posterior
-        second moment about it, ``P_arm + delta delta^T`` with ``delta = Log(T^-1 T_arm)`` (``P_arm`` the
-        filter's marginal pose covariance, the shifts' uncertainty integrated out), as the static output's.
+    def _arm_covariance(self, T: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """With the arm correction started, the covariance of the output ``T (4, 4)``: the correction
+        filter's posterior second moment about it, ``P_arm + delta delta^T`` with ``delta = Log(T^-1 T_arm)``
+        (``P_arm`` the filter's marginal pose covariance, the shifts' uncertainty integrated out), as the
+        static output's; None without the correction.
 
         The window's own covariance takes the applied shifts as exact, but its pose carries the errors of
         every shift applied since the start (its factors keep theirs): with exact arms on the synthetic rig
@@ -277,10 +273,9 @@ class WindowSession:
         filter was 5, and its 95 % ellipsoid held the truth on 28-36 % of the frames; this one on 90-94 %.
         A shift common to the arms is not in it: it is a translation of the hand-eye (:mod:`.arm_correction`).
         """
-        delta = gtsam.Pose3.Logmap(gtsam.Pose3(T).between(gtsam.Pose3(self._arms.T_cam_ecm)))  # [omega, v]
-        covariance = self._arms.pose_covariance  # a copy
-        covariance += delta[:, None] * delta
-        return covariance
+        if self._arms is None or not self._arms.started:
+            return None
+        return _second_moment(self._arms.pose_covariance, T, self._arms.T_cam_ecm)
 
     def _update(self, frame: Frame) -> FrameEstimate:
         points, pixels, confidence = _frame_arrays(frame, self.spec.keypoint_names)
@@ -1010,7 +1005,9 @@ class WindowSession:
                 smoothed = None
             if smoothed is not None and not np.isfinite(smoothed).all():
                 smoothed = smoothed_index = None
-        return FrameEstimate(self._T.copy(), np.array(predicted), self._cov.copy(), smoothed, smoothed_index)
+        covariance = self._arm_covariance(self._T)
+        covariance = self._cov.copy() if covariance is None else covariance
+        return FrameEstimate(self._T.copy(), np.array(predicted), covariance, smoothed, smoothed_index)
 
     def _static_output(self, static_predicted: NDArray[np.float64]) -> FrameEstimate:
         """The static estimate; its smoothed estimate of the frame leaving the window is the same pose.
@@ -1018,15 +1015,16 @@ class WindowSession:
         Its covariance is the drift model's posterior second moment about it, ``P + delta delta^T`` with
         ``delta = Log(T^-1 T_static)``: the static filter's own covariance shrinks as ``1 / frames``
         and is right only if nothing drifts, which the choice has not shown (on a random-walk truth
-        that is the window's own model it covered the truth 78 % of the time, this 95 %).
+        that is the window's own model it covered the truth 78 % of the time, this 95 %). With the arm
+        correction it is its filter's about the static pose (:meth:`_arm_covariance`).
         """
         self._stats["frames_static_output"] += 1
         T = self._static.T_cam_ecm.copy()
-        delta = gtsam.Pose3.Logmap(gtsam.Pose3(self._T).between(gtsam.Pose3(T)))  # [omega, v]
         smoothed = smoothed_index = None
         if len(self._frames_in_window) >= self.config.window:
             smoothed, smoothed_index = T.copy(), self._frames_in_window[0][1]
-        covariance = self._cov + np.outer(delta, delta)
+        covariance = self._arm_covariance(T)  # with the arm correction: its filter's, about the static pose
+        covariance = _second_moment(self._cov, self._T, T) if covariance is None else covariance
         return FrameEstimate(T, np.array(static_predicted), covariance, smoothed, smoothed_index)
 
     # ------------------------------------------------------------------ per-frame data handling
@@ -1084,6 +1082,15 @@ class WindowSession:
         self._counts.frames_without_detections += 1
         self._blackout += 1
         self._stats["longest_blackout"] = max(self._stats["longest_blackout"], self._blackout)
+
+
+def _second_moment(
+    covariance: NDArray[np.float64], T_a: NDArray[np.float64], T_b: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """A tangent ``covariance (6, 6)`` plus ``delta delta^T``, ``delta = Log(T_a^-1 T_b)`` (``[omega, v]``): the
+    second moment of a posterior about a pose ``delta`` from its mean."""
+    delta = gtsam.Pose3.Logmap(gtsam.Pose3(T_a).between(gtsam.Pose3(T_b)))
+    return covariance + np.outer(delta, delta)
 
 
 def _frame_detections(frame: _PendingFrame) -> ArmDetections:
