@@ -236,13 +236,18 @@ class StartSample:
     @property
     def segments(self) -> int:
         """Segments held: those closed, and the open one if it has frames."""
-        return len(self._closed) + int(self.frames > sum(count for count, _ in self._closed))
+        return len(self._closed) + int(self.frames > self._closed_frames)
+
+    @property
+    def _closed_frames(self) -> int:
+        """Frames held in the closed segments (the first ones: the open segment's follow)."""
+        return sum(count for count, _ in self._closed)
 
     def close_segment(self, index: int, T_cam_ecm: NDArray[np.float64]) -> None:
         """Close the open segment before frame ``index`` (the onset of a declared change of the hand-eye),
         its test's fit to start from ``T_cam_ecm (4, 4)``; the frames from ``index`` on open the next. A
         segment without frames is not kept."""
-        count = self.frames_before(index) - sum(count for count, _ in self._closed)
+        count = self.frames_before(index) - self._closed_frames
         if count > 0:
             self._closed.append((count, np.array(T_cam_ecm, dtype=np.float64)))
 
@@ -284,7 +289,7 @@ class StartSample:
         segment, by segment; the open segment's fit starts from ``T_open (4, 4)``."""
         counts = [len(part.sigmas) for part in self._parts]
         closed = [count for count, _ in self._closed]
-        segment_of_frame = np.repeat(np.arange(len(closed) + 1), [*closed, self.frames - sum(closed)])
+        segment_of_frame = np.repeat(np.arange(len(closed) + 1), [*closed, self.frames - self._closed_frames])
         starts = [T for _, T in self._closed] + [np.array(T_open, dtype=np.float64)]
         chosen = start_sample(np.repeat(self._frames, counts), DISAGREEMENT_DETECTIONS * self.segments)
         detections = ArmDetections.concatenate(self._parts).take(chosen)
