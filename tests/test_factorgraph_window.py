@@ -139,7 +139,8 @@ def test_blackout_of_200_frames_and_outlier_burst_do_not_raise_and_recover(const
     [
         (lambda f: {"points_ecm": f.points_ecm[1:], "pixels": f.pixels[1:], "confidence": f.confidence[1:]},
          r"points_ecm shape \(1, 3\), expected \(2, 3\).*psm1_tip, psm2_tip"),
-        (lambda f: {"pixels": None}, r"pixels not numeric, expected \(2, 2\)"),
+        (lambda f: {"pixels": None}, r"pixels not real numbers, expected \(2, 2\)"),
+        (lambda f: {"pixels": f.pixels + 1j}, r"pixels not real numbers, expected \(2, 2\)"),
         (lambda f: {"confidence": np.array([0.9, 5.0])}, r"confidence 5.0 of psm2_tip is outside \[0, 1\]; normalise"),
         (lambda f: {"keypoint_names": f.keypoint_names[::-1]},
          r"keypoints \('psm2_tip', 'psm1_tip'\), but the session was opened for \('psm1_tip', 'psm2_tip'\)"),
@@ -293,7 +294,8 @@ def test_low_confidence_detections_are_dropped_and_counted(constant) -> None:
 
 def test_nominal_initialisation_smooth_model_and_batch_smoother_run(constant) -> None:
     # the synthetic rig has no 180-deg ISI roll, so the nominal rig is given roll 0; each variant must
-    # converge below 5 px on the reference points by the end of 200 frames
+    # converge below 5 px on the reference points by the end of 200 frames, with no failed update (the batch
+    # smoother's Cholesky failed on 178 of the smooth model's updates, each rebuilt, before it took QR)
     recording, _ = constant
     short = recording.slice(0, 200)
     T_true = short.truth.T_cam_ecm[-1:]
@@ -301,6 +303,7 @@ def test_nominal_initialisation_smooth_model_and_batch_smoother_run(constant) ->
         {"init": "nominal"},
         {"motion_model": "smooth"},
         {"smoother": "batch", "window": 10},
+        {"smoother": "batch", "window": 10, "motion_model": "smooth"},
     ):
         estimate = GtsamWindowMethod().solve(short, sigma_px=SIGMA_PX, **params)
         assert reference_errors_px(estimate.T_cam_ecm[-1:], T_true, short)[0] < 5.0, params
@@ -361,6 +364,9 @@ def test_bad_parameters_raise_parameter_errors_naming_them() -> None:
         method.resolve_params({"window": "1180591620717411303424"})
     with pytest.raises(ParameterError, match=r"psm_correction_mm=1000000.0: must be <= 100"):
         method.resolve_params({"psm_correction_mm": 1e6})
+    # a roll of 1e300 deg made the nominal rig NaN, which the window then blamed on its own estimate
+    with pytest.raises(ParameterError, match=r"nominal_roll_deg=1e\+300: must be <= 360"):
+        method.resolve_params({"nominal_roll_deg": 1e300})
 
 
 def test_methods_are_registered_under_their_names() -> None:

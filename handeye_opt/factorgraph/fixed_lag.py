@@ -84,16 +84,26 @@ class ChainSmoother:
 class TimestampedLagSmoother:
     """The same interface over GTSAM's timestamped fixed-lag smoothers.
 
-    ``gtsam.BatchFixedLagSmoother`` (Levenberg-Marquardt over the window) when ``params`` is None, else
-    ``gtsam.IncrementalFixedLagSmoother`` (iSAM2). Frames are stamped with a running count and the lag is
+    ``gtsam.BatchFixedLagSmoother`` (Levenberg-Marquardt over the window, its linear solves by QR if
+    ``qr`` else Cholesky) when ``params`` is None, else ``gtsam.IncrementalFixedLagSmoother`` (iSAM2, whose
+    ``params`` choose the factorisation). Frames are stamped with a running count and the lag is
     ``lag - 0.5`` (a window of ``lag`` integer stamps); persistent keys are re-stamped on every update so
     they never leave.
     """
 
-    def __init__(self, lag: int, persistent_keys: Sequence[int] = (), params: gtsam.ISAM2Params | None = None) -> None:
+    def __init__(
+        self,
+        lag: int,
+        persistent_keys: Sequence[int] = (),
+        params: gtsam.ISAM2Params | None = None,
+        *,
+        qr: bool = False,
+    ) -> None:
         self.incremental = params is not None
         if params is None:
-            self.smoother = gtsam.BatchFixedLagSmoother(lag - 0.5)
+            lm_params = gtsam.LevenbergMarquardtParams()
+            lm_params.setLinearSolverType("MULTIFRONTAL_QR" if qr else "MULTIFRONTAL_CHOLESKY")
+            self.smoother = gtsam.BatchFixedLagSmoother(lag - 0.5, lm_params)
         else:
             self.smoother = gtsam.IncrementalFixedLagSmoother(lag - 0.5, params)
         self.persistent = tuple(persistent_keys)

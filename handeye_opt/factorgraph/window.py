@@ -785,13 +785,13 @@ class WindowSession:
     # ------------------------------------------------------------------ graph building
     def _new_smoother(self) -> ChainSmoother | TimestampedLagSmoother:
         persistent = (OFFSET_KEY,) if self._g.estimate_offset else ()
+        # Cholesky is the fast path; a stiff chain (smooth drift without jitter) needs QR, switched to on failure
         if self.config.smoother == "batch":
-            return TimestampedLagSmoother(self.config.window, persistent)
+            return TimestampedLagSmoother(self.config.window, persistent, qr=self._use_qr)
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.config.relinearize_threshold)
         params.relinearizeSkip = 1
         params.findUnusedFactorSlots = True  # pitfall 7: slots grow without bound otherwise
-        # Cholesky is the fast path; a stiff chain (smooth drift without jitter) needs QR, switched to on failure
         params.setFactorization("QR" if self._use_qr else "CHOLESKY")
         if persistent:  # a key shared by all frames: GTSAM's smoother re-eliminates before marginalising
             return TimestampedLagSmoother(self.config.window, persistent, params)
@@ -1143,13 +1143,13 @@ def _frame_arrays(
         ("pixels", frame.pixels, 2),
         ("confidence", frame.confidence, 1),
     ):
-        try:
-            array = np.asarray(value, dtype=np.float64)
+        try:  # complex values would lose their imaginary part with only numpy's warning
+            array = None if np.iscomplexobj(value) else np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
             array = None
         expected = (k, width) if width > 1 else (k,)
         if array is None or array.shape != expected:
-            shape = "not numeric" if array is None or value is None else f"shape {array.shape}"
+            shape = "not real numbers" if array is None or value is None else f"shape {array.shape}"
             raise ValidationError(
                 f"frame {frame.index}: {name} {shape}, expected {expected}: the session was opened for {k} "
                 f"keypoints ({', '.join(keypoint_names)}), and every frame carries them in that order (NaN for a miss)"
