@@ -258,19 +258,44 @@ def check_transforms(
         fail(int(np.flatnonzero(~finite)[0]), "contains NaN or inf; drop or interpolate such frames")
     bottom_ok = np.abs(batch[:, 3, :] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) <= tol
     if not bottom_ok.all():
-        fail(int(np.flatnonzero(~bottom_ok)[0]), "bottom row is not [0, 0, 0, 1]; not a homogeneous transform")
+        fail(int(np.flatnonzero(~bottom_ok)[0]), _NOT_HOMOGENEOUS)
     R = batch[:, :3, :3]
     ortho_err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
     det = np.linalg.det(R)
     bad = (ortho_err > tol) | (np.abs(det - 1.0) > tol)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        fail(
-            i,
-            f"rotation is not orthonormal (|R^T R - I| = {ortho_err[i]:.3g}, det = {det[i]:.6g}, "
-            f"tolerance {tol:g}); re-orthonormalise with geometry.project_to_so3 or fix the source",
-        )
+        fail(i, _not_a_rotation(float(ortho_err[i]), float(det[i]), tol))
     return arr
+
+
+def check_pose(T: NDArray[np.float64], name: str, *, tol: float = ORTHONORMAL_TOL) -> None:
+    """:func:`check_transforms` for one finite ``(4, 4)`` pose, in plain floats (~3 us against ~30 us).
+
+    For the live path, where a frame's poses are checked one by one. Raises the same ``ValidationError``.
+    """
+    (r00, r01, r02, _), (r10, r11, r12, _), (r20, r21, r22, _), (b0, b1, b2, b3) = T.tolist()
+    if max(abs(b0), abs(b1), abs(b2), abs(b3 - 1.0)) > tol:
+        raise ValidationError(f"{name}: {_NOT_HOMOGENEOUS}")
+    columns = ((r00, r10, r20), (r01, r11, r21), (r02, r12, r22))
+    ortho_err = max(
+        abs(sum(a * b for a, b in zip(columns[i], columns[j], strict=True)) - (i == j))
+        for i in range(3)
+        for j in range(i, 3)
+    )
+    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
+    if ortho_err > tol or abs(det - 1.0) > tol:
+        raise ValidationError(f"{name}: {_not_a_rotation(ortho_err, det, tol)}")
+
+
+_NOT_HOMOGENEOUS = "bottom row is not [0, 0, 0, 1]; not a homogeneous transform"
+
+
+def _not_a_rotation(ortho_err: float, det: float, tol: float) -> str:
+    return (
+        f"rotation is not orthonormal (|R^T R - I| = {ortho_err:.3g}, det = {det:.6g}, "
+        f"tolerance {tol:g}); re-orthonormalise with geometry.project_to_so3 or fix the source"
+    )
 
 
 def require_spread(points_ecm: NDArray[np.float64], who: str) -> None:

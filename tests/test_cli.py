@@ -170,6 +170,12 @@ def test_an_output_naming_an_input_is_refused_and_the_input_kept(capsys, rec_pat
     assert code == 2 and "is the input" in err and rec_path.read_bytes() == before
 
 
+def test_an_empty_output_path_is_refused_not_skipped(capsys, rec_path):
+    # `solve -o ''` took the empty path for no output: it solved, exited 0 and wrote nothing
+    code, out, err = run(capsys, "solve", str(rec_path), "-m", "pnp", "-o", "")
+    assert code == 2 and "output '': is a folder, not a file; name the file to write" in err and out == ""
+
+
 def test_an_output_that_cannot_be_written_is_refused_before_the_work(capsys, rec_path, tmp_path, monkeypatch):
     import handeye_opt.sim.cli
 

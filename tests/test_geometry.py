@@ -114,6 +114,27 @@ def test_check_transforms_messages(rng):
         g.check_transforms(bad, "x")
 
 
+def test_check_pose_decides_and_words_as_check_transforms(rng):
+    # the live path's scalar check: perturbations either side of the tolerance (1e-6), in each part
+    for T in random_T(rng, 30):
+        for row, col, size in [(0, 0, 3e-7), (1, 2, 3e-6), (3, 1, 2e-6), (3, 3, 5e-7), (2, 0, 0.5), (0, 3, 1.0)]:
+            perturbed = T.copy()
+            perturbed[row, col] += size
+            try:
+                g.check_transforms(perturbed, "x", single=True)
+                expected = None
+            except ValidationError as exc:
+                expected = str(exc)
+            try:
+                g.check_pose(perturbed, "x")
+                got = None
+            except ValidationError as exc:
+                got = str(exc)
+            assert (got is None) == (expected is None), (row, col, size)
+            if got is not None:  # the same words; the measured |R^T R - I| and det agree to rounding
+                assert got.split("(")[0] == expected.split("(")[0]
+
+
 def test_point_jacobian_matches_finite_differences() -> None:
     # central differences of T Exp(xi) p at h = 1e-6: truncation ~h^2 |p| ~1e-13, rounding ~1e-10
     rng = np.random.default_rng(7)

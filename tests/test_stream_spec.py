@@ -123,3 +123,28 @@ def test_a_live_frame_built_from_the_spec_is_the_recordings_frame():
         spec.frame(3, 0.1, {}, frame.pixels, frame.confidence)
     with pytest.raises(ValidationError, match=rf"frame 3: T_ecm_psm\['{psm}'\] shape \(3, 4\), expected a \(4, 4\)"):
         spec.frame(3, 0.1, {p: np.eye(4)[:3] for p in spec.psms}, frame.pixels, frame.confidence)
+
+
+def test_a_live_pose_that_is_not_rigid_is_refused_and_a_missed_one_passes():
+    # a transposed pose (row- against column-major) or a scaled rotation once went through unchecked: the
+    # window never started and gave the nominal rig on every frame, without a word
+    recording = synthetic_recording(40, seed=3)
+    spec, frame = StreamSpec.from_recording(recording), recording.frame(5)
+    psm = spec.psms[0]
+
+    def live(T_first: np.ndarray):
+        return spec.frame(5, frame.time, {**frame.T_ecm_psm, psm: T_first}, frame.pixels, frame.confidence)
+
+    T = frame.T_ecm_psm[psm]
+    with pytest.raises(ValidationError, match=rf"frame 5: T_ecm_psm\['{psm}'\]: bottom row is not \[0, 0, 0, 1\]"):
+        live(T.T)
+    scaled = T.copy()
+    scaled[:3, :3] *= 1.001
+    with pytest.raises(ValidationError, match=r"rotation is not orthonormal .* det = 1.003.*project_to_so3"):
+        live(scaled)
+    mirrored = T @ np.diag([1.0, 1.0, -1.0, 1.0])
+    with pytest.raises(ValidationError, match=r"det = -1[, ]"):
+        live(mirrored)
+    assert np.isnan(live(np.full((4, 4), np.nan)).points_ecm[list(spec.keypoint_psms).index(psm)]).all()
+    with pytest.raises(ValidationError, match=r"T_ecm_psm is list, expected a mapping \{psm: \(4, 4\) pose"):
+        spec.frame(5, frame.time, list(frame.T_ecm_psm.values()), frame.pixels, frame.confidence)

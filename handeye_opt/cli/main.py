@@ -83,12 +83,12 @@ def cmd_methods(args: argparse.Namespace) -> int:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
-    if args.output:
+    if args.output is not None:
         check_writable(args.output, inputs=[args.recording])
     rec = load_recording(args.recording)
     method = get_method(args.method)
     estimate = method.solve(rec, **parse_params(args.param))
-    if args.output:
+    if args.output is not None:
         save_estimate(estimate, args.output)
     result: dict[str, Any] = {"estimate": estimate.summary(), "output": args.output}
     if rec.has("truth") or (rec.has("keypoints") and rec.has("kinematics")):  # something to score against
@@ -99,7 +99,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
         lat = result["estimate"]["latency_ms"]
         print(
             f"{estimate.method} on {rec.name}: {estimate.n_frames} frames, latency median {lat['median']:.3f} ms, "
-            f"p95 {lat['p95']:.3f} ms" + (f"; wrote {args.output}" if args.output else "")
+            f"p95 {lat['p95']:.3f} ms" + (f"; wrote {args.output}" if args.output is not None else "")
         )
         fit = _fit_line(estimate.diagnostics)
         if fit:

@@ -49,7 +49,8 @@ COMMON_PARAMS: dict[str, Param] = {
     "v_trans": Param(1e-3, "smooth-drift prior on the initial translation rate, m/s", float, minimum=1e-9),
     "prior_deg": Param(10.0, "weak prior on the first pose: rotation sigma, deg", float, minimum=1e-6),
     "prior_mm": Param(50.0, "weak prior on the first pose: translation sigma, mm", float, minimum=1e-6),
-    "nominal_roll_deg": Param(180.0, "nominal rig's roll about the optical axis, deg (180: dVRK ISI camera)", float),
+    "nominal_roll_deg": Param(180.0, "nominal rig's roll about the optical axis, deg (180: dVRK ISI camera)", float,
+                              minimum=-360.0, maximum=360.0),
     "nominal_tolerance_deg": Param(30.0, "a PnP initialisation further than this from the nominal rig's rotation is "
                                    "rejected (a flipped solution), deg; 180 = no check", float, minimum=0.0,
                                    maximum=180.0),

@@ -59,7 +59,7 @@ _INPUTS = ("file", "bag", "kinematics", "video", "hand", "target", "camera")
 def _check_output(args: argparse.Namespace) -> None:
     """Before the import: refuse an output that cannot be written or that is a file the import reads (but
     ``--into``, which an import into a recording replaces by design)."""
-    output = args.output or getattr(args, "into", None)
+    output = args.output if args.output is not None else getattr(args, "into", None)
     if output is not None:
         check_writable(output, inputs=[getattr(args, name, None) for name in _INPUTS])
 
@@ -202,7 +202,7 @@ def run_dlc(args: argparse.Namespace) -> int:
         replace=args.replace,
         min_likelihood=args.min_likelihood,
     )
-    args.output = args.output or args.into
+    args.output = args.output if args.output is not None else args.into
     return _write(out, args, report)
 
 
@@ -249,7 +249,7 @@ def run_jigsaws(args: argparse.Namespace) -> int:
 
 def run_video(args: argparse.Namespace) -> int:
     _check_output(args)
-    args.output = args.output or args.into
+    args.output = args.output if args.output is not None else args.into
     if args.output is None:
         raise ParameterError("import video: pass -o REC.h5 (or --into REC.h5 to add the frames to a recording)")
     if args.into and args.camera:

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..camera import Camera
 from ..errors import HandEyeError, ParameterError, ValidationError
 from ..estimate import Estimate
-from ..geometry import transform_points
+from ..geometry import check_pose, transform_points
 from ..recording import PLAUSIBLE_REACH_M, Frame, Recording, check_metres
 
 
@@ -262,8 +262,14 @@ class StreamSpec:
 
         ``T_ecm_psm`` ``{psm: (4, 4)}`` m for every PSM of :attr:`psms`; ``pixels (K, 2)`` px (NaN for a
         miss) and ``confidence (K,)`` in :attr:`keypoint_names`' order; ``index`` the video frame's number,
-        ``time`` its stamp (s). Shapes and values are checked by the session's ``update``.
+        ``time`` its stamp (s). A finite pose must be a rigid transform (:func:`geometry.check_pose`); the
+        pixels' and confidences' shapes and values are checked by the session's ``update``.
         """
+        if not isinstance(T_ecm_psm, Mapping):
+            raise ValidationError(
+                f"frame {index}: T_ecm_psm is {type(T_ecm_psm).__name__}, expected a mapping "
+                f"{{psm: (4, 4) pose (m)}} for the stream's PSMs ({', '.join(self.psms)})"
+            )
         missing = [psm for psm in self.psms if psm not in T_ecm_psm]
         if missing:
             raise ValidationError(
@@ -279,6 +285,8 @@ class StreamSpec:
             if poses[psm] is None or poses[psm].shape != (4, 4):
                 shape = "not numeric" if poses[psm] is None else f"shape {poses[psm].shape}"
                 raise ValidationError(f"frame {index}: T_ecm_psm[{psm!r}] {shape}, expected a (4, 4) pose (m)")
+            if np.isfinite(poses[psm]).all():  # NaN or inf: a missed reading, dropped and counted by the session
+                check_pose(poses[psm], f"frame {index}: T_ecm_psm[{psm!r}]")
         keypoints = zip(self.keypoint_psms, self.keypoint_offsets, strict=True)
         points = np.array([transform_points(poses[psm], offset) for psm, offset in keypoints]).reshape(-1, 3)
         return Frame(
