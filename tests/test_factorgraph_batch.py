@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import numpy as np
 import pytest
@@ -145,20 +146,23 @@ def test_smooth_drift_bound_tends_to_the_constant_bound_without_process_noise() 
 
 def test_arm_corrections_take_each_arms_kinematic_offset_and_the_hand_eye_its_common_part() -> None:
     # psm1's reported kinematics shifted by b in the ECM frame: no single hand-eye explains both arms.
-    # With a correction per arm under equal zero-mean priors the model is X (p + b_i): the data fix
-    # b_1 - b_2 = -b and X b-shifted by their mean; the priors split the common part evenly, so
-    # b_1 = -b / 2, b_2 = b / 2 and X = X_true Trans(-b / 2). The data's precision (600 frames, 2.5 px) is
-    # ~0.1 mm, and the 50-mm pose prior pulls the split by (5 / 50)^2 = 1 %: 0.3 mm is the failure line
+    # With a correction per arm the model is X (p + b_i): the data fix b_1 - b_2 = -b and X b-shifted by
+    # their mean; the shifts sum to zero (the common part is the hand-eye's), so b_1 = -b / 2, b_2 = b / 2
+    # and X = X_true Trans(-b / 2). The data's precision (600 frames, 2.5 px) is ~0.1 mm: 0.3 mm is the
+    # failure line
     recording, _ = synthetic_recording(600, seed=0)
     b = np.array([3.0, -2.0, 1.0]) * 1e-3
     biased = with_arm_offset(recording, "psm1", b)
     corrected = GtsamBatchMethod().solve(biased, sigma_px=SIGMA_PX, psm_correction_mm=5.0)
     b1, b2 = (np.array(corrected.diagnostics["psm_correction_mm"][psm]) * 1e-3 for psm in ("psm1", "psm2"))
     np.testing.assert_allclose(b1, -b / 2, atol=3e-4)
-    np.testing.assert_allclose(b2, b / 2, atol=3e-4)
-    # each correction's own sigma is the common part's, which only the priors fix: 5 mm / sqrt(2)
-    for sigma in corrected.diagnostics["psm_correction_sigma_mm"].values():
-        np.testing.assert_allclose(sigma, 5.0 / np.sqrt(2.0), rtol=0.05)
+    np.testing.assert_allclose(b1 + b2, 0.0, atol=1e-7)
+    # each shift's sigma is half the arms' difference's, which the data fix (measured 0.014-0.059 mm; the
+    # priors' 5 mm / sqrt(2) was the common part's before it was held at zero), and it covers the error
+    sigmas = corrected.diagnostics["psm_correction_sigma_mm"]
+    sigma1, sigma2 = (np.array(sigmas[psm]) * 1e-3 for psm in ("psm1", "psm2"))
+    np.testing.assert_allclose(sigma1, sigma2, rtol=1e-3)
+    assert (sigma1 < 1e-4).all() and (np.abs(b1 + b / 2) < 4.0 * sigma1).all()
     shift = np.linalg.inv(recording.truth.T_cam_ecm[300]) @ corrected.T_cam_ecm[300]
     np.testing.assert_allclose(shift[:3, 3], -b / 2, atol=3e-4)
     # the estimate carries the constant shifts, and with them the tips are where they are: X (p + b_i) is
@@ -263,3 +267,21 @@ def test_detections_of_another_resolution_are_named_not_fitted() -> None:
     for method in (GtsamBatchMethod(), GtsamWindowMethod()):
         with pytest.raises(DegenerateMotionError, match=rf"detections lie outside the camera's {width // 2}x"):
             method.solve(dataclasses.replace(recording, camera=half))
+
+
+def test_a_recording_too_short_to_determine_the_hand_eye_is_warned_of(caplog: pytest.LogCaptureFixture) -> None:
+    # 60 frames of glove-suturing: the window waits for more, the batch solved 130 px off (the nominal rig
+    # is 45 px off) under a covariance 4x too small, without a word. Its PnP start's std (from the detector's
+    # noise alone) is 25 px, against the window's 10
+    from handeye_opt.sim import simulate
+
+    short = simulate("glove-suturing", frames=60, seed=0)
+    with caplog.at_level(logging.WARNING, logger="handeye_opt"):
+        estimate = GtsamBatchMethod().solve(short, covariance=False)
+    assert estimate.diagnostics["init_std_px"] > 10.0
+    assert "determine the hand-eye poorly" in caplog.text and "gtsam-window waits for 10" in caplog.text
+    caplog.clear()
+    recording, _ = synthetic_recording(300, seed=0)
+    with caplog.at_level(logging.WARNING, logger="handeye_opt"):
+        estimate = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False)
+    assert estimate.diagnostics["init_std_px"] < 10.0 and "poorly" not in caplog.text

@@ -148,6 +148,7 @@ def test_overrides_may_be_a_mapping_or_one_string_and_frames_errors_name_the_arg
     # a dict was read as its keys (`--set 'detector.sigma_px': expected key=value`), a string letter by letter
     assert resolve_scenario("glove-suturing", overrides={"detector.sigma_px": 2.0}).detector.sigma_px == 2.0
     assert resolve_scenario("glove-suturing", overrides="detector.sigma_px=3.5").detector.sigma_px == 3.5
+    assert resolve_scenario("glove-suturing", overrides=None) == resolve_scenario("glove-suturing")  # was a TypeError
     with pytest.raises(ValidationError, match=r"^the frames argument: frames: 0 must be an integer >= 1"):
         resolve_scenario("glove-suturing", frames=0)
 

@@ -55,7 +55,7 @@ from .graph import (
     unusable_data,
     usable_detections,
 )
-from .initialise import UNCORRECTED_ARM_SIGMA_M, nominal_transform, pnp_initialisation
+from .initialise import MAX_START_STD_PX, UNCORRECTED_ARM_SIGMA_M, nominal_transform, pnp_initialisation
 from .motion_model import RandomWalk, pose_key, velocity_key
 from .selection import candidate_configs, choose, heldout_cost, poses
 from .time_offset import OFFSET_KEY, central_velocities
@@ -68,6 +68,8 @@ CONTINUATION_Q_TRANS = 1e-4
 """Random-walk noise (rad/sqrt(s), m/sqrt(s)) of the continuation stage that starts the batch solve."""
 REL_TOL = 1e-7
 """Levenberg-Marquardt stops when an iteration lowers the error by less than this fraction."""
+ZERO_SUM_SCALE = 1e-3
+"""The arms' zero-sum constraint's sigma as a fraction of their prior's: a constraint in effect."""
 
 
 @dataclass(frozen=True)
@@ -124,7 +126,8 @@ def build_graph(
 
     Frames flagged in ``heldout (N,)`` keep their variables and motion factors but not their detections.
     With ``correction_sigma_m > 0`` each arm gets a correction variable (:func:`correction_keys`) under a
-    zero-mean isotropic prior of that sigma (m), starting at ``corrections_init[psm] (3,)`` m (else 0).
+    zero-mean isotropic prior of that sigma (m), starting at ``corrections_init[psm] (3,)`` m (else 0), and
+    with two arms or more the shifts sum to zero (:func:`zero_sum_factor`).
     """
     n = recording.n_frames
     names = tuple(recording.keypoints)
@@ -155,6 +158,8 @@ def build_graph(
                     correction, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, correction_sigma_m)
                 )
             )
+        if len(keys) >= 2:
+            graph.add(zero_sum_factor(list(keys.values()), ZERO_SUM_SCALE * correction_sigma_m))
         keypoint_correction_keys = np.array([keys[recording.keypoints[k].psm] for k in names])
     for t in range(n):
         key = pose_key(t)
@@ -179,6 +184,25 @@ def build_graph(
         ):
             graph.add(factor)
     return graph, values
+
+
+def zero_sum_factor(keys: list[int], sigma_m: float) -> gtsam.CustomFactor:
+    """``sum_i b_i = 0`` over the arms' shifts ``keys`` (Vector3), to ``sigma_m`` (m).
+
+    A shift common to all arms is a translation of the hand-eye, which the data cannot tell apart from it
+    (exactly so for a constant rotation); the window's filter leaves it to the hand-eye by estimating
+    zero-sum contrasts only. Here the arms' equal priors split it so while they are tight, but at
+    ``psm_correction_mm=100`` both arms took ~30 mm along the optical axis and the hand-eye 30 mm the
+    other way.
+    """
+
+    def error(factor: gtsam.CustomFactor, values: gtsam.Values, jacobians: list | None) -> NDArray[np.float64]:
+        if jacobians is not None:
+            for i in range(len(jacobians)):
+                jacobians[i] = np.eye(3)
+        return np.sum([values.atVector(key) for key in factor.keys()], axis=0)
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(3, sigma_m), keys, error)
 
 
 def correction_keys(recording: Recording) -> dict[str, int]:
@@ -382,6 +406,19 @@ def _solve(
     return solution, info
 
 
+def poorly_determined_warning(recording: Recording, detections: int, std_px: float) -> str:
+    """The batch's word on a recording whose detections leave the hand-eye poorly determined (the window
+    waits for more frames there): on 60 frames of glove-suturing a PnP of std 25 px led to a solve 130 px
+    off, 3x the nominal rig's error, under a covariance 4x too small (it has no kinematic errors)."""
+    return (
+        f"gtsam-batch: the {detections} usable detections of recording {recording.name!r} ({recording.n_frames} "
+        f"frames) determine the hand-eye poorly: {std_px:.0f} px std on reference points across the image from "
+        f"the detector's noise alone, where gtsam-window waits for {MAX_START_STD_PX:g}; the estimate may be "
+        "further off than the nominal rig and its covariance too small (kinematic errors come on top). Record "
+        "more frames with the instruments moving through the view"
+    )
+
+
 def _initial_pose(
     recording: Recording, config: BatchConfig
 ) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]] | None, float, dict[str, Any]]:
@@ -432,8 +469,10 @@ def _initial_pose(
     )
     info: dict[str, Any] = {
         "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
-        "psm_correction_auto_on": False,
+        "psm_correction_auto_on": False, "init_std_px": None if init is None else round(init.std_px, 2),
     }  # fmt: skip
+    if init is not None and not init.accepted:
+        logger.warning(poorly_determined_warning(recording, int(use.sum()), init.std_px))
     # with one arm its shift is a translation of the hand-eye: nothing to correct, as in the window
     sigma_m = config.psm_correction_sigma_m if len(psms) >= 2 else 0.0
     corrected = sigma_m > 0.0

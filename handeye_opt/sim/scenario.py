@@ -256,7 +256,7 @@ def resolve_scenario(
     scenario: Scenario | str | None = None,
     *,
     file: str | Path | None = None,
-    overrides: Iterable[str] | Mapping[str, Any] = (),
+    overrides: Iterable[str] | Mapping[str, Any] | None = (),
     frames: int | None = None,
 ) -> Scenario:
     """The scenario a run uses: a preset name or Scenario, then a file's values, overrides (``key.sub=value``
@@ -269,7 +269,9 @@ def resolve_scenario(
         raise ValidationError(f"scenario: {type(scenario).__name__}, expected a Scenario or a preset name")
     if file is not None:
         base = load_scenario_file(file, base)
-    if isinstance(overrides, str):
+    if overrides is None:
+        overrides = []
+    elif isinstance(overrides, str):
         overrides = [overrides]
     elif isinstance(overrides, Mapping):
         overrides = [(str(key), value) for key, value in overrides.items()]

@@ -315,7 +315,7 @@ def simulate(
     frames: int | None = None,
     seed: int = 0,
     images: bool = False,
-    overrides: Iterable[str] | Mapping[str, Any] = (),
+    overrides: Iterable[str] | Mapping[str, Any] | None = (),
     progress: bool = False,
     *,
     scenario_file: str | None = None,
@@ -334,7 +334,7 @@ def simulate(
         Seed; the same seed gives identical arrays.
     images : bool
         Render the video frames (``render`` section) into the recording's ``images``.
-    overrides : sequence of str, or mapping
+    overrides : sequence of str, or mapping, optional
         ``key.sub=value`` assignments (or ``{"key.sub": value}``) applied after the preset and
         ``scenario_file``.
     progress : bool
