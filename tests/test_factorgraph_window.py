@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import logging
 import pickle
 
 import numpy as np
@@ -416,3 +417,19 @@ def test_a_pause_in_the_stream_is_stepped_over_and_a_broken_stamp_replaced() -> 
         assert diagnostics["dt_replaced"] == 2 and diagnostics["update_errors"] == 0  # the stamp, and the next
         assert diagnostics["long_pauses"] == int(pause_s > 0)
     assert errors[600.0] < 1.5 * errors[0.0] + 0.5
+
+
+def test_a_stream_without_its_rate_at_another_rate_is_warned_of(constant, caplog) -> None:
+    # without rate_hz the window counts its horizons at 30 fps: at 60 fps a live session left solve's
+    # estimates from frame 304 on (up to 2.6 px), without a word
+    recording, _ = constant
+    fast = dataclasses.replace(recording.slice(0, 5), time=np.arange(5) / 60.0)
+    for stream, warned in ((fast, True), (recording.slice(0, 5), False)):
+        spec = dataclasses.replace(StreamSpec.from_recording(stream), rate_hz=None)
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger="handeye_opt"):
+            session = GtsamWindowMethod().open_session(spec)
+            for frame in stream.frames():
+                session.update(frame)
+        assert ("16.7 ms apart (60 fps) but its StreamSpec has no rate_hz" in caplog.text) is warned
+        assert caplog.text.count("no rate_hz") == int(warned)

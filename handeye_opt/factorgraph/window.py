@@ -282,6 +282,8 @@ class WindowSession:
         dt_raw = self._nominal_dt if self._prev_time is None else frame.time - self._prev_time
         dt, replaced = safe_dt(dt_raw, self._nominal_dt)
         self._stats["dt_replaced"] += int(replaced and self._prev_time is not None)
+        if self._stats["frames"] == 1 and not replaced and self.spec.rate_hz is None:
+            _warn_if_not_nominal_rate(dt)
         self._stats["frames"] += 1
         if math.isfinite(frame.time):
             self._prev_time = frame.time
@@ -1114,6 +1116,19 @@ def _without_detections(frame: _PendingFrame) -> _PendingFrame:
         velocities_ecm=None if frame.velocities_ecm is None else frame.velocities_ecm[:0],
         arm=frame.arm[:0],
     )
+
+
+def _warn_if_not_nominal_rate(dt: float) -> None:
+    """A stream without ``rate_hz`` whose first frame interval ``dt`` (s) is not 30 fps': the window counts
+    its horizons in frames at 30 fps, so it would not match ``solve``, which takes the recording's rate."""
+    if abs(dt * 30.0 - 1.0) > 0.2:
+        logger.warning(
+            "gtsam-window: the stream's first frames are %.3g ms apart (%.3g fps) but its StreamSpec has no "
+            "rate_hz, so the window counts what it sets in seconds (the static alternative's horizon) at 30 fps; "
+            "give StreamSpec(rate_hz=...) the stream's rate (StreamSpec.from_recording does)",
+            1e3 * dt,
+            1.0 / dt,
+        )
 
 
 def _frame_arrays(
