@@ -15,6 +15,7 @@ from handeye_opt.factorgraph.factors import robust_covariance_scale
 from handeye_opt.factorgraph.initialise import pose_information, reference_std_px
 from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
 from handeye_opt.factorgraph.selection import choose
+from handeye_opt.factorgraph.time_offset import central_velocities, shifted_points
 from handeye_opt.geometry import transform_points
 from handeye_opt.methods import get_method
 from handeye_opt.recording import Keypoint
@@ -94,6 +95,33 @@ def test_batch_estimates_the_time_offset_within_its_uncertainty() -> None:
     sigma = diagnostics["time_offset_sigma_s"]
     assert 0 < sigma < 0.005
     assert abs(diagnostics["time_offset_s"] - 0.04) < 4 * sigma
+
+
+def test_a_large_time_offset_is_relinearised_until_it_holds_still() -> None:
+    # 250 ms, 7.5 frames: the first-order model p + delta v about zero read 234.2 +- 1.0 ms on this
+    # recording (z = -16); relinearised about the estimate (the kinematics interpolated at t + delta) it
+    # read 247.9 +- 1.0, and on 12 seeds z had mean -0.3 and sd 0.7
+    recording, _ = synthetic_recording(400, seed=1, time_offset_s=0.25, outlier_rate=0.0)
+    diagnostics = GtsamBatchMethod().solve(recording, time_offset=True, covariance=False, sigma_px=SIGMA_PX).diagnostics
+    assert diagnostics["time_offset_resamples"] >= 1
+    assert abs(diagnostics["time_offset_s"] - 0.25) < 4 * diagnostics["time_offset_sigma_s"]
+
+
+def test_shifted_points_are_the_kinematics_a_shift_later_to_first_order() -> None:
+    # a point moving on a parabola: p(t + s) interpolated between frames, and p' + delta v = p(t + delta)
+    # to second order in delta - s; NaN beyond the stream and next to a missed reading
+    time_s = np.arange(0.0, 1.0, 1.0 / 30.0)
+    points = np.stack([time_s, time_s**2, np.zeros_like(time_s)], axis=1)[:, None, :]  # (N, 1, 3)
+    points[20] = np.nan
+    moved, velocities = shifted_points(points, time_s, 0.11)  # 3.3 frames
+    delta = 0.12
+    predicted = moved[5, 0] + delta * velocities[5, 0]
+    np.testing.assert_allclose(predicted, [time_s[5] + delta, (time_s[5] + delta) ** 2, 0.0], atol=2e-3)
+    missing = np.flatnonzero(np.isnan(moved[:, 0, 0]))
+    np.testing.assert_array_equal(missing, [16, 17, 26, 27, 28, 29])  # t + s next to frame 20, or past the end
+    same, same_velocities = shifted_points(points, time_s, 0.0)
+    assert same is points and np.isfinite(same[19]).all()
+    np.testing.assert_array_equal(same_velocities, central_velocities(points, time_s))
 
 
 def test_gtsam_optimizer_and_own_lm_agree() -> None:
@@ -273,8 +301,6 @@ def test_a_recording_too_short_to_determine_the_hand_eye_is_warned_of(caplog: py
     # 60 frames of glove-suturing: the window waits for more, the batch solved 130 px off (the nominal rig
     # is 45 px off) under a covariance 4x too small, without a word. Its PnP start's std (from the detector's
     # noise alone) is 25 px, against the window's 10
-    from handeye_opt.sim import simulate
-
     short = simulate("glove-suturing", frames=60, seed=0)
     with caplog.at_level(logging.WARNING, logger="handeye_opt"):
         estimate = GtsamBatchMethod().solve(short, covariance=False)

@@ -433,3 +433,21 @@ def test_a_stream_without_its_rate_at_another_rate_is_warned_of(constant, caplog
                 session.update(frame)
         assert ("16.7 ms apart (60 fps) but its StreamSpec has no rate_hz" in caplog.text) is warned
         assert caplog.text.count("no rate_hz") == int(warned)
+
+
+def test_a_window_that_never_started_names_the_arm_correction_only_for_two_arms(constant) -> None:
+    # with one arm in view a shift is a translation of the hand-eye, so psm_correction_mm cannot help:
+    # the message suggested it all the same
+    from handeye_opt.factorgraph.methods import WINDOW_PARAMS, _never_started
+
+    recording, _ = constant
+    params = {name: param.default for name, param in WINDOW_PARAMS.items()}
+    diagnostics = {
+        "detections": 900, "detections_used": 900, "dropped_low_confidence": 0, "dropped_outside_image": 0,
+        "dropped_implausible_kinematics": 0, "init_attempts": 34, "init_refused_nominal": 15,
+    }  # fmt: skip
+    first = next(iter(recording.keypoints))
+    one_arm = dataclasses.replace(recording, keypoints={first: recording.keypoints[first]}, truth=None)
+    assert "psm_correction_mm (e.g. 2)" in _never_started(recording, diagnostics, params)
+    message = _never_started(one_arm, diagnostics, params)
+    assert "psm_correction_mm" not in message and "nominal_roll_deg / nominal_tolerance_deg" in message

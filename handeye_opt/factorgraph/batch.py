@@ -58,7 +58,7 @@ from .graph import (
 from .initialise import MAX_START_STD_PX, UNCORRECTED_ARM_SIGMA_M, nominal_transform, pnp_initialisation
 from .motion_model import RandomWalk, pose_key, velocity_key
 from .selection import candidate_configs, choose, heldout_cost, poses
-from .time_offset import OFFSET_KEY, central_velocities
+from .time_offset import OFFSET_KEY, central_velocities, shifted_points
 
 logger = logging.getLogger(__name__)
 
@@ -68,6 +68,10 @@ CONTINUATION_Q_TRANS = 1e-4
 """Random-walk noise (rad/sqrt(s), m/sqrt(s)) of the continuation stage that starts the batch solve."""
 REL_TOL = 1e-7
 """Levenberg-Marquardt stops when an iteration lowers the error by less than this fraction."""
+MAX_RESAMPLES = 5
+"""At most this many re-solves of the time offset's first-order model about its estimate, each while the
+estimate moved by more than ``RESAMPLE_FRACTION`` of the median frame interval."""
+RESAMPLE_FRACTION = 0.1
 ZERO_SUM_SCALE = 1e-3
 """The arms' zero-sum constraint's sigma as a fraction of their prior's: a constraint in effect."""
 
@@ -121,26 +125,30 @@ def build_graph(
     heldout: NDArray[np.bool_] | None = None,
     correction_sigma_m: float = 0.0,
     corrections_init: dict[str, NDArray[np.float64]] | None = None,
+    time_shift_s: float = 0.0,
 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The whole-recording graph and its initial values (frame t at ``T_init[t]``, ``(N, 4, 4)``).
 
     Frames flagged in ``heldout (N,)`` keep their variables and motion factors but not their detections.
     With ``correction_sigma_m > 0`` each arm gets a correction variable (:func:`correction_keys`) under a
     zero-mean isotropic prior of that sigma (m), starting at ``corrections_init[psm] (3,)`` m (else 0), and
-    with two arms or more the shifts sum to zero (:func:`zero_sum_factor`).
+    with two arms or more the shifts sum to zero (:func:`zero_sum_factor`). With a time offset its model is
+    first order about ``time_shift_s`` (s; :func:`.time_offset.shifted_points`), where the offset starts.
     """
     n = recording.n_frames
     names = tuple(recording.keypoints)
     points = np.stack([recording.points_ecm(k) for k in names], axis=1)  # (N, K, 3)
     pixels = np.stack([recording.keypoints[k].pixels for k in names], axis=1)
     confidence = np.stack([recording.keypoints[k].confidence for k in names], axis=1)
-    velocities = central_velocities(points, recording.time) if config.estimate_offset else None
+    velocities = None
+    if config.estimate_offset:
+        points, velocities = shifted_points(points, recording.time, time_shift_s)
     dts = np.diff(recording.time)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     lean = LeanCamera.from_camera(recording.camera)
     offset_key = OFFSET_KEY if config.estimate_offset else None
     if offset_key is not None:
-        values.insert(offset_key, np.zeros(1))
+        values.insert(offset_key, np.array([time_shift_s]))
         graph.add(offset_prior(offset_key, config.offset_sigma_s))
     graph.add(pose_prior(pose_key(0), T_init[0], np.diag(np.asarray(config.prior_sigmas) ** 2)))
     if config.axis_sigma_rad > 0:  # once: its total weight does not grow with the number of frames
@@ -302,6 +310,20 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
         corrections_init=corrections,
     )  # fmt: skip
     values, solve_info = _solve(graph, values, config)
+    resamples = 0
+    if g.estimate_offset:  # relinearised about the estimate while it moves by more than a tenth of a frame
+        tolerance_s = RESAMPLE_FRACTION * float(np.median(np.diff(recording.time))) if n > 1 else math.inf
+        shift = 0.0
+        while resamples < MAX_RESAMPLES and abs(values.atVector(OFFSET_KEY)[0] - shift) > tolerance_s:
+            shift = float(values.atVector(OFFSET_KEY)[0])
+            counts, counters = FrameCounts(), CallbackCounters()
+            graph, values = build_graph(
+                recording, g, poses(values, n), counts, counters, correction_sigma_m=config.psm_correction_sigma_m,
+                corrections_init=corrections_of(recording, values), time_shift_s=shift,
+            )  # fmt: skip
+            values, solve_info = _solve(graph, values, config)
+            resamples += 1
+        solve_info["time_offset_resamples"] = resamples
     solve_info["continuation_iterations"] = first["iterations"]
     solve_info.update(selection)
     T = poses(values, n)
@@ -540,10 +562,15 @@ def _initial_pose(
             f"arms {difference_mm:.1f} mm apart at chi-square {info['arm_disagreement_chi2']:g}: within chance and "
             f"within {DISAGREEMENT_WARNED_MM:g} mm)"
         )
+    arms = (  # one arm: nothing to correct
+        ", or, for arms whose kinematics disagree by centimetres (poses through the setup joints), "
+        f"psm_correction_mm (e.g. 2){tested}"
+        if len(psms) >= 2
+        else ""
+    )
     raise DegenerateMotionError(
         f"recording {recording.name!r}: no PnP pose of the hand-eye fits its {int(use.sum())} usable "
         f"detections within {np.degrees(config.nominal_tolerance_rad):.0f} deg of the nominal rig; record "
         "more frames with the instruments moving through the view, lower min_confidence, set "
-        "nominal_roll_deg / nominal_tolerance_deg for a camera mounted differently, or, for arms whose "
-        f"kinematics disagree by centimetres (poses through the setup joints), psm_correction_mm (e.g. 2){tested}"
+        f"nominal_roll_deg / nominal_tolerance_deg for a camera mounted differently{arms}"
     )

@@ -261,7 +261,9 @@ def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params:
     arms = (
         ", or, for arms whose kinematics disagree by centimetres (poses through the setup joints), "
         "psm_correction_mm (e.g. 2)"
-        if diagnostics["init_refused_nominal"] and recording.n_frames >= WindowConfig.init_max_frames
+        if diagnostics["init_refused_nominal"]
+        and recording.n_frames >= WindowConfig.init_max_frames
+        and len({keypoint.psm for keypoint in recording.keypoints.values()}) >= 2  # one arm: nothing to correct
         else ""
     )
     return (
