@@ -72,6 +72,7 @@ MAX_RESAMPLES = 5
 """At most this many re-solves of the time offset's first-order model about its estimate, each while the
 estimate moved by more than ``RESAMPLE_FRACTION`` of the median frame interval."""
 RESAMPLE_FRACTION = 0.1
+"""A tenth of a frame: the first-order model's error, quadratic in the move, is then ~1 % of a frame's."""
 ZERO_SUM_SCALE = 1e-3
 """The arms' zero-sum constraint's sigma as a fraction of their prior's: a constraint in effect."""
 

@@ -1124,8 +1124,8 @@ def _without_detections(frame: _PendingFrame) -> _PendingFrame:
 
 
 def _warn_if_not_nominal_rate(dt: float) -> None:
-    """A stream without ``rate_hz`` whose first frame interval ``dt`` (s) is not 30 fps': the window counts
-    its horizons in frames at 30 fps, so it would not match ``solve``, which takes the recording's rate."""
+    """Warn of a stream without ``rate_hz`` whose first frame interval ``dt`` (s) is more than 20 % off
+    30 fps's: the window counts its horizons in frames at 30 fps, where ``solve`` takes the recording's rate."""
     if abs(dt * 30.0 - 1.0) > 0.2:
         logger.warning(
             "gtsam-window: the stream's first frames are %.3g ms apart (%.3g fps) but its StreamSpec has no "
