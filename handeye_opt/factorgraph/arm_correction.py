@@ -198,12 +198,13 @@ def disagreement_calls_for_correction(difference_mm: float, chi2_value: float, d
 
 @dataclass(frozen=True)
 class SampleSegment:
-    """The detections of a test's sample between two declared changes of the hand-eye, their times ``(K,)`` s,
-    and the pose ``(4, 4)`` its joint fit starts from (:meth:`ArmCorrectionFilter.segmented_test`)."""
+    """The detections of a test's sample between two declared changes of the hand-eye, their times ``(K,)`` s
+    (None: the fit has no drift term), and the pose ``(4, 4)`` its joint fit starts from
+    (:meth:`ArmCorrectionFilter.segmented_test`)."""
 
     T_start: NDArray[np.float64]
     detections: ArmDetections
-    times_s: NDArray[np.float64]
+    times_s: NDArray[np.float64] | None
 
 
 class StartSample:
@@ -499,8 +500,8 @@ class ArmCorrectionFilter:
         seed 0 (181 frames) chi-square 4.7 with it, against 27.2 with the lag only, so the window's start,
         whose buffer on the synthetic rig is 6-30 frames, allows for the lag only.
         """
-        segment = (T_start, fit.T_cam_ecm, detections, times_s)
-        return self._tolerant_steps([segment], fit.contrasts, pose_covariance, iterations)
+        segment = SampleSegment(T_start, detections, times_s)
+        return self._tolerant_steps([segment], [fit.T_cam_ecm], fit.contrasts, pose_covariance, iterations)
 
     def tolerant_test(
         self,
@@ -547,18 +548,19 @@ class ArmCorrectionFilter:
             informations = [np.linalg.inv(fit.covariance[6:, 6:]) for fit in fits]
             weighted = sum(information @ fit.contrasts for information, fit in zip(informations, fits, strict=True))
             contrasts = np.linalg.solve(sum(informations), weighted)
-        starts = [(s.T_start, fit.T_cam_ecm, s.detections, s.times_s) for s, fit in zip(segments, fits, strict=True)]
-        return self._tolerant_steps(starts, contrasts, pose_covariance, TOLERANT_ITERATIONS)
+        poses = [fit.T_cam_ecm for fit in fits]
+        return self._tolerant_steps(segments, poses, contrasts, pose_covariance, TOLERANT_ITERATIONS)
 
     def _tolerant_steps(
         self,
-        segments: list[tuple[NDArray[np.float64], NDArray[np.float64], ArmDetections, NDArray[np.float64] | None]],
+        segments: Sequence[SampleSegment],
+        poses: list[NDArray[np.float64]],
         contrasts: NDArray[np.float64],
         pose_covariance: NDArray[np.float64],
         iterations: int,
     ) -> TolerantFit | None:
-        """Gauss-Newton steps of the tests' fit with its nuisances (:meth:`tolerant_fit`) over segments of
-        (start pose, pose, detections, their times or None: no drift) from the shared ``contrasts``. The
+        """Gauss-Newton steps of the tests' fit with its nuisances (:meth:`tolerant_fit`) over ``segments``
+        from their ``poses (4, 4)`` and the shared ``contrasts``. The
         state is each segment's pose tangent (under ``pose_covariance`` about its start), the contrasts, the
         lag where every segment's detections carry velocities, and each segment's drift where times are
         given; its fit that of the last segment's pose."""
@@ -566,8 +568,8 @@ class ArmCorrectionFilter:
         if prior is None:
             return None
         count, shared = len(segments), self._size - 6
-        lag = all(detections.velocities_ecm is not None for _, _, detections, _ in segments)
-        drift = all(times_s is not None for *_, times_s in segments)
+        lag = all(segment.detections.velocities_ecm is not None for segment in segments)
+        drift = all(segment.times_s is not None for segment in segments)
         n = 6 * count + shared  # the poses, then the contrasts; then the nuisances
         nuisance_sigmas = [LAG_SIGMA_S] * lag + [DRIFT_SIGMA] * (6 * count * drift)
         size = n + len(nuisance_sigmas)
@@ -576,13 +578,13 @@ class ArmCorrectionFilter:
             prior_information[6 * s : 6 * s + 6, 6 * s : 6 * s + 6] = prior[:6, :6]
         prior_information[6 * count : n, 6 * count : n] = prior[6:, 6:]
         prior_information[n:, n:] = np.diag(np.asarray(nuisance_sigmas, dtype=np.float64) ** -2.0)
-        starts = [gtsam.Pose3(T_start) for T_start, *_ in segments]
-        poses = [T for _, T, _, _ in segments]
+        starts = [gtsam.Pose3(segment.T_start) for segment in segments]
         mean_times_s = [math.nan] * count
         for _ in range(iterations):
             shifts = self._shifts_of(contrasts)
             blocks, residual = [], []
-            for s, (_, _, detections, times_s) in enumerate(segments):
+            for s, segment in enumerate(segments):
+                detections, times_s = segment.detections, segment.times_s
                 rows = self._rows(poses[s], shifts, detections)
                 if rows is None:
                     return None

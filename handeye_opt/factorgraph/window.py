@@ -89,6 +89,9 @@ _STARVED_TESTS_WARNED = 3
 """Declared changes that come before the second test's sample has frames enough to test the arms, of which
 the third is warned of (changes every ~200 frames are what arms 3.7 mm apart set off on the synthetic rig)."""
 
+_ASSUMED_RATE_HZ = 30.0
+"""The frame rate of a stream whose spec gives none (:func:`_warn_if_not_assumed_rate`)."""
+
 SMOOTHERS = ("isam2", "batch")
 INITIALISERS = ("pnp", "nominal")
 FACTORIZATIONS = ("auto", "cholesky", "qr")
@@ -166,7 +169,7 @@ class WindowSession:
         self._image_size = spec.camera.image_size
         self._callbacks = CallbackCounters()
         self._counts = FrameCounts()
-        self._nominal_dt = 1.0 / spec.rate_hz if spec.rate_hz and spec.rate_hz > 0 else 1.0 / 30.0
+        self._nominal_dt = 1.0 / (spec.rate_hz if spec.rate_hz and spec.rate_hz > 0 else _ASSUMED_RATE_HZ)
         self._prior_cov = np.diag(np.asarray(self._g.prior_sigmas, dtype=np.float64) ** 2)
         self._T_nominal = nominal_transform(spec.scope_axis_ecm, config.nominal_roll_rad)
         self._T = self._T_nominal
@@ -283,7 +286,7 @@ class WindowSession:
         dt, replaced = safe_dt(dt_raw, self._nominal_dt)
         self._stats["dt_replaced"] += int(replaced and self._prev_time is not None)
         if self._stats["frames"] == 1 and not replaced and self.spec.rate_hz is None:
-            _warn_if_not_nominal_rate(dt)
+            _warn_if_not_assumed_rate(dt)
         self._stats["frames"] += 1
         if math.isfinite(frame.time):
             self._prev_time = frame.time
@@ -724,9 +727,10 @@ class WindowSession:
         if drift is not None:
             difference_mm, chi2 = largest_difference_mm(drift.fit.shifts), round(drift.chi2, 1)
             calls = disagreement_calls_for_correction(difference_mm, drift.chi2, arms.degrees_of_freedom)
-        test = {"frame": index, "frames": self._retest.frames, "segments": len(segments)}
-        test.update(chi2=chi2, mm=difference_mm, correction_on=calls)
-        self._arm_tests.append(test)
+        self._arm_tests.append({
+            "frame": index, "frames": self._retest.frames, "segments": len(segments), "chi2": chi2,
+            "mm": difference_mm, "correction_on": calls,
+        })  # fmt: skip
         return drift if calls else None
 
     def _turn_correction_on(self, drift: TolerantFit, when: str) -> None:
@@ -1123,17 +1127,17 @@ def _without_detections(frame: _PendingFrame) -> _PendingFrame:
     )
 
 
-def _warn_if_not_nominal_rate(dt: float) -> None:
+def _warn_if_not_assumed_rate(dt: float) -> None:
     """Warn of a stream without ``rate_hz`` whose first frame interval ``dt`` (s) is more than 20 % off
-    30 fps's: the window counts its horizons in frames at 30 fps, where ``solve`` takes the recording's rate."""
-    if abs(dt * 30.0 - 1.0) > 0.2:
+    :data:`_ASSUMED_RATE_HZ`'s: the window counts its horizons in frames at that rate, where ``solve`` takes
+    the recording's."""
+    if abs(dt * _ASSUMED_RATE_HZ - 1.0) > 0.2:
         logger.warning(
             "gtsam-window: the stream's first frames are %.3g ms apart (%.3g fps) but its StreamSpec has no "
-            "rate_hz, so the window counts what it sets in seconds (the static alternative's horizon) at 30 fps; "
+            "rate_hz, so the window counts what it sets in seconds (the static alternative's horizon) at %g fps; "
             "give StreamSpec(rate_hz=...) the stream's rate (StreamSpec.from_recording does)",
-            1e3 * dt,
-            1.0 / dt,
-        )
+            1e3 * dt, 1.0 / dt, _ASSUMED_RATE_HZ,
+        )  # fmt: skip
 
 
 def _frame_arrays(
