@@ -350,8 +350,10 @@ def test_a_window_started_from_the_nominal_rig_is_corrected_by_the_second_test()
     assert 290 <= d["arm_retest_frame"] < 320 and d["arm_retest_chi2"] > 200.0 and d["psm_correction_auto_on"]
     assert d["arm_retests"] == [
         {"frame": d["arm_retest_frame"], "frames": 300, "segments": 1, "chi2": d["arm_retest_chi2"],
-         "mm": d["arm_retest_mm"], "correction_on": True}
+         "mm": d["arm_retest_mm"], "correction_on": True, "residual_px": d["arm_retests"][0]["residual_px"]}
     ]  # fmt: skip
+    # the test's residual scale is the detector's (SE of a MAD scale on ~240 residuals: ~0.1 sigma)
+    assert 0.7 < d["arm_retests"][0]["residual_px"] / SIGMA_PX < 1.3
     uncorrected = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, init="nominal", psm_correction_auto=False)
     assert tip_rms_mm(estimate, recording, start=600) < 1.0 < 3.0 < tip_rms_mm(uncorrected, recording, start=600)
 
@@ -429,10 +431,12 @@ def test_changes_that_keep_the_second_test_from_running_are_warned_of(caplog) ->
 @pytest.mark.parametrize("seed", [4, 5])
 def test_the_segmented_test_fits_a_pose_per_segment_and_the_arms_across_them(seed: int) -> None:
     # the camera knocked at frame 150 of 300 (exact kinematics): one pose over both sides, even with a drift
-    # and a lag allowed for, reads the jump as arms apart (chi-square 28.0 and 148.0 on seeds 4 and 5); a
-    # pose per side with the arms' shifts shared leaves them within chance (2.3 and 0.4, 0.1-2.3 on seeds
-    # 0-5). psm1's kinematics 3.7 mm off are found across the sides (chi-square 585 and 398), the shifts
-    # within 1.5 sigma of -b / 2 and b / 2 (0.3-1.5 sigma on seeds 0-5)
+    # and a lag allowed for, misfits them, its residuals 3.0-3.7x the detector's sigmas on seeds 0-5 (the
+    # helper's sigma ignores the confidences: 1.2-1.3x for a good fit), and at the sigmas reads the jump as
+    # arms apart (chi-square 28.0 and 148.0 on seeds 4 and 5; 8.1 and 32.1 scaled to the residuals). A pose
+    # per side with the arms' shifts shared leaves them within chance (1.6 and 0.3, 0.0-1.6 on seeds 0-5).
+    # psm1's kinematics 3.7 mm off are found across the sides (chi-square 436 and 277), the shifts within
+    # 1.5 sigma of -b / 2 and b / 2 (0.3-1.5 sigma on seeds 0-5)
     pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
     for offset in (False, True):
         recording = with_jump(synthetic_recording(300, seed)[0], 150)
@@ -447,7 +451,8 @@ def test_the_segmented_test_fits_a_pose_per_segment_and_the_arms_across_them(see
         ]
         segmented = arms.segmented_test(segments, pose_covariance)
         if not offset:
-            assert one_pose.chi2 > 16.3 > 5.0 > segmented.chi2
+            assert one_pose.fit.disagreement_chi2 > 16.3 > 5.0 > segmented.chi2
+            assert one_pose.residual_scale > 2.5 > 1.5 > segmented.residual_scale
             continue
         assert segmented.chi2 > 200.0
         arms.start_from_fit(segmented.fit)
@@ -554,13 +559,37 @@ def test_the_drift_tolerant_test_takes_a_drift_as_a_drift_and_an_arms_offset_as_
             assert tolerant > 200.0
 
 
+@pytest.mark.parametrize("seed", [0, 5])
+def test_the_tests_scale_their_statistic_to_the_residuals_so_a_widened_sigma_keeps_their_power(seed: int) -> None:
+    # the presets' default sigma_px (20 px) is 8x the synthetic detector's. At the sigmas a test's statistic
+    # falls 64-fold: psm1's kinematics 1.1 mm off read chi-square 2.8 and 0.6 at 8x (126 and 27 at 1x), within
+    # chance. Scaled to the residuals' own scale (1/8 of the sigmas' at 8x, to 4 %) the test reads the same
+    # at either: 88 and 19 at 8x, 91 and 20 at 1x (exact arms 4.0 and 1.1 at 8x, 4.2 and 1.1 at 1x)
+    pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
+    for offset_m in (None, 0.3 * ARM_OFFSET_M):
+        recording = synthetic_recording(600, seed)[0]
+        if offset_m is not None:
+            recording = with_arm_offset(recording, "psm1", offset_m)
+        arms, T_start, detections, times_s = _start_test_inputs(recording)
+        widened = dataclasses.replace(detections, sigmas=8.0 * detections.sigmas)
+        at_sigma = arms.tolerant_test(T_start, pose_covariance, detections, times_s)
+        at_widened = arms.tolerant_test(T_start, pose_covariance, widened, times_s)
+        assert at_widened.residual_scale * 8.0 == pytest.approx(at_sigma.residual_scale, rel=0.1)
+        if offset_m is None:
+            assert at_sigma.chi2 < 16.3 and at_widened.chi2 < 16.3
+        else:
+            assert at_widened.fit.disagreement_chi2 < 16.3 < at_widened.chi2
+            assert at_widened.chi2 == pytest.approx(at_sigma.chi2, rel=0.15)
+
+
 @pytest.mark.parametrize("seed", [0, 7])
 def test_the_tests_take_a_lag_of_the_video_as_a_lag_and_an_arms_offset_as_a_disagreement(seed: int) -> None:
     # the video 40 ms behind the kinematics (exact), constant hand-eye, 600 frames: a constant pose's fit,
-    # and the drift-tolerant one, read the lag as arms apart (chi-square 56 and 70; 225 and 56 with the
-    # drift); with the lag in the test, through the points' velocities, within chance (measured 1.2 and 1.5
-    # with the drift, 0.8 and 2.5 without; 0.4-2.6 and 0.8-5.9 on seeds 0-7, against 16.3). An arm 3.7 mm off
-    # stays far beyond it (measured 475 and 902 with the drift, 990 and 1005 without)
+    # and the drift-tolerant one, read the lag as arms apart (chi-square 56 and 70; 73 and 27 with the
+    # drift, whose residuals are 2.1x and 1.7x the sigmas); with the lag in the test, through the points'
+    # velocities, within chance (measured 1.1 and 1.2 with the drift, 0.7 and 2.0 without; 0.2-2.1 and
+    # 0.7-3.8 on seeds 0-7, against 16.3). An arm 3.7 mm off stays far beyond it (measured 364 and 636 with
+    # the drift, 694 and 810 without)
     pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
     for offset_m in (None, ARM_OFFSET_M):
         recording = synthetic_recording(600, seed, time_offset_s=0.04)[0]
@@ -572,7 +601,7 @@ def test_the_tests_take_a_lag_of_the_video_as_a_lag_and_an_arms_offset_as_a_disa
         with_drift = arms.tolerant_fit(fit, T_start, pose_covariance, detections, times_s).chi2
         lag_only = arms.tolerant_fit(fit, T_start, pose_covariance, detections).chi2
         if offset_m is None:
-            assert fit.disagreement_chi2 > 40.0 and blind > 40.0
+            assert fit.disagreement_chi2 > 40.0 and blind > 16.3
             assert with_drift < 16.3 and lag_only < 16.3
         else:
             assert with_drift > 200.0 and lag_only > 200.0

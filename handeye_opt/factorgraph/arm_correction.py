@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import gtsam
 import numpy as np
@@ -113,15 +113,14 @@ class TolerantFit:
     """A joint fit of the hand-eye and the arms' shifts to several frames' detections with the test's
     nuisances allowed for (:meth:`ArmCorrectionFilter.tolerant_fit`): ``fit``, the pose and shifts (at the
     detections' mean time ``mean_time_s`` with a drift, else NaN), its covariance the marginal of pose and
-    contrasts (the nuisances integrated out)."""
+    contrasts (the nuisances integrated out); ``residual_scale``, the robust scale of its whitened
+    residuals (1 where the detections' sigmas are right); ``chi2``, the test's statistic,
+    :attr:`JointFit.disagreement_chi2` of the same fit with the sigmas scaled by ``residual_scale``."""
 
     fit: JointFit
     mean_time_s: float
-
-    @property
-    def chi2(self) -> float:
-        """:attr:`JointFit.disagreement_chi2` with the nuisances allowed for."""
-        return self.fit.disagreement_chi2
+    residual_scale: float
+    chi2: float
 
 
 def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, list[float]]:
@@ -138,9 +137,9 @@ setup-joint errors of 15 mm per arm)."""
 
 DISAGREEMENT_FALSE_ALARM = 1e-3
 """Arms whose start's test puts them apart beyond this chance for kinematics that agree turn the
-automatic correction on, however few mm apart: :attr:`TolerantFit.chi2`, lag-tolerant in the window's
-start, drift- and lag-tolerant in the batch and the window's second test; the threshold for two arms is
-chi-square 16.3 on 3 degrees of freedom."""
+automatic correction on, however few mm apart: :attr:`TolerantFit.chi2` (on the residuals' own scale),
+lag-tolerant in the window's start, drift- and lag-tolerant in the batch and the window's second test;
+the threshold for two arms is chi-square 16.3 on 3 degrees of freedom."""
 
 DRIFT_SIGMA = 1e-2
 """The drift-tolerant tests' zero-mean prior on the hand-eye's velocity over its sample (the batch's and the
@@ -155,6 +154,14 @@ determines the lag (a 40 ms one over 300 frames of the synthetic rig) it barely 
 start buffer, where the arms' mean velocities let a lag pass for arms apart, it keeps the test's power
 (glove-suturing with 5 mm setup-joint errors, seed 5, 44 frames: chi-square 18.3, 15.9 under 100 ms,
 23.9 without the lag)."""
+
+
+MAD_TO_SIGMA = 1.4826
+"""A normal sample's standard deviation over its median absolute deviation."""
+
+MIN_TEST_SIGMA_PX = 0.5
+"""The tests scale their detections' sigmas to the residuals' own scale (:attr:`TolerantFit.residual_scale`),
+to no less than this (px): on noiseless detections a rounding error would be beyond chance."""
 
 
 TOLERANT_ITERATIONS = 5
@@ -446,7 +453,7 @@ class ArmCorrectionFilter:
             rows = self._rows(T, self._shifts_of(contrasts), detections)
             if rows is None or not math.isfinite(current):
                 return None
-            J, r, _ = rows
+            J, r, _, _ = rows
             information = prior_information + J.T @ J
             try:
                 step = -np.linalg.solve(information, prior_information @ deviation(T, contrasts) + J.T @ r)
@@ -499,9 +506,15 @@ class ArmCorrectionFilter:
         kinematic errors make the apparent hand-eye wander: on the window's start buffer of glove-suturing
         seed 0 (181 frames) chi-square 4.7 with it, against 27.2 with the lag only, so the window's start,
         whose buffer on the synthetic rig is 6-30 frames, allows for the lag only.
+
+        The statistic is on the residuals' own scale (:meth:`_rescaled_steps`): the presets' default
+        ``sigma_px`` (20 px) is widened for kinematic errors correlated over time, which at the sigmas made
+        it 10-60x too small (mean 0.1-0.2 with exact arms, where chance gives ~3), and the correction stayed
+        off on 7 of 20 preset recordings whose arms were 2-4 mm apart (900 frames, seeds 10-19, the window's
+        and the batch's alike); scaled, on 1 window and 4 batches, and still on none with exact arms.
         """
         segment = SampleSegment(T_start, detections, times_s)
-        return self._tolerant_steps([segment], [fit.T_cam_ecm], fit.contrasts, pose_covariance, iterations)
+        return self._rescaled_steps([segment], [fit.T_cam_ecm], fit.contrasts, pose_covariance, iterations)
 
     def tolerant_test(
         self,
@@ -549,7 +562,30 @@ class ArmCorrectionFilter:
             weighted = sum(information @ fit.contrasts for information, fit in zip(informations, fits, strict=True))
             contrasts = np.linalg.solve(sum(informations), weighted)
         poses = [fit.T_cam_ecm for fit in fits]
-        return self._tolerant_steps(segments, poses, contrasts, pose_covariance, TOLERANT_ITERATIONS)
+        return self._rescaled_steps(segments, poses, contrasts, pose_covariance, TOLERANT_ITERATIONS)
+
+    def _rescaled_steps(
+        self,
+        segments: Sequence[SampleSegment],
+        poses: list[NDArray[np.float64]],
+        contrasts: NDArray[np.float64],
+        pose_covariance: NDArray[np.float64],
+        iterations: int,
+    ) -> TolerantFit | None:
+        """:meth:`_tolerant_steps`, its :attr:`~TolerantFit.chi2` that of the same steps with the detections'
+        sigmas scaled by the fit's :attr:`~TolerantFit.residual_scale` (to at least :data:`MIN_TEST_SIGMA_PX`):
+        the test's statistic as if the sigmas were the residuals' own. The fit returned stays the one at the
+        sigmas, the model the correction then runs under; None if either fails."""
+        fit = self._tolerant_steps(segments, poses, contrasts, pose_covariance, iterations)
+        if fit is None:
+            return None
+        rescaled = [
+            replace(segment, detections=replace(segment.detections, sigmas=np.maximum(
+                fit.residual_scale * segment.detections.sigmas, MIN_TEST_SIGMA_PX)))
+            for segment in segments
+        ]  # fmt: skip
+        on_scale = self._tolerant_steps(rescaled, poses, contrasts, pose_covariance, iterations)
+        return None if on_scale is None else replace(fit, chi2=on_scale.chi2)
 
     def _tolerant_steps(
         self,
@@ -582,13 +618,14 @@ class ArmCorrectionFilter:
         mean_times_s = [math.nan] * count
         for _ in range(iterations):
             shifts = self._shifts_of(contrasts)
-            blocks, residual = [], []
+            blocks, residual, root_weights = [], [], []
             for s, segment in enumerate(segments):
                 detections, times_s = segment.detections, segment.times_s
                 rows = self._rows(poses[s], shifts, detections)
                 if rows is None:
                     return None
-                J, r, valid = rows
+                J, r, valid, root_weight = rows
+                root_weights.append(root_weight)
                 block = np.zeros((len(r), size))
                 block[:, 6 * s : 6 * s + 6] = J[:, :6]
                 block[:, 6 * count : n] = J[:, 6:]
@@ -625,10 +662,11 @@ class ArmCorrectionFilter:
             covariance = np.linalg.inv(information)[np.ix_(last, last)]
         except np.linalg.LinAlgError:
             return None
-        tolerant = TolerantFit(
-            JointFit(poses[-1], contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T)),
-            mean_times_s[-1],
-        )
+        # the last step's residuals, to first order, without the kernel's weights
+        post_fit = (r + J @ step) / np.concatenate(root_weights)
+        fit = JointFit(poses[-1], contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T))
+        scale = float(MAD_TO_SIGMA * np.median(np.abs(post_fit)))
+        tolerant = TolerantFit(fit, mean_times_s[-1], scale, fit.disagreement_chi2)
         return tolerant if math.isfinite(tolerant.chi2) else None
 
     def _prior_information(self, pose_covariance: NDArray[np.float64]) -> NDArray[np.float64] | None:
@@ -680,7 +718,7 @@ class ArmCorrectionFilter:
         rows = self._rows(self.T_cam_ecm, self.shifts, detections)
         if rows is None:
             return
-        J, r, _ = rows
+        J, r, _, _ = rows
         # the information update (P^-1 + J^T J)^-1 in its Kalman form, for the frame's 2M whitened rows: with
         # S = J P J^T + I = L L^T and W = L^-1 J P, w = L^-1 r it is P - W^T W (exactly symmetric), the step
         # -P J^T S^-1 r = -W^T w
@@ -730,9 +768,10 @@ class ArmCorrectionFilter:
 
     def _rows(
         self, T_cam_ecm: NDArray[np.float64], shifts: NDArray[np.float64], detections: ArmDetections
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None:
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]] | None:
         """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the pose and the arms' ``shifts
-        (A, 3)``, and the mask ``(K,)`` of the detections they are of (those in front of the camera), or None."""
+        (A, 3)``, the mask ``(K,)`` of the detections they are of (those in front of the camera), and the
+        rows' root kernel weights ``(2 M,)``; or None."""
         if not len(detections.points_ecm):
             return None
         at = self._residuals(T_cam_ecm, shifts, detections, with_jacobian=True)
@@ -744,4 +783,6 @@ class ArmCorrectionFilter:
         # basis rows of that arm it is the derivative in the contrasts
         J_contrasts = J_pose[:, :, 3:] @ self._arm_basis[detections.arm[valid]]
         J = np.concatenate([J_pose, J_contrasts], axis=2).reshape(-1, self._size)
-        return J, r.reshape(-1), valid
+        distance = at.distance[valid]
+        root_weight = np.divide(np.hypot(r[:, 0], r[:, 1]), distance, out=np.ones_like(distance), where=distance > 0)
+        return J, r.reshape(-1), valid, np.repeat(root_weight, 2)

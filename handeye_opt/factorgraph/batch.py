@@ -492,6 +492,7 @@ def _initial_pose(
     )
     info: dict[str, Any] = {
         "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
+        "arm_disagreement_residual_px": None,
         "psm_correction_auto_on": False, "init_std_px": None if init is None else round(init.std_px, 2),
     }  # fmt: skip
     if init is not None and not init.accepted:
@@ -532,6 +533,7 @@ def _initial_pose(
             else:
                 chi2_value = drift.chi2
                 info["arm_disagreement_chi2"] = round(chi2_value, 1)
+                info["arm_disagreement_residual_px"] = round(drift.residual_scale * g.sigma_px, 2)
                 # the 10 mm rule too is the test's, with the lag and drift allowed for: on 120 frames of the
                 # synthetic rig a 40 ms lag put the arms 10.2 mm apart in the joint fit (chi-square 0.7)
                 difference_mm = largest_difference_mm(drift.fit.shifts)

@@ -224,6 +224,7 @@ class WindowSession:
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
+            "arm_disagreement_residual_px": None,
             "psm_correction_auto_on": False,
             "init_attempts": 0, "init_refused_nominal": 0,
             "rebuilds": 0, "update_errors": 0, "non_finite_estimates": 0, "covariance_fallbacks": 0, "dt_replaced": 0,
@@ -618,6 +619,7 @@ class WindowSession:
         if tolerant is not None:
             self._report_disagreement(tolerant.fit)
             self._stats["arm_disagreement_chi2"] = round(tolerant.chi2, 1)
+            self._stats["arm_disagreement_residual_px"] = round(tolerant.residual_scale * self._g.sigma_px, 2)
         return tolerant
 
     def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
@@ -730,6 +732,7 @@ class WindowSession:
         self._arm_tests.append({
             "frame": index, "frames": self._retest.frames, "segments": len(segments), "chi2": chi2,
             "mm": difference_mm, "correction_on": calls,
+            "residual_px": None if drift is None else round(drift.residual_scale * self._g.sigma_px, 2),
         })  # fmt: skip
         return drift if calls else None
 
