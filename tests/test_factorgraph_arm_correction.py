@@ -431,11 +431,11 @@ def test_changes_that_keep_the_second_test_from_running_are_warned_of(caplog) ->
 @pytest.mark.parametrize("seed", [4, 5])
 def test_the_segmented_test_fits_a_pose_per_segment_and_the_arms_across_them(seed: int) -> None:
     # the camera knocked at frame 150 of 300 (exact kinematics): one pose over both sides, even with a drift
-    # and a lag allowed for, misfits them, its residuals 3.0-3.7x the detector's sigmas on seeds 0-5 (the
-    # helper's sigma ignores the confidences: 1.2-1.3x for a good fit), and at the sigmas reads the jump as
-    # arms apart (chi-square 28.0 and 148.0 on seeds 4 and 5; 8.1 and 32.1 scaled to the residuals). A pose
-    # per side with the arms' shifts shared leaves them within chance (1.6 and 0.3, 0.0-1.6 on seeds 0-5).
-    # psm1's kinematics 3.7 mm off are found across the sides (chi-square 436 and 277), the shifts within
+    # and a lag allowed for, misfits them, its residuals 3.1-3.9x the detector's sigmas on seeds 0-5 (the
+    # helper's sigma ignores the confidences: 1.3-1.4x for a good fit), and at the sigmas reads the jump as
+    # arms apart (chi-square 28.0 and 148.0 on seeds 4 and 5; 7.7 and 29.5 scaled to the residuals). A pose
+    # per side with the arms' shifts shared leaves them within chance (1.4 and 0.3, 0.0-1.4 on seeds 0-5).
+    # psm1's kinematics 3.7 mm off are found across the sides (chi-square 393 and 252), the shifts within
     # 1.5 sigma of -b / 2 and b / 2 (0.3-1.5 sigma on seeds 0-5)
     pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
     for offset in (False, True):
@@ -452,7 +452,7 @@ def test_the_segmented_test_fits_a_pose_per_segment_and_the_arms_across_them(see
         segmented = arms.segmented_test(segments, pose_covariance)
         if not offset:
             assert one_pose.fit.disagreement_chi2 > 16.3 > 5.0 > segmented.chi2
-            assert one_pose.residual_scale > 2.5 > 1.5 > segmented.residual_scale
+            assert one_pose.residual_scale > 2.5 > 1.7 > segmented.residual_scale
             continue
         assert segmented.chi2 > 200.0
         arms.start_from_fit(segmented.fit)
@@ -564,7 +564,7 @@ def test_the_tests_scale_their_statistic_to_the_residuals_so_a_widened_sigma_kee
     # the presets' default sigma_px (20 px) is 8x the synthetic detector's. At the sigmas a test's statistic
     # falls 64-fold: psm1's kinematics 1.1 mm off read chi-square 2.8 and 0.6 at 8x (126 and 27 at 1x), within
     # chance. Scaled to the residuals' own scale (1/8 of the sigmas' at 8x, to 4 %) the test reads the same
-    # at either: 88 and 19 at 8x, 91 and 20 at 1x (exact arms 4.0 and 1.1 at 8x, 4.2 and 1.1 at 1x)
+    # at either: 82 and 18 at 8x, 85 and 19 at 1x (exact arms 3.7 and 1.0 at 8x, 3.9 and 1.0 at 1x)
     pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
     for offset_m in (None, 0.3 * ARM_OFFSET_M):
         recording = synthetic_recording(600, seed)[0]
@@ -582,14 +582,33 @@ def test_the_tests_scale_their_statistic_to_the_residuals_so_a_widened_sigma_kee
             assert at_widened.chi2 == pytest.approx(at_sigma.chi2, rel=0.15)
 
 
+def test_a_tests_residual_scale_allows_for_its_fits_degrees_of_freedom() -> None:
+    # a sample of 40 detections (80 rows, 64 beyond the 16 parameters of a drift- and lag-tolerant fit)
+    # against its recording's 300 frames, 20 seeds without outliers: scale ratio 0.95 +- 0.03 (0.85 without
+    # the allowance sqrt(rows / (rows - parameters))). 20 detections are too few: the sigmas are kept
+    pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
+    ratios = []
+    for seed in range(20):
+        arms, T_start, detections, times_s = _start_test_inputs(synthetic_recording(300, seed, outlier_rate=0.0)[0])
+        full = arms.tolerant_test(T_start, pose_covariance, detections, times_s)
+        samples = [np.arange(0, len(times_s), len(times_s) // count)[:count] for count in (40, 20)]
+        sample, few = (
+            arms.tolerant_test(T_start, pose_covariance, detections.take(taken), times_s[taken]) for taken in samples
+        )
+        ratios.append(sample.residual_scale / full.residual_scale)
+        assert np.isnan(few.residual_scale) and few.residual_px(SIGMA_PX) is None
+        assert few.chi2 == few.fit.disagreement_chi2
+    assert 0.88 < np.mean(ratios) < 1.08
+
+
 @pytest.mark.parametrize("seed", [0, 7])
 def test_the_tests_take_a_lag_of_the_video_as_a_lag_and_an_arms_offset_as_a_disagreement(seed: int) -> None:
     # the video 40 ms behind the kinematics (exact), constant hand-eye, 600 frames: a constant pose's fit,
-    # and the drift-tolerant one, read the lag as arms apart (chi-square 56 and 70; 73 and 27 with the
-    # drift, whose residuals are 2.1x and 1.7x the sigmas); with the lag in the test, through the points'
-    # velocities, within chance (measured 1.1 and 1.2 with the drift, 0.7 and 2.0 without; 0.2-2.1 and
-    # 0.7-3.8 on seeds 0-7, against 16.3). An arm 3.7 mm off stays far beyond it (measured 364 and 636 with
-    # the drift, 694 and 810 without)
+    # and the drift-tolerant one, read the lag as arms apart (chi-square 56 and 70; 68 and 26 with the
+    # drift, whose residuals are 2.2x and 1.8x the sigmas); with the lag in the test, through the points'
+    # velocities, within chance (measured 1.0 and 1.1 with the drift, 0.7 and 2.0 without; 0.2-2.0 and
+    # 0.7-3.7 on seeds 0-7, against 16.3). An arm 3.7 mm off stays far beyond it (measured 350 and 603 with
+    # the drift, 676 and 785 without)
     pose_covariance = np.diag([np.radians(10.0)] * 3 + [0.05] * 3) ** 2
     for offset_m in (None, ARM_OFFSET_M):
         recording = synthetic_recording(600, seed, time_offset_s=0.04)[0]

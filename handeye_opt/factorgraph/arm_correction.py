@@ -114,13 +114,19 @@ class TolerantFit:
     nuisances allowed for (:meth:`ArmCorrectionFilter.tolerant_fit`): ``fit``, the pose and shifts (at the
     detections' mean time ``mean_time_s`` with a drift, else NaN), its covariance the marginal of pose and
     contrasts (the nuisances integrated out); ``residual_scale``, the robust scale of its whitened
-    residuals (1 where the detections' sigmas are right); ``chi2``, the test's statistic,
-    :attr:`JointFit.disagreement_chi2` of the same fit with the sigmas scaled by ``residual_scale``."""
+    residuals (1 where the detections' sigmas are right; NaN where they are too few to tell); ``chi2``, the
+    test's statistic, :attr:`JointFit.disagreement_chi2` of the same fit with the sigmas scaled by
+    ``residual_scale`` (at the sigmas where it is NaN)."""
 
     fit: JointFit
     mean_time_s: float
     residual_scale: float
     chi2: float
+
+    def residual_px(self, sigma_px: float) -> float | None:
+        """The residual scale in px at confidence 1, for detections of ``sigma_px`` there, as the diagnostics
+        report it (to 0.01 px); None where it was not measured."""
+        return round(self.residual_scale * sigma_px, 2) if math.isfinite(self.residual_scale) else None
 
 
 def millimetres_by_psm(vectors_m: dict[str, NDArray[np.float64]]) -> dict[str, list[float]]:
@@ -158,6 +164,13 @@ start buffer, where the arms' mean velocities let a lag pass for arms apart, it 
 
 MAD_TO_SIGMA = 1.4826
 """A normal sample's standard deviation over its median absolute deviation."""
+
+MIN_SCALE_DEGREES_OF_FREEDOM = 60
+"""A test's fit measures its residuals' scale from at least this many rows beyond its parameters, else
+keeps the sigmas (scale NaN). The scale of a fewer rows' fit is low even with the degrees of freedom
+allowed for (against the same recording's 300 frames, 20 seeds of the synthetic rig: 0.88 +- 0.04 on 20
+detections, 40 rows, 24 beyond a drift- and lag-tolerant fit's 16 parameters; 0.95 +- 0.03 on 40), and
+would inflate the statistic; the window's start buffers on the synthetic rig have 12-60 detections."""
 
 MIN_TEST_SIGMA_PX = 0.5
 """The tests scale their detections' sigmas to the residuals' own scale (:attr:`TolerantFit.residual_scale`),
@@ -577,8 +590,8 @@ class ArmCorrectionFilter:
         the test's statistic as if the sigmas were the residuals' own. The fit returned stays the one at the
         sigmas, the model the correction then runs under; None if either fails."""
         fit = self._tolerant_steps(segments, poses, contrasts, pose_covariance, iterations)
-        if fit is None:
-            return None
+        if fit is None or not math.isfinite(fit.residual_scale):  # too few rows to tell
+            return fit
         rescaled = [
             replace(segment, detections=replace(segment.detections, sigmas=np.maximum(
                 fit.residual_scale * segment.detections.sigmas, MIN_TEST_SIGMA_PX)))
@@ -662,10 +675,13 @@ class ArmCorrectionFilter:
             covariance = np.linalg.inv(information)[np.ix_(last, last)]
         except np.linalg.LinAlgError:
             return None
-        # the last step's residuals, to first order, without the kernel's weights
+        # the last step's residuals, to first order, without the kernel's weights; a fit of `size` parameters
+        # leaves rows - size degrees of freedom in them
         post_fit = (r + J @ step) / np.concatenate(root_weights)
         fit = JointFit(poses[-1], contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T))
-        scale = float(MAD_TO_SIGMA * np.median(np.abs(post_fit)))
+        rows, scale = len(post_fit), math.nan
+        if rows - size >= MIN_SCALE_DEGREES_OF_FREEDOM:
+            scale = float(MAD_TO_SIGMA * np.median(np.abs(post_fit)) * math.sqrt(rows / (rows - size)))
         tolerant = TolerantFit(fit, mean_times_s[-1], scale, fit.disagreement_chi2)
         return tolerant if math.isfinite(tolerant.chi2) else None
 

@@ -533,7 +533,7 @@ def _initial_pose(
             else:
                 chi2_value = drift.chi2
                 info["arm_disagreement_chi2"] = round(chi2_value, 1)
-                info["arm_disagreement_residual_px"] = round(drift.residual_scale * g.sigma_px, 2)
+                info["arm_disagreement_residual_px"] = drift.residual_px(g.sigma_px)
                 # the 10 mm rule too is the test's, with the lag and drift allowed for: on 120 frames of the
                 # synthetic rig a 40 ms lag put the arms 10.2 mm apart in the joint fit (chi-square 0.7)
                 difference_mm = largest_difference_mm(drift.fit.shifts)

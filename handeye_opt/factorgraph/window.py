@@ -619,7 +619,7 @@ class WindowSession:
         if tolerant is not None:
             self._report_disagreement(tolerant.fit)
             self._stats["arm_disagreement_chi2"] = round(tolerant.chi2, 1)
-            self._stats["arm_disagreement_residual_px"] = round(tolerant.residual_scale * self._g.sigma_px, 2)
+            self._stats["arm_disagreement_residual_px"] = tolerant.residual_px(self._g.sigma_px)
         return tolerant
 
     def _check_disagreement(self, frames: list[_PendingFrame], T_cam_ecm: NDArray[np.float64]) -> bool:
@@ -732,7 +732,7 @@ class WindowSession:
         self._arm_tests.append({
             "frame": index, "frames": self._retest.frames, "segments": len(segments), "chi2": chi2,
             "mm": difference_mm, "correction_on": calls,
-            "residual_px": None if drift is None else round(drift.residual_scale * self._g.sigma_px, 2),
+            "residual_px": None if drift is None else drift.residual_px(self._g.sigma_px),
         })  # fmt: skip
         return drift if calls else None
 
