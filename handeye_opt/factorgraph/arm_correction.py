@@ -676,12 +676,12 @@ class ArmCorrectionFilter:
         except np.linalg.LinAlgError:
             return None
         # the last step's residuals, to first order, without the kernel's weights; a fit of `size` parameters
-        # leaves rows - size degrees of freedom in them
+        # leaves row_count - size degrees of freedom in them
         post_fit = (r + J @ step) / np.concatenate(root_weights)
         fit = JointFit(poses[-1], contrasts, self._shifts_of(contrasts), 0.5 * (covariance + covariance.T))
-        rows, scale = len(post_fit), math.nan
-        if rows - size >= MIN_SCALE_DEGREES_OF_FREEDOM:
-            scale = float(MAD_TO_SIGMA * np.median(np.abs(post_fit)) * math.sqrt(rows / (rows - size)))
+        row_count, scale = len(post_fit), math.nan
+        if row_count - size >= MIN_SCALE_DEGREES_OF_FREEDOM:
+            scale = float(MAD_TO_SIGMA * np.median(np.abs(post_fit)) * math.sqrt(row_count / (row_count - size)))
         tolerant = TolerantFit(fit, mean_times_s[-1], scale, fit.disagreement_chi2)
         return tolerant if math.isfinite(tolerant.chi2) else None
 
