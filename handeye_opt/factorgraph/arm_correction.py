@@ -329,6 +329,17 @@ def largest_difference_mm(shifts_m: NDArray[np.float64]) -> float:
     return round(1e3 * float(np.linalg.norm(differences, axis=2).max()), 3)
 
 
+def setup_joint_advice(arms: int) -> str:
+    """The last fix in the list of a start that failed: the arm correction, for poses through the setup
+    joints; empty with one arm, whose shift is a translation of the hand-eye (nothing to correct)."""
+    if arms < 2:
+        return ""
+    return (
+        ", or, for arms whose kinematics disagree by centimetres (poses through the setup joints), "
+        "psm_correction_mm (e.g. 2)"
+    )
+
+
 def disagreement_warning(method: str, difference_mm: float) -> str | None:
     """The warning for uncorrected arms ``difference_mm`` apart, or None within :data:`DISAGREEMENT_WARNED_MM`."""
     if not difference_mm > DISAGREEMENT_WARNED_MM:
@@ -634,7 +645,7 @@ class ArmCorrectionFilter:
             blocks, residual, root_weights = [], [], []
             for s, segment in enumerate(segments):
                 detections, times_s = segment.detections, segment.times_s
-                rows = self._rows(poses[s], shifts, detections)
+                rows = self._rows(poses[s], shifts, detections, with_root_weights=True)
                 if rows is None:
                     return None
                 J, r, valid, root_weight = rows
@@ -783,11 +794,17 @@ class ArmCorrectionFilter:
         )  # fmt: skip
 
     def _rows(
-        self, T_cam_ecm: NDArray[np.float64], shifts: NDArray[np.float64], detections: ArmDetections
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]] | None:
+        self,
+        T_cam_ecm: NDArray[np.float64],
+        shifts: NDArray[np.float64],
+        detections: ArmDetections,
+        *,
+        with_root_weights: bool = False,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64] | None] | None:
         """Robust Gauss-Newton rows ``(2 M, 6 + 3 (A - 1))`` and ``(2 M,)`` at the pose and the arms' ``shifts
-        (A, 3)``, the mask ``(K,)`` of the detections they are of (those in front of the camera), and the
-        rows' root kernel weights ``(2 M,)``; or None."""
+        (A, 3)``, the mask ``(K,)`` of the detections they are of (those in front of the camera), and, if
+        asked for (the tests' residual scale; not on the per-frame update), the rows' root kernel weights
+        ``(2 M,)``; or None."""
         if not len(detections.points_ecm):
             return None
         at = self._residuals(T_cam_ecm, shifts, detections, with_jacobian=True)
@@ -799,6 +816,11 @@ class ArmCorrectionFilter:
         # basis rows of that arm it is the derivative in the contrasts
         J_contrasts = J_pose[:, :, 3:] @ self._arm_basis[detections.arm[valid]]
         J = np.concatenate([J_pose, J_contrasts], axis=2).reshape(-1, self._size)
-        distance = at.distance[valid]
-        root_weight = np.divide(np.hypot(r[:, 0], r[:, 1]), distance, out=np.ones_like(distance), where=distance > 0)
-        return J, r.reshape(-1), valid, np.repeat(root_weight, 2)
+        root_weights = None
+        if with_root_weights:  # the whitened residual is the distance times the root weight
+            distance = at.distance[valid]
+            root_weight = np.divide(
+                np.hypot(r[:, 0], r[:, 1]), distance, out=np.ones_like(distance), where=distance > 0
+            )
+            root_weights = np.repeat(root_weight, 2)
+        return J, r.reshape(-1), valid, root_weights

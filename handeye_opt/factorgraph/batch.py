@@ -36,6 +36,7 @@ from .arm_correction import (
     log_auto_correction,
     millimetres_by_psm,
     offset_disagreement_warning,
+    setup_joint_advice,
     start_sample,
 )
 from .factors import (
@@ -565,15 +566,10 @@ def _initial_pose(
             f"arms {difference_mm:.1f} mm apart at chi-square {info['arm_disagreement_chi2']:g}: within chance and "
             f"within {DISAGREEMENT_WARNED_MM:g} mm)"
         )
-    arms = (  # one arm: nothing to correct
-        ", or, for arms whose kinematics disagree by centimetres (poses through the setup joints), "
-        f"psm_correction_mm (e.g. 2){tested}"
-        if len(psms) >= 2
-        else ""
-    )
-    raise DegenerateMotionError(
+    raise DegenerateMotionError(  # the test, and so `tested`, runs with two arms or more only
         f"recording {recording.name!r}: no PnP pose of the hand-eye fits its {int(use.sum())} usable "
         f"detections within {np.degrees(config.nominal_tolerance_rad):.0f} deg of the nominal rig; record "
         "more frames with the instruments moving through the view, lower min_confidence, set "
-        f"nominal_roll_deg / nominal_tolerance_deg for a camera mounted differently{arms}"
+        f"nominal_roll_deg / nominal_tolerance_deg for a camera mounted differently{setup_joint_advice(len(psms))}"
+        f"{tested}"
     )

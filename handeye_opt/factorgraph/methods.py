@@ -12,7 +12,7 @@ from ..errors import DegenerateMotionError, ParameterError
 from ..estimate import Estimate
 from ..methods.base import Method, OnlineMethod, Param, StreamSpec, parse_bool
 from ..recording import Recording
-from .arm_correction import ArmCorrectionConfig
+from .arm_correction import ArmCorrectionConfig, setup_joint_advice
 from .batch import SOLVERS, BatchConfig, solve_batch
 from .change import ChangeConfig
 from .factors import ROBUST_KERNELS
@@ -259,11 +259,8 @@ def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params:
         f"{params['nominal_tolerance_deg']:g} deg of the nominal rig",
     ]
     arms = (
-        ", or, for arms whose kinematics disagree by centimetres (poses through the setup joints), "
-        "psm_correction_mm (e.g. 2)"
-        if diagnostics["init_refused_nominal"]
-        and recording.n_frames >= WindowConfig.init_max_frames
-        and len({keypoint.psm for keypoint in recording.keypoints.values()}) >= 2  # one arm: nothing to correct
+        setup_joint_advice(len({keypoint.psm for keypoint in recording.keypoints.values()}))
+        if diagnostics["init_refused_nominal"] and recording.n_frames >= WindowConfig.init_max_frames
         else ""
     )
     return (

@@ -43,6 +43,7 @@ from .arm_correction import (
     log_auto_correction,
     millimetres_by_psm,
     offset_disagreement_warning,
+    setup_joint_advice,
 )
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
 from .factors import (
@@ -485,17 +486,11 @@ class WindowSession:
         if frames < self.config.init_max_frames or self._arms is not None or self._refusal_warned:
             return
         self._refusal_warned = True
-        arms = (
-            "; arms whose kinematics disagree by centimetres (poses through the setup joints) need "
-            "psm_correction_mm (e.g. 2)"
-            if len(self._arm_psms) >= 2
-            else ""
-        )
         logger.warning(
             "gtsam-window: the PnP start over %d buffered frames is more than nominal_tolerance_deg=%g from the "
             "nominal rig, and the window has not started. A camera mounted otherwise is told by "
             "nominal_roll_deg / nominal_tolerance_deg%s",
-            frames, math.degrees(self.config.nominal_tolerance_rad), arms,
+            frames, math.degrees(self.config.nominal_tolerance_rad), setup_joint_advice(len(self._arm_psms)),
         )  # fmt: skip
 
     def _begin(self, frames: list[_PendingFrame], prior_cov: NDArray[np.float64]) -> None:
