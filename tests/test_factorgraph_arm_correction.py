@@ -18,6 +18,7 @@ from handeye_opt.factorgraph.arm_correction import (
     ArmDetections,
     SampleSegment,
     StartSample,
+    recording_samples,
     start_sample,
     zero_sum_basis,
 )
@@ -443,7 +444,7 @@ def test_the_segmented_test_fits_a_pose_per_segment_and_the_arms_across_them(see
         if offset:
             recording = with_arm_offset(recording, "psm1", ARM_OFFSET_M)
         arms, T_start, detections, times_s = _start_test_inputs(recording)
-        one_pose = arms.tolerant_test(T_start, pose_covariance, detections, times_s)
+        one_pose = _one_run_test(arms, T_start, pose_covariance, detections, times_s)
         sides = [np.flatnonzero(times_s < recording.time[150]), np.flatnonzero(times_s >= recording.time[150])]
         segments = [
             SampleSegment(recording.truth.T_cam_ecm[frame], detections.take(side), times_s[side])
@@ -460,9 +461,10 @@ def test_the_segmented_test_fits_a_pose_per_segment_and_the_arms_across_them(see
         assert np.all(np.abs(segmented.fit.shifts - np.stack([-ARM_OFFSET_M, ARM_OFFSET_M]) / 2) < 4.0 * sigmas)
 
 
-def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
+def test_the_start_sample_of_a_stream_is_the_batchs_first_run() -> None:
     # frames with detections on every 3rd frame (two arms' tips), as a stream: full after 300 of them, its
-    # sample the batch's start_sample of the same detections, each at its frame's time on the stream's clock
+    # sample the batch's first run of the same detections (its start_sample), each at its frame's time on
+    # the stream's clock
     sample = StartSample()
     dt = 1.0 / 30.0
     for index in range(1200):
@@ -473,7 +475,7 @@ def test_the_start_sample_of_a_stream_is_the_batchs() -> None:
     T_open = make_transform(np.eye(3), np.array([0.0, 0.0, 0.1]))
     (segment,) = sample.sample(T_open)
     frame = np.repeat(np.arange(0, 900, 3), 2)
-    chosen = start_sample(frame)
+    chosen = recording_samples(frame)[0]
     np.testing.assert_array_equal(segment.detections.points_ecm[:, 0], frame[chosen])
     np.testing.assert_allclose(segment.times_s, (frame[chosen] + 1) * dt)
     np.testing.assert_array_equal(segment.T_start, T_open)
@@ -512,8 +514,8 @@ def test_the_sample_keeps_the_segments_between_declared_changes() -> None:
 
 
 def _start_test_inputs(recording):
-    """The batch's start test's inputs on ``recording``: its filter, the PnP pose, the sample (with the points'
-    central-difference velocities, as the batch's) and its times."""
+    """The inputs of the batch's test of its first run on ``recording``: its filter, the PnP pose, the sample
+    (with the points' central-difference velocities, as the batch's) and its times."""
     names = list(recording.keypoints)
     points = np.concatenate([recording.points_ecm(n) for n in names])
     velocities = np.concatenate([central_velocities(recording.points_ecm(n), recording.time) for n in names])
@@ -536,6 +538,11 @@ def _without_velocities(detections: ArmDetections) -> ArmDetections:
 
 
 ARM_OFFSET_M = np.array([3.0, -2.0, 1.0]) * 1e-3  # psm1's kinematics 3.7 mm off
+
+
+def _one_run_test(arms, T_start, pose_covariance, detections, times_s):
+    """The drift- and lag-tolerant test of one run of ``detections`` at ``times_s``, its fit from ``T_start``."""
+    return arms.segmented_test([SampleSegment(T_start, detections, times_s)], pose_covariance)
 
 
 @pytest.mark.parametrize("seed", [2, 6])
@@ -572,8 +579,8 @@ def test_the_tests_scale_their_statistic_to_the_residuals_so_a_widened_sigma_kee
             recording = with_arm_offset(recording, "psm1", offset_m)
         arms, T_start, detections, times_s = _start_test_inputs(recording)
         widened = dataclasses.replace(detections, sigmas=8.0 * detections.sigmas)
-        at_sigma = arms.tolerant_test(T_start, pose_covariance, detections, times_s)
-        at_widened = arms.tolerant_test(T_start, pose_covariance, widened, times_s)
+        at_sigma = _one_run_test(arms, T_start, pose_covariance, detections, times_s)
+        at_widened = _one_run_test(arms, T_start, pose_covariance, widened, times_s)
         assert at_widened.residual_scale * 8.0 == pytest.approx(at_sigma.residual_scale, rel=0.1)
         if offset_m is None:
             assert at_sigma.chi2 < 16.3 and at_widened.chi2 < 16.3
@@ -590,10 +597,10 @@ def test_a_tests_residual_scale_allows_for_its_fits_degrees_of_freedom() -> None
     ratios = []
     for seed in range(20):
         arms, T_start, detections, times_s = _start_test_inputs(synthetic_recording(300, seed, outlier_rate=0.0)[0])
-        full = arms.tolerant_test(T_start, pose_covariance, detections, times_s)
+        full = _one_run_test(arms, T_start, pose_covariance, detections, times_s)
         samples = [np.arange(0, len(times_s), len(times_s) // count)[:count] for count in (40, 20)]
         sample, few = (
-            arms.tolerant_test(T_start, pose_covariance, detections.take(taken), times_s[taken]) for taken in samples
+            _one_run_test(arms, T_start, pose_covariance, detections.take(taken), times_s[taken]) for taken in samples
         )
         ratios.append(sample.residual_scale / full.residual_scale)
         assert np.isnan(few.residual_scale) and few.residual_px(SIGMA_PX) is None
@@ -697,6 +704,51 @@ def test_the_batchs_10_mm_rule_is_the_lag_tolerant_tests() -> None:
     d = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False).diagnostics
     assert d["arm_disagreement_mm"] > 10.0 and d["arm_disagreement_chi2"] < 16.3
     assert not d["psm_correction_auto_on"]
+
+
+def test_the_batchs_test_gathers_the_whole_recording_segment_by_segment() -> None:
+    # psm1 0.6 mm off on the synthetic rig, 1200 frames, seed 0: over the first 300 frames alone the test
+    # reads chi-square 10.1, within chance, as the batch's test did when it read no more; over the
+    # recording's four segments of 300 frames, each with its own pose and drift, 65.5. The non-centrality
+    # adds up over the segments (4x the first's on average; measured 2.9-6.5x on seeds 0-2 at 0.6 and 1.2 mm,
+    # as each segment's motion sees the offset differently), and the correction turns on
+    b = np.array([1.0, -0.6, 0.4]) / np.linalg.norm([1.0, -0.6, 0.4]) * 0.6e-3
+    recording = with_arm_offset(synthetic_recording(1200, seed=0)[0], "psm1", b)
+    whole = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, covariance=False).diagnostics
+    first = GtsamBatchMethod().solve(recording.slice(0, 300), sigma_px=SIGMA_PX, covariance=False).diagnostics
+    assert first["arm_disagreement_chi2"] < 16.3 < whole["arm_disagreement_chi2"]
+    assert 2.0 < whole["arm_disagreement_chi2"] / first["arm_disagreement_chi2"] < 8.0
+    assert whole["psm_correction_auto_on"] and not first["psm_correction_auto_on"]
+
+
+@pytest.mark.parametrize(
+    ("frames_with_detections", "runs"),
+    [
+        (np.arange(0, 1200, 2), [(0, 598), (600, 1198)]),
+        (np.arange(1050), [(0, 299), (300, 599), (600, 899), (900, 1049)]),
+        (np.arange(950), [(0, 299), (300, 599), (600, 949)]),
+        (np.arange(350, 500), [(350, 499)]),
+        (np.zeros(0, dtype=int), []),
+        (np.arange(4500), [(300 * r, 300 * r + 299) for r in (0, 2, 3, 5, 6, 8, 9, 11, 12, 14)]),
+    ],
+)
+def test_the_batch_samples_its_recording_in_runs_of_300_frames_with_detections(
+    frames_with_detections: np.ndarray, runs: list[tuple[int, int]]
+) -> None:
+    # two detections a frame: runs of 300 frames with detections (every 2nd frame: 600 frames apart), a
+    # last one of 100 or more its own (150 frames), one of fewer joined to the one before (50), at most 10
+    # runs spread from the first to the last (15 runs); of each run whole frames, every k-th of them, about
+    # 120 detections, from its first to within a stride of its last. The first run's is the start sample,
+    # as the window's second test samples its stream
+    frame = np.repeat(frames_with_detections, 2)
+    samples = recording_samples(frame)
+    assert len(samples) == len(runs)
+    for sample, (first, last) in zip(samples, runs, strict=True):
+        chosen = frame[sample]
+        assert chosen.min() == first and last - 10 < chosen.max() <= last
+        assert 100 <= len(sample) <= 130 and len(set(chosen)) * 2 == len(sample)
+    if runs:  # the first 300 frames with detections, or all of fewer
+        np.testing.assert_array_equal(samples[0], start_sample(frame))
 
 
 def test_with_a_time_offset_arms_apart_are_warned_of(caplog) -> None:

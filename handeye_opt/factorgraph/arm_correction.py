@@ -14,6 +14,7 @@ is a translation of the hand-eye, and is left to it. With one arm there is nothi
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Sequence
@@ -23,6 +24,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
+from threadpoolctl import ThreadpoolController
 
 from ..geometry import rotation_error
 from .factors import LeanCamera
@@ -182,18 +184,24 @@ TOLERANT_ITERATIONS = 5
 
 
 DISAGREEMENT_DETECTIONS = 120
-"""The start's test of the arms' disagreement fits about this many detections (every k-th frame's): a
-few ms once, where all of a few hundred frames' cost 20 ms."""
+"""The start's test of the arms' disagreement fits about this many detections (every k-th frame's), as does
+each segment of the later tests': a few ms a segment, where all of a few hundred frames' cost 20 ms."""
 
 DISAGREEMENT_FRAMES = 300
-"""``gtsam-batch`` tests its first this many frames with detections, and the window again once it has seen
-them (since its start, or its last declared change); the window's start tests its start buffer (at most
-300 frames)."""
+"""``gtsam-batch`` tests its recording in runs of this many frames with detections (:func:`recording_samples`),
+the window again once it has seen this many (since its start, or its last declared change); the window's
+start tests its start buffer (at most 300 frames)."""
+
+DISAGREEMENT_RUNS = 10
+"""``gtsam-batch``'s test fits at most this many runs of :data:`DISAGREEMENT_FRAMES` frames, spread evenly
+over a longer recording: ten runs' worth of power, where each run adds 12 parameters to a dense fit
+(3000 frames: 0.1 s more than the first run's alone)."""
 
 DISAGREEMENT_MIN_FRAMES = 100
 """A change of the hand-eye declared before the window's second test has the frames before it tested (in
 the segments since the last test) when at least this many have detections (arms whose kinematics disagree
-set off changes every ~200 frames, so the test would otherwise wait for 300 frames without one)."""
+set off changes every ~200 frames, so the test would otherwise wait for 300 frames without one); the
+batch's last run is a segment of its own with at least this many."""
 
 
 def start_sample(frame: NDArray[np.intp], detections: int = DISAGREEMENT_DETECTIONS) -> NDArray[np.intp]:
@@ -204,8 +212,33 @@ def start_sample(frame: NDArray[np.intp], detections: int = DISAGREEMENT_DETECTI
     if not len(frames):
         return np.zeros(0, dtype=np.intp)
     early = np.flatnonzero(frame <= frames[-1])
-    stride = max(1, math.ceil(len(early) / detections))
-    return early[np.searchsorted(frames, frame[early]) % stride == 0]
+    return early[_every_kth_frame(frame[early], detections)]
+
+
+def _every_kth_frame(frame: NDArray[np.intp], detections: int) -> NDArray[np.bool_]:
+    """Which of the detections, given each one's frame index ``(K,)``, are of every k-th of their frames,
+    about ``detections`` of them (a frame's detections are taken together)."""
+    frames = np.unique(frame)
+    stride = max(1, math.ceil(len(frame) / detections))
+    return np.searchsorted(frames, frame) % stride == 0
+
+
+def recording_samples(frame: NDArray[np.intp], detections: int = DISAGREEMENT_DETECTIONS) -> list[NDArray[np.intp]]:
+    """Indices of the detections, given each one's frame index ``(K,)``, that ``gtsam-batch``'s test of the
+    arms' disagreement fits, by segment: the frames with detections in runs of :data:`DISAGREEMENT_FRAMES`
+    (a last run of fewer than :data:`DISAGREEMENT_MIN_FRAMES` joins the one before), at most
+    :data:`DISAGREEMENT_RUNS` of them spread evenly over the recording, each run's every k-th frame, about
+    ``detections``. A recording's test of its segments (:meth:`ArmCorrectionFilter.segmented_test`) grows
+    in power with its length, as the window's second test does with its own."""
+    frames = np.unique(frame)  # sorted
+    if not len(frames):
+        return []
+    runs = max(1, len(frames) // DISAGREEMENT_FRAMES + (len(frames) % DISAGREEMENT_FRAMES >= DISAGREEMENT_MIN_FRAMES))
+    run_of_frame = np.minimum(np.arange(len(frames)) // DISAGREEMENT_FRAMES, runs - 1)
+    run = run_of_frame[np.searchsorted(frames, frame)]
+    kept = np.unique(np.round(np.linspace(0, runs - 1, min(runs, DISAGREEMENT_RUNS))).astype(np.intp))
+    members = [np.flatnonzero(run == r) for r in kept]
+    return [indices[_every_kth_frame(frame[indices], detections)] for indices in members]
 
 
 def disagreement_calls_for_correction(difference_mm: float, chi2_value: float, degrees_of_freedom: int) -> bool:
@@ -229,8 +262,8 @@ class SampleSegment:
 
 class StartSample:
     """A stream's detections over its first :data:`DISAGREEMENT_FRAMES` frames with detections (uncorrected
-    kinematic points), for the window's second test of the arms' disagreement, the batch's
-    (:func:`start_sample` of them, tolerant of a drift), in segments that the window closes at each
+    kinematic points), for the window's second test of the arms' disagreement, as the batch's of its first
+    run (:func:`start_sample` of them, tolerant of a drift), in segments that the window closes at each
     declared change of the hand-eye (:meth:`close_segment`)."""
 
     def __init__(self) -> None:
@@ -388,6 +421,12 @@ def zero_sum_basis(arms: int) -> NDArray[np.float64]:
     return np.kron(helmert, np.eye(3))
 
 
+@functools.cache
+def _blas() -> ThreadpoolController:
+    """The process's BLAS thread pools, found once (~1 ms; a limit on them then costs ~10 us)."""
+    return ThreadpoolController()
+
+
 class ArmCorrectionFilter:
     """The arms' shifts ``(A, 3)`` m in the ECM frame and a hand-eye ``T_cam_ecm``, one robust
     Gauss-Newton step a frame (an extended information filter on ``[xi (6), contrasts (3 (A - 1))]``).
@@ -540,24 +579,6 @@ class ArmCorrectionFilter:
         segment = SampleSegment(T_start, detections, times_s)
         return self._rescaled_steps([segment], [fit.T_cam_ecm], fit.contrasts, pose_covariance, iterations)
 
-    def tolerant_test(
-        self,
-        T_start: NDArray[np.float64],
-        pose_covariance: NDArray[np.float64],
-        detections: ArmDetections,
-        times_s: NDArray[np.float64] | None = None,
-        *,
-        T_nominal: NDArray[np.float64] | None = None,
-        max_deviation_rad: float = math.pi,
-    ) -> TolerantFit | None:
-        """The test of the arms' disagreement on ``detections``: the :meth:`joint_fit` from ``T_start (4, 4)``
-        under ``pose_covariance (6, 6)`` (and the nominal check), then :meth:`tolerant_fit` (drift-tolerant
-        given the detections' times ``times_s (K,)`` s); None if either fails."""
-        fit = self.joint_fit(
-            T_start, pose_covariance, detections, T_nominal=T_nominal, max_deviation_rad=max_deviation_rad
-        )
-        return None if fit is None else self.tolerant_fit(fit, T_start, pose_covariance, detections, times_s)
-
     def segmented_test(
         self,
         segments: Sequence[SampleSegment],
@@ -600,15 +621,18 @@ class ArmCorrectionFilter:
         sigmas scaled by the fit's :attr:`~TolerantFit.residual_scale` (to at least :data:`MIN_TEST_SIGMA_PX`):
         the test's statistic as if the sigmas were the residuals' own. The fit returned stays the one at the
         sigmas, the model the correction then runs under; None if either fails."""
-        fit = self._tolerant_steps(segments, poses, contrasts, pose_covariance, iterations)
-        if fit is None or not math.isfinite(fit.residual_scale):  # too few rows to tell
-            return fit
-        rescaled = [
-            replace(segment, detections=replace(segment.detections, sigmas=np.maximum(
-                fit.residual_scale * segment.detections.sigmas, MIN_TEST_SIGMA_PX)))
-            for segment in segments
-        ]  # fmt: skip
-        on_scale = self._tolerant_steps(rescaled, poses, contrasts, pose_covariance, iterations)
+        # on one BLAS thread: OpenBLAS threads the batch's fit over ten runs (2400 rows, 124 parameters), and
+        # with the other core busy it took 0.4-1.7 s there instead of 0.07 s
+        with _blas().limit(limits=1, user_api="blas"):
+            fit = self._tolerant_steps(segments, poses, contrasts, pose_covariance, iterations)
+            if fit is None or not math.isfinite(fit.residual_scale):  # too few rows to tell
+                return fit
+            rescaled = [
+                replace(segment, detections=replace(segment.detections, sigmas=np.maximum(
+                    fit.residual_scale * segment.detections.sigmas, MIN_TEST_SIGMA_PX)))
+                for segment in segments
+            ]  # fmt: skip
+            on_scale = self._tolerant_steps(rescaled, poses, contrasts, pose_covariance, iterations)
         return None if on_scale is None else replace(fit, chi2=on_scale.chi2)
 
     def _tolerant_steps(

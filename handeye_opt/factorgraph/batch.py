@@ -30,14 +30,15 @@ from .arm_correction import (
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
+    SampleSegment,
     disagreement_calls_for_correction,
     disagreement_warning,
     largest_difference_mm,
     log_auto_correction,
     millimetres_by_psm,
     offset_disagreement_warning,
+    recording_samples,
     setup_joint_advice,
-    start_sample,
 )
 from .factors import (
     CallbackCounters,
@@ -452,11 +453,12 @@ def _initial_pose(
     Robust PnP over every usable detection, checked against the nominal rig (no acceptance limit: the
     graph that follows sees the same detections). With two arms or more the pose and the arms' shifts are
     also fitted jointly from it (as the window's arm correction starts), under the correction's sigma or,
-    without it, the guesses' 2 mm: how far apart the arms are (``arm_disagreement_mm``,
-    ``arm_disagreement_chi2``). Uncorrected arms apart beyond chance or more than 10 mm turn the
-    correction on at 2 mm (``psm_correction_auto``); without that, arms more than 10 mm apart are warned
-    of. With the correction the joint fit is the start (``init_joint_fit``), from the nominal rig when no
-    single pose is within the nominal check (arms centimetres apart).
+    without it, the guesses' 2 mm: how far apart the arms are (``arm_disagreement_mm``; uncorrected, the
+    test over the recording's runs of 300 frames, ``arm_disagreement_chi2``:
+    :func:`~handeye_opt.factorgraph.arm_correction.recording_samples`). Uncorrected arms apart beyond
+    chance or more than 10 mm turn the correction on at 2 mm (``psm_correction_auto``); without that, arms
+    more than 10 mm apart are warned of. With the correction the joint fit is the start (``init_joint_fit``),
+    from the nominal rig when no single pose is within the nominal check (arms centimetres apart).
     """
     g = config.graph
     names = tuple(recording.keypoints)
@@ -519,16 +521,18 @@ def _initial_pose(
         difference_mm = info["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
         chi2_value = math.nan  # not tested
         if not corrected:
-            # on the first frames only (start_sample): over a whole recording the test's drift term, one
-            # velocity, would not follow a drift that turns. From the nominal rig where no PnP pose was
-            # within its tolerance, as the joint fit: arms centimetres apart keep a PnP from it, but so may
-            # a lag of the video, which the test allows for
-            start = start_sample(frame)
-            sample = ArmDetections(points[start], arm[start], pixels[start], sigmas[start], velocities[start])
-            drift = arms.tolerant_test(
-                T_start, pose_covariance, sample, recording.time[frame[start]],
-                T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad,
-            )  # fmt: skip
+            # over the whole recording in segments of 300 frames, a pose and a drift each (one velocity
+            # would not follow a drift that turns over a recording). From the nominal rig where no PnP pose
+            # was within its tolerance, as the joint fit: arms centimetres apart keep a PnP from it, but so
+            # may a lag of the video, which the test allows for
+            segments = [
+                SampleSegment(T_start, ArmDetections(points[i], arm[i], pixels[i], sigmas[i], velocities[i]),
+                              recording.time[frame[i]])
+                for i in recording_samples(frame)
+            ]  # fmt: skip
+            drift = arms.segmented_test(
+                segments, pose_covariance, T_nominal=T_nominal, max_deviation_rad=config.nominal_tolerance_rad
+            )
             if drift is None:
                 logger.debug("gtsam-batch: the start's test of the arms' disagreement found no fit")
             else:
