@@ -301,11 +301,13 @@ def test_exact_kinematics_leave_the_automatic_correction_off(frames: int, drift:
     for estimate in (window, batch):
         assert estimate.diagnostics["arm_disagreement_chi2"] < 16.3
         assert not estimate.diagnostics["psm_correction_auto_on"] and estimate.psm_correction_m is None
-    # the window's second test, once 300 frames with detections are in, is the batch's on the same frames
-    # (measured 0.1-11.0 on seeds 0-5 of 600-2000 frames, constant and drifting)
+    # the window tests each run of 300 frames with detections, as the batch tests one (measured 0.1-11.0 on
+    # seeds 0-5 of 600-2000 frames, constant and drifting): three by frame 1000
     if frames >= 1000:
-        assert 300 <= window.diagnostics["arm_retest_frame"] < 320
-        assert window.diagnostics["arm_retest_chi2"] < 16.3
+        tests = window.diagnostics["arm_retests"]
+        assert [round(test["frame"] / 300) for test in tests] == [1, 2, 3]
+        assert all(test["chi2"] < 16.3 and not test["correction_on"] for test in tests)
+        assert window.diagnostics["arm_retest_frame"] == tests[-1]["frame"]
 
 
 @pytest.mark.parametrize(("seed", "tested"), [(0, "before the change declared at frame 201"), (2, "over 300 frames")])
@@ -336,6 +338,38 @@ def test_the_windows_second_test_turns_the_correction_on_where_its_start_could_n
     uncorrected = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
     assert uncorrected.diagnostics["arm_retest_frame"] is None
     assert tip_rms_mm(estimate, recording, start=400) < 0.5 < 1.5 < tip_rms_mm(uncorrected, recording, start=400)
+
+
+def test_the_window_tests_each_run_so_an_arm_that_goes_wrong_later_is_found() -> None:
+    # psm1's kinematics 3.7 mm off from frame 650 of 1200 on the synthetic rig, seed 0: the start's test and
+    # the first two runs' find the arms within chance (measured chi-square 0.3, 0.6 and 1.7; 0.1-3.7 on
+    # seeds 0-3), the third run's, at frame 908, far beyond (713; 376-713), and the correction turns on
+    # there. The placed tips are 0.24 mm off after frame 1000, against 2.65 mm uncorrected
+    recording = synthetic_recording(1200, seed=0)[0]
+    reported = dict(recording.T_ecm_psm)
+    reported["psm1"] = reported["psm1"].copy()
+    reported["psm1"][650:, :3, 3] += ARM_OFFSET_M
+    recording = dataclasses.replace(recording, T_ecm_psm=reported)
+    estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX)
+    d = estimate.diagnostics
+    tests = d["arm_retests"]
+    assert d["arm_disagreement_chi2"] < 16.3 and d["psm_correction_auto_on"]
+    assert [test["correction_on"] for test in tests] == [False, False, True]
+    assert tests[0]["chi2"] < 16.3 and tests[1]["chi2"] < 16.3 and tests[2]["chi2"] > 200.0
+    assert 650 + 100 < tests[2]["frame"] < 1000  # the run after the onset (the test's sample straddles it)
+    uncorrected = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
+    assert tip_rms_mm(estimate, recording, start=1000) < 0.5 < 1.5 < tip_rms_mm(uncorrected, recording, start=1000)
+
+
+def test_the_window_tests_at_most_10_runs() -> None:
+    # exact arms over 3400 frames, seed 1: a test on each of the first 10 runs of 300 frames with detections
+    # (measured chi-square 0.4-7.0), none beyond chance, and none after them, so a session's false alarm
+    # stays about 10 x 1e-3
+    d = GtsamWindowMethod().solve(synthetic_recording(3400, seed=1)[0], sigma_px=SIGMA_PX).diagnostics
+    tests = d["arm_retests"]
+    assert [round(test["frame"] / 300) for test in tests] == list(range(1, 11))
+    assert all(test["chi2"] < 16.3 and not test["correction_on"] for test in tests)
+    assert not d["psm_correction_auto_on"]
 
 
 def test_a_window_started_from_the_nominal_rig_is_corrected_by_the_second_test() -> None:
@@ -416,7 +450,7 @@ def test_changes_before_the_second_test_are_tested_over_the_segments_between_the
 
 def test_changes_that_keep_the_second_test_from_running_are_warned_of(caplog) -> None:
     # a video 100 ms behind exact kinematics (beyond the tests' lag model) sets off changes of the
-    # hand-eye, on seed 8 seven in 600 frames, four of them before the second test had 100 frames with
+    # hand-eye, on seed 8 seven in 600 frames, four of them before the next test had 100 frames with
     # detections since the last (its three tests, on two to four segments, find the arms within chance,
     # chi-square 0.3-3.2). The third such change is warned of, naming the fixes
     recording, _ = synthetic_recording(600, seed=8, time_offset_s=0.1)
@@ -424,7 +458,7 @@ def test_changes_that_keep_the_second_test_from_running_are_warned_of(caplog) ->
         d = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX).diagnostics
     assert d["arm_retests_starved"] >= 3 and not d["psm_correction_auto_on"]
     assert all(test["chi2"] < 16.3 for test in d["arm_retests"])
-    starved = [r.getMessage() for r in caplog.records if "before the arms' second test had" in r.getMessage()]
+    starved = [r.getMessage() for r in caplog.records if "before the arms' next test had" in r.getMessage()]
     assert len(starved) == 1 and "set psm_correction_mm" in starved[0] and "time_offset=true" in starved[0]
     assert any(f"declared by frame {frame}," in starved[0] for frame in d["change_frames"])
 

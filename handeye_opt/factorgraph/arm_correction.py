@@ -146,7 +146,7 @@ setup-joint errors of 15 mm per arm)."""
 DISAGREEMENT_FALSE_ALARM = 1e-3
 """Arms whose start's test puts them apart beyond this chance for kinematics that agree turn the
 automatic correction on, however few mm apart: :attr:`TolerantFit.chi2` (on the residuals' own scale),
-lag-tolerant in the window's start, drift- and lag-tolerant in the batch and the window's second test;
+lag-tolerant in the window's start, drift- and lag-tolerant in the batch and the window's later tests;
 the threshold for two arms is chi-square 16.3 on 3 degrees of freedom."""
 
 DRIFT_SIGMA = 1e-2
@@ -198,7 +198,7 @@ over a longer recording: ten runs' worth of power, where each run adds 12 parame
 (3000 frames: 0.1 s more than the first run's alone)."""
 
 DISAGREEMENT_MIN_FRAMES = 100
-"""A change of the hand-eye declared before the window's second test has the frames before it tested (in
+"""A change of the hand-eye declared before the window's next test has the frames before it tested (in
 the segments since the last test) when at least this many have detections (arms whose kinematics disagree
 set off changes every ~200 frames, so the test would otherwise wait for 300 frames without one); the
 batch's last run is a segment of its own with at least this many."""
@@ -229,7 +229,7 @@ def recording_samples(frame: NDArray[np.intp], detections: int = DISAGREEMENT_DE
     (a last run of fewer than :data:`DISAGREEMENT_MIN_FRAMES` joins the one before), at most
     :data:`DISAGREEMENT_RUNS` of them spread evenly over the recording, each run's every k-th frame, about
     ``detections``. A recording's test of its segments (:meth:`ArmCorrectionFilter.segmented_test`) grows
-    in power with its length, as the window's second test does with its own."""
+    in power with its length, as the window's tests do run by run."""
     frames = np.unique(frame)  # sorted
     if not len(frames):
         return []
@@ -261,10 +261,10 @@ class SampleSegment:
 
 
 class StartSample:
-    """A stream's detections over its first :data:`DISAGREEMENT_FRAMES` frames with detections (uncorrected
-    kinematic points), for the window's second test of the arms' disagreement, as the batch's of its first
-    run (:func:`start_sample` of them, tolerant of a drift), in segments that the window closes at each
-    declared change of the hand-eye (:meth:`close_segment`)."""
+    """A stream's detections over a run of :data:`DISAGREEMENT_FRAMES` frames with detections (uncorrected
+    kinematic points), for the window's later tests of the arms' disagreement, each as the batch's of its
+    first run (:func:`start_sample` of them, tolerant of a drift), in segments that the window closes at
+    each declared change of the hand-eye (:meth:`close_segment`); :meth:`restart` begins the next run."""
 
     def __init__(self) -> None:
         self._parts: list[ArmDetections] = []

@@ -30,6 +30,7 @@ from .arm_correction import (
     DISAGREEMENT_DETECTIONS,
     DISAGREEMENT_FRAMES,
     DISAGREEMENT_MIN_FRAMES,
+    DISAGREEMENT_RUNS,
     DISAGREEMENT_WARNED_MM,
     ArmCorrectionConfig,
     ArmCorrectionFilter,
@@ -87,7 +88,7 @@ from .time_offset import OFFSET_KEY, backward_velocities
 logger = logging.getLogger(__name__)
 
 _STARVED_TESTS_WARNED = 3
-"""Declared changes that come before the second test's sample has frames enough to test the arms, of which
+"""Declared changes that come before a later test's sample has frames enough to test the arms, of which
 the third is warned of (changes every ~200 frames are what arms 3.7 mm apart set off on the synthetic rig)."""
 
 _ASSUMED_RATE_HZ = 30.0
@@ -215,13 +216,14 @@ class WindowSession:
         self._shift_refreshes = 0
         if config.arm_correction is not None and len(self._arm_psms) >= 2:
             self._arms = self._arm_filter(config.arm_correction)
-        # the automatic correction, tested at the start and, once the first 300 frames with detections are in,
-        # again; not with the time offset: the tests allow for a lag to first order about zero, and a 150 ms
-        # one (4.5 frames) read as arms apart on 3 of 10 synthetic recordings, against none at 40 ms
+        # the automatic correction, tested at the start and on each of the next runs of 300 frames with
+        # detections, up to 10 of them; not with the time offset: the tests allow for a lag to first order
+        # about zero, and a 150 ms one (4.5 frames) read as arms apart on 3 of 10 synthetic recordings,
+        # against none at 40 ms
         self._auto_arms = None if self._g.estimate_offset else config.auto_arm_correction
         retest = self._auto_arms is not None and self._arms is None and len(self._arm_psms) >= 2
         self._retest = StartSample() if retest else None
-        self._arm_tests: list[dict[str, Any]] = []  # every second test, in the diagnostics
+        self._arm_tests: list[dict[str, Any]] = []  # every later test, in the diagnostics
         self._stats: dict[str, Any] = {
             "frames": 0, "init_frame": None, "init_method": None, "init_inliers": None, "init_rms_px": None,
             "init_joint_fit": False, "arm_disagreement_mm": None, "arm_disagreement_chi2": None,
@@ -330,7 +332,7 @@ class WindowSession:
                 self._arms.update(detections, dt)
                 self._refresh_shifts()
             elif self._retest is not None and self._retest.full:
-                self._second_test(pending)
+                self._test_run(pending)
         else:
             self._buffer.append(pending)
             if not self._try_initialise():
@@ -641,33 +643,36 @@ class WindowSession:
         """A fresh arm-correction filter over the session's arms, camera and robust kernel."""
         return ArmCorrectionFilter(len(self._arm_psms), config, self._lean, self._g.robust, self._g.robust_k)
 
-    def _second_test(self, frame: _PendingFrame) -> None:
-        """The automatic correction's second test, at ``frame``, once 300 frames with detections are in
-        (since the stream's first, or the last declared change): ``gtsam-batch``'s, a joint fit to every
-        k-th of them, tolerant of a drift and a lag. The start's test sees only the frames buffered before
-        the start (6-30 on the synthetic rig), where arms 3.7 mm apart were within chance on 4 of 4
-        recordings.
+    def _test_run(self, frame: _PendingFrame) -> None:
+        """The automatic correction's later test, at ``frame``, once 300 frames with detections are in
+        (since the stream's first, the last test, or the last declared change): ``gtsam-batch``'s of one
+        run, a joint fit to every k-th of them, tolerant of a drift and a lag; after one that finds the
+        arms within chance the next run is sampled (:meth:`_next_run`). The start's test sees only the
+        frames buffered before the start (6-30 on the synthetic rig), where arms 3.7 mm apart were within
+        chance on 4 of 4 recordings, and a disagreement may show only later (prostatectomy seed 16: 9.7,
+        97.5 and 541 on its three runs).
 
         Arms apart beyond chance, or more than 10 mm, turn the correction on, and the window restarts as at
         the start from the fit: the uncorrected window's pose is the compromise between the arms, hundreds
         of frames of its random walk from the corrected one. The fit's pose is that of the sample's mean
         time, its covariance inflated 4x as at the start and grown by the motion model's process noise
         from then to this frame (carrying it along the fitted velocity was worse on 6 of 9 recordings
-        with an arm offset: the velocity takes up part of the disagreement). This frame costs 10-25 ms (the
-        fit), once.
+        with an arm offset: the velocity takes up part of the disagreement). This frame costs 5-25 ms (the
+        fit), once a run.
         """
         drift = self._test_arms_again(frame.index, self._T)
         now_s = self._retest.clock_s
-        self._retest = None
         if drift is None:
+            self._next_run()
             return
+        self._retest = None
         _, Q = self._g.motion.state_transition(max(now_s - drift.mean_time_s, 0.0))
         self._restart_smoother(frame, drift.fit.T_cam_ecm, 4.0 * drift.fit.pose_covariance + Q[:6, :6])
         self._turn_correction_on(drift, f"over {DISAGREEMENT_FRAMES} frames with detections (at frame {frame.index})")
 
     def _test_before_change(self, frame: _PendingFrame, onset: int, T_before: NDArray[np.float64]) -> None:
         """On a change declared at ``frame`` (from frame ``onset``; the window's pose was ``T_before``) before
-        the second test: the sample's segment before the onset is closed, to be fitted from ``T_before``,
+        the run's test: the sample's segment before the onset is closed, to be fitted from ``T_before``,
         and the test runs on the frames before the onset once at least 100 have detections, one pose per
         segment (a sample that restarted at each change never filled where changes came every 40-110
         frames); after a test that finds the arms agree the sample starts afresh. Arms apart (whose
@@ -682,7 +687,7 @@ class WindowSession:
         recent = self._retest.split_at(onset)
         drift = self._test_arms_again(frame.index, T_before)
         if drift is None:
-            self._retest.restart()
+            self._next_run()
             return
         self._retest = None
         if recent is not None:
@@ -694,8 +699,16 @@ class WindowSession:
                 self._restart_smoother(frame, init.T_cam_ecm, 4.0 * init.covariance)
         self._turn_correction_on(drift, f"before the change declared at frame {frame.index}")
 
+    def _next_run(self) -> None:
+        """After a test that found the arms to agree, sample the next run of 300 frames with detections
+        afresh, until :data:`~handeye_opt.factorgraph.arm_correction.DISAGREEMENT_RUNS` tests have run."""
+        if len(self._arm_tests) < DISAGREEMENT_RUNS:
+            self._retest.restart()
+        else:
+            self._retest = None
+
     def _starved_tests(self) -> None:
-        """Count a declared change that came before the second test's sample had frames enough to test
+        """Count a declared change that came before a later test's sample had frames enough to test
         (``arm_retests_starved``); at the :data:`_STARVED_TESTS_WARNED`-th, say that the arms may be what
         sets the changes off, or a lag of the video the window does not model (a 100 ms lag with exact arms
         set off 1-9 changes on 29 of 30 synthetic recordings of 600 frames, 3 or more of them before a
@@ -703,7 +716,7 @@ class WindowSession:
         self._stats["arm_retests_starved"] += 1
         if self._stats["arm_retests_starved"] == _STARVED_TESTS_WARNED:
             logger.warning(
-                "gtsam-window: %d changes of the hand-eye declared by frame %d, each before the arms' second test "
+                "gtsam-window: %d changes of the hand-eye declared by frame %d, each before the arms' next test "
                 "had %d frames with detections to test. If the camera did not move, arms whose kinematics "
                 "disagree set such changes off (set psm_correction_mm, e.g. 2), or a video that lags the "
                 "kinematics by frames (set time_offset=true)",
@@ -732,7 +745,7 @@ class WindowSession:
         return drift if calls else None
 
     def _turn_correction_on(self, drift: TolerantFit, when: str) -> None:
-        """The automatic correction from the second test's fit: its shifts, applied from the next frame, the
+        """The automatic correction from a later test's fit: its shifts, applied from the next frame, the
         window's pose and covariance; said in the log as tested ``when``."""
         self._arms = self._arm_filter(self._auto_arms)
         self._arms.start_from_fit(drift.fit)
