@@ -8,7 +8,7 @@ import logging
 import gtsam
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording, with_arm_offset
+from factorgraph_synthetic import synthetic_recording, with_arm_offset, without_arm
 from test_factorgraph_change import with_jump
 
 from handeye_opt.errors import DegenerateMotionError
@@ -370,6 +370,25 @@ def test_the_window_tests_at_most_10_runs() -> None:
     assert [round(test["frame"] / 300) for test in tests] == list(range(1, 11))
     assert all(test["chi2"] < 16.3 and not test["correction_on"] for test in tests)
     assert not d["psm_correction_auto_on"]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_run_of_one_arms_detections_is_not_a_test(seed: int) -> None:
+    # psm2 out of view for the first 1000 of 1500 frames, psm1's kinematics 3.7 mm off: the runs before
+    # psm2 is in 30 of a run's frames are not tested, where a test of them read chi-square 0.0 and 12.6 and
+    # used up the 10 tests (psm2 unseen for 3050 of 3600 frames: only the 10th found the arm). The first run
+    # with both arms is tested, beyond chance (measured 785 and 744), and turns the correction on
+    recording = with_arm_offset(synthetic_recording(1500, seed=seed)[0], "psm1", ARM_OFFSET_M)
+    recording = without_arm(recording, "psm2", 1000)
+    d = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX).diagnostics
+    (test,) = d["arm_retests"]
+    assert 1000 + 30 < test["frame"] < 1400 and test["chi2"] > 200.0 and d["psm_correction_auto_on"]
+    for frames_with_psm2, arms in ((29, 1), (30, 2)):  # of a run's 300, two detections a frame
+        sample = StartSample()
+        for index in range(300):
+            arm = np.array([0, int(index >= 300 - frames_with_psm2)])
+            sample.add(index, 1 / 30, ArmDetections(np.zeros((2, 3)), arm, np.zeros((2, 2)), np.ones(2)))
+        assert sample.full and sample.arms == arms
 
 
 def test_a_window_started_from_the_nominal_rig_is_corrected_by_the_second_test() -> None:

@@ -197,6 +197,11 @@ DISAGREEMENT_RUNS = 10
 over a longer recording: ten runs' worth of power, where each run adds 12 parameters to a dense fit
 (3000 frames: 0.1 s more than the first run's alone)."""
 
+DISAGREEMENT_ARM_FRAMES = 30
+"""The window tests a run of frames only where two arms each have detections in at least this many of them
+(a tenth of a run): a run of one arm's detections read chi-square 0.0, and psm2 unseen for 3000 frames
+used up every test before it came into view, its arm 3.7 mm off tested at the tenth."""
+
 DISAGREEMENT_MIN_FRAMES = 100
 """A change of the hand-eye declared before the window's next test has the frames before it tested (in
 the segments since the last test) when at least this many have detections (arms whose kinematics disagree
@@ -281,6 +286,15 @@ class StartSample:
     @property
     def full(self) -> bool:
         return self.frames >= DISAGREEMENT_FRAMES
+
+    @property
+    def arms(self) -> int:
+        """Arms with detections in at least :data:`DISAGREEMENT_ARM_FRAMES` of the frames held: a test needs
+        two to tell them apart."""
+        if not self._parts:
+            return 0
+        frames_by_arm = np.bincount(np.concatenate([np.unique(part.arm) for part in self._parts]))
+        return int((frames_by_arm >= DISAGREEMENT_ARM_FRAMES).sum())
 
     @property
     def clock_s(self) -> float:

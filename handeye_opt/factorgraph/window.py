@@ -647,7 +647,9 @@ class WindowSession:
         """The automatic correction's later test, at ``frame``, once 300 frames with detections are in
         (since the stream's first, the last test, or the last declared change): ``gtsam-batch``'s of one
         run, a joint fit to every k-th of them, tolerant of a drift and a lag; after one that finds the
-        arms within chance the next run is sampled (:meth:`_next_run`). The start's test sees only the
+        arms within chance the next run is sampled (:meth:`_next_run`), as after a run with fewer than two
+        arms in 30 of its frames each, which is not tested (nor counted among the 10). The start's test sees
+        only the
         frames buffered before the start (6-30 on the synthetic rig), where arms 3.7 mm apart were within
         chance on 4 of 4 recordings, and a disagreement may show only later (prostatectomy seed 16: 9.7,
         97.5 and 541 on its three runs).
@@ -660,6 +662,9 @@ class WindowSession:
         with an arm offset: the velocity takes up part of the disagreement). This frame costs 5-25 ms (the
         fit), once a run.
         """
+        if self._retest.arms < 2:  # a run of (mostly) one arm's detections cannot tell the arms apart: no test
+            self._retest.restart()
+            return
         drift = self._test_arms_again(frame.index, self._T)
         now_s = self._retest.clock_s
         if drift is None:
@@ -685,6 +690,9 @@ class WindowSession:
             self._starved_tests()
             return
         recent = self._retest.split_at(onset)
+        if self._retest.arms < 2:
+            self._retest.restart()
+            return
         drift = self._test_arms_again(frame.index, T_before)
         if drift is None:
             self._next_run()
