@@ -189,13 +189,14 @@ each segment of the later tests': a few ms a segment, where all of a few hundred
 
 DISAGREEMENT_FRAMES = 300
 """``gtsam-batch`` tests its recording in runs of this many frames with detections (:func:`recording_samples`),
-the window again once it has seen this many (since its start, or its last declared change); the window's
-start tests its start buffer (at most 300 frames)."""
+the window each run of this many after its start (since its start, its last test, or its last declared
+change); the window's start tests its start buffer (at most 300 frames)."""
 
 DISAGREEMENT_RUNS = 10
 """``gtsam-batch``'s test fits at most this many runs of :data:`DISAGREEMENT_FRAMES` frames, spread evenly
 over a longer recording: ten runs' worth of power, where each run adds 12 parameters to a dense fit
-(3000 frames: 0.1 s more than the first run's alone)."""
+(3000 frames: 0.1 s more than the first run's alone). The window tests at most this many runs after its
+start's test, each at :data:`DISAGREEMENT_FALSE_ALARM`: a session's false alarm is at most ~1.1 %."""
 
 DISAGREEMENT_ARM_FRAMES = 30
 """The window tests a run of frames only where two arms each have detections in at least this many of them

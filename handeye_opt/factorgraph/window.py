@@ -649,10 +649,9 @@ class WindowSession:
         run, a joint fit to every k-th of them, tolerant of a drift and a lag; after one that finds the
         arms within chance the next run is sampled (:meth:`_next_run`), as after a run with fewer than two
         arms in 30 of its frames each, which is not tested (nor counted among the 10). The start's test sees
-        only the
-        frames buffered before the start (6-30 on the synthetic rig), where arms 3.7 mm apart were within
-        chance on 4 of 4 recordings, and a disagreement may show only later (prostatectomy seed 16: 9.7,
-        97.5 and 541 on its three runs).
+        only the frames buffered before the start (6-30 on the synthetic rig), where arms 3.7 mm apart were
+        within chance on 4 of 4 recordings, and a disagreement may show only later (prostatectomy seed 16:
+        9.7, 97.5 and 541 on its three runs).
 
         Arms apart beyond chance, or more than 10 mm, turn the correction on, and the window restarts as at
         the start from the fit: the uncorrected window's pose is the compromise between the arms, hundreds
@@ -1060,8 +1059,8 @@ class WindowSession:
     # ------------------------------------------------------------------ per-frame data handling
     def _velocities(self, points: NDArray[np.float64], dt: float) -> NDArray[np.float64] | None:
         """Backward-difference velocities of the keypoints' ECM points ``(K, 3)`` m/s: for the time offset,
-        and for the tests of the arms' disagreement (their lag) until the window starts and while the second
-        test is pending; else None."""
+        and for the tests of the arms' disagreement (their lag) until the window starts and while its later
+        tests run; else None."""
         testing = self._retest is not None or self._stats["init_frame"] is None
         if not (self._g.estimate_offset or testing):
             return None
