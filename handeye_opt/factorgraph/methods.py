@@ -56,8 +56,9 @@ COMMON_PARAMS: dict[str, Param] = {
                                    maximum=180.0),
     "time_offset": Param(False, "estimate a constant video-to-kinematics time offset", parse_bool),
     "offset_sigma_ms": Param(100.0, "prior sigma of the time offset, ms", float, minimum=1e-3),
-    "psm_correction_auto": Param(True, "with psm_correction_mm=0: turn the arm correction on (2 mm) when the start's "
-                                 "joint fit (the window's again after 300 frames with detections) puts the arms "
+    "psm_correction_auto": Param(True, "with psm_correction_mm=0: turn the arm correction on (2 mm) when a test "
+                                 "of the arms (the window's at its start, then on each of up to 10 runs of 300 "
+                                 "frames with detections; the batch's over its recording in such runs) puts them "
                                  "apart beyond chance (false alarm 1e-3) or more than 10 mm; not with time_offset "
                                  "(the test allows for a lag of about a frame only)", parse_bool),
 }  # fmt: skip
