@@ -113,12 +113,13 @@ def synthetic_recording(
     return recording.validate(), inlier
 
 
-def with_arm_offset(recording: Recording, psm: str, offset_m: np.ndarray) -> Recording:
-    """The recording with ``psm``'s reported kinematics shifted by ``offset_m (3,)`` in the ECM frame (its
-    truth and detections unchanged): an arm whose kinematics err by a constant translation."""
+def with_arm_offset(recording: Recording, psm: str, offset_m: np.ndarray, from_frame: int = 0) -> Recording:
+    """The recording with ``psm``'s reported kinematics shifted by ``offset_m (3,)`` in the ECM frame from
+    frame ``from_frame`` on (its truth and detections unchanged): an arm whose kinematics err by a constant
+    translation."""
     reported = dict(recording.T_ecm_psm)
     reported[psm] = reported[psm].copy()
-    reported[psm][:, :3, 3] += offset_m
+    reported[psm][from_frame:, :3, 3] += offset_m
     return dataclasses.replace(recording, T_ecm_psm=reported)
 
 

@@ -345,11 +345,7 @@ def test_the_window_tests_each_run_so_an_arm_that_goes_wrong_later_is_found() ->
     # the first two runs' find the arms within chance (measured chi-square 0.3, 0.6 and 1.7; 0.1-3.7 on
     # seeds 0-3), the third run's, at frame 908, far beyond (713; 376-713), and the correction turns on
     # there. The placed tips are 0.24 mm off after frame 1000, against 2.65 mm uncorrected
-    recording = synthetic_recording(1200, seed=0)[0]
-    reported = dict(recording.T_ecm_psm)
-    reported["psm1"] = reported["psm1"].copy()
-    reported["psm1"][650:, :3, 3] += ARM_OFFSET_M
-    recording = dataclasses.replace(recording, T_ecm_psm=reported)
+    recording = with_arm_offset(synthetic_recording(1200, seed=0)[0], "psm1", ARM_OFFSET_M, from_frame=650)
     estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX)
     d = estimate.diagnostics
     tests = d["arm_retests"]

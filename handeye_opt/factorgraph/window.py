@@ -661,9 +661,6 @@ class WindowSession:
         with an arm offset: the velocity takes up part of the disagreement). This frame costs 5-25 ms (the
         fit), once a run.
         """
-        if self._retest.arms < 2:  # a run of (mostly) one arm's detections cannot tell the arms apart: no test
-            self._retest.restart()
-            return
         drift = self._test_arms_again(frame.index, self._T)
         now_s = self._retest.clock_s
         if drift is None:
@@ -689,9 +686,6 @@ class WindowSession:
             self._starved_tests()
             return
         recent = self._retest.split_at(onset)
-        if self._retest.arms < 2:
-            self._retest.restart()
-            return
         drift = self._test_arms_again(frame.index, T_before)
         if drift is None:
             self._next_run()
@@ -733,7 +727,11 @@ class WindowSession:
     def _test_arms_again(self, index: int, T_start: NDArray[np.float64]) -> TolerantFit | None:
         """The drift- and lag-tolerant test of the arms' disagreement on the sample, from ``T_start (4, 4)``
         at frame ``index`` (recorded in the diagnostics: the latest test's ``arm_retest_*``, and every test in
-        ``arm_retests``); its fit when the arms are apart beyond chance or more than 10 mm, else None."""
+        ``arm_retests``); its fit when the arms are apart beyond chance or more than 10 mm, else None. A
+        sample with fewer than two arms in 30 of its frames each is not tested, nor recorded (nor counted
+        among the 10): one arm's detections cannot tell the arms apart."""
+        if self._retest.arms < 2:
+            return None
         segments = self._retest.sample(T_start)
         arms = self._arm_filter(ArmCorrectionConfig(UNCORRECTED_ARM_SIGMA_M, 0.0, 0.0))  # one fit: no walk
         drift = arms.segmented_test(
