@@ -123,14 +123,14 @@ def with_arm_offset(recording: Recording, psm: str, offset_m: np.ndarray, from_f
     return dataclasses.replace(recording, T_ecm_psm=reported)
 
 
-def without_arm(recording: Recording, psm: str, stop: int) -> Recording:
-    """The recording with ``psm``'s keypoints undetected (NaN pixels, confidence 0) on frames ``[0, stop)``:
-    an instrument out of view."""
+def without_arm(recording: Recording, psm: str, stop: int, start: int = 0) -> Recording:
+    """The recording with ``psm``'s keypoints undetected (NaN pixels, confidence 0) on frames
+    ``[start, stop)``: an instrument out of view."""
     keypoints = {}
     for name, keypoint in recording.keypoints.items():
         if keypoint.psm == psm:
             pixels, confidence = np.array(keypoint.pixels), np.array(keypoint.confidence)
-            pixels[:stop], confidence[:stop] = np.nan, 0.0
+            pixels[start:stop], confidence[start:stop] = np.nan, 0.0
             keypoint = dataclasses.replace(keypoint, pixels=pixels, confidence=confidence)
         keypoints[name] = keypoint
     return dataclasses.replace(recording, keypoints=keypoints)

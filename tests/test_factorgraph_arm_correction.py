@@ -387,6 +387,30 @@ def test_a_run_of_one_arms_detections_is_not_a_test(seed: int) -> None:
         assert sample.full and sample.arms == arms
 
 
+def test_a_change_with_one_arm_in_view_restarts_from_the_corrected_detections() -> None:
+    # psm1's kinematics 3.7 mm off, psm2 out of view for frames 200-800 (seed 3): the change declared at
+    # frame 268 is tested before its onset and turns the correction on. The PnP on the detections since
+    # the onset, psm1's alone with the fitted shift, is too weakly determined to start a stream (reference
+    # std 89 px); the change's restart, fitted uncorrected, was kept instead and contradicted the applied
+    # shift: 135 px over the 100 frames after the change, psm1's tips 31 mm off. From the PnP's pose:
+    # 52 px (measured), against 68 px with the correction off; 23 px once settled (frames 500-800)
+    recording = with_arm_offset(synthetic_recording(1200, seed=3)[0], "psm1", ARM_OFFSET_M)
+    recording = without_arm(recording, "psm2", 800, start=200)
+    window = GtsamWindowMethod()
+    estimates = {auto: window.solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=auto) for auto in (True, False)}
+    d = estimates[True].diagnostics
+    (test,) = d["arm_retests"]
+    changed = d["change_frames"][0]
+    assert test["frame"] == changed and 200 < changed < 300 and test["correction_on"]
+    errors_px = {
+        auto: reference_errors_px(estimate.T_cam_ecm, recording.truth.T_cam_ecm, recording)
+        for auto, estimate in estimates.items()
+    }
+    after_change = {auto: np.sqrt(np.mean(errors[changed : changed + 100] ** 2)) for auto, errors in errors_px.items()}
+    assert after_change[True] < after_change[False]
+    assert np.sqrt(np.mean(errors_px[True][500:800] ** 2)) < 30.0
+
+
 def test_a_window_started_from_the_nominal_rig_is_corrected_by_the_second_test() -> None:
     # init=nominal starts at frame 0 with no start test (no buffer to fit); psm1's kinematics 3.7 mm off
     # are found by the second test once 300 frames with detections are in (chi-square 519 on seed 2, 682

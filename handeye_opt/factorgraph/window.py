@@ -678,9 +678,13 @@ class WindowSession:
         segment (a sample that restarted at each change never filled where changes came every 40-110
         frames); after a test that finds the arms agree the sample starts afresh. Arms apart (whose
         disagreement is what sets off such early changes) turn the correction on, and the window restarts
-        from a PnP on the frames since the onset with the fitted shifts applied; the change's restart
-        fitted them uncorrected, and the correction's filter took the difference for shifts (8 sigma off
-        on one synthetic recording)."""
+        from a PnP on the frames since the onset with the fitted shifts applied, under its covariance; the
+        change's restart fitted them uncorrected, and the correction's filter took the difference for
+        shifts (8 sigma off on one synthetic recording). The PnP is taken even where it is too weakly
+        determined to start a stream (``accepted``), as the change's own restart is: with one arm in view
+        the change's restart, kept instead, contradicted the applied shifts (psm1 3.7 mm off, psm2 out of
+        view for frames 200-800: 135 px over the 100 frames after the change, against 52 px from the
+        PnP's pose and 68 px with the correction off)."""
         self._retest.close_segment(onset, T_before)
         if self._retest.frames_before(onset) < DISAGREEMENT_MIN_FRAMES:
             self._starved_tests()
@@ -696,7 +700,7 @@ class WindowSession:
                 recent.points_ecm + drift.fit.shifts[recent.arm], recent.pixels, recent.sigmas, self.spec.camera,
                 T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
             )  # fmt: skip
-            if init is not None and init.accepted:
+            if init is not None:
                 self._restart_smoother(frame, init.T_cam_ecm, 4.0 * init.covariance)
         self._turn_correction_on(drift, f"before the change declared at frame {frame.index}")
 
