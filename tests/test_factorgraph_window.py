@@ -6,10 +6,11 @@ import copy
 import dataclasses
 import logging
 import pickle
+import re
 
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording
+from factorgraph_synthetic import synthetic_recording, without_arm
 
 from baselines.pnp import PnPMethod
 from handeye_opt.errors import DegenerateMotionError, ParameterError, ValidationError
@@ -18,6 +19,7 @@ from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
 from handeye_opt.methods.base import StreamSpec
 from handeye_opt.recording import Keypoint
 from handeye_opt.scoring import frame_errors, reference_errors_px
+from handeye_opt.sim import simulate
 
 FRAMES = 600
 SIGMA_PX = 2.5  # the synthetic rig's detector noise; its kinematics are exact, so no model error to add
@@ -203,14 +205,31 @@ def test_a_recording_without_usable_detections_is_an_error_not_the_nominal_rig(c
         name: dataclasses.replace(kp, confidence=np.where(kp.detected, 0.05, 0.0))
         for name, kp in recording.keypoints.items()
     }
-    with pytest.raises(DegenerateMotionError, match=r"never started .*: 0 of its \d+ detections usable \(\d+ below"):
+    with pytest.raises(
+        DegenerateMotionError, match=r"never started .*: 0 of its \d+ detections usable \(\d+ below"
+    ) as error:
         GtsamWindowMethod().solve(dataclasses.replace(recording, keypoints=unsure))
+    assert "one instrument" not in str(error.value)  # neither arm in view
 
 
 def test_a_one_frame_recording_is_counted_in_the_singular(constant) -> None:
     recording, _ = constant
     with pytest.raises(DegenerateMotionError, match=r"never started on recording '[^']*' \(1 frame\): "):
         GtsamWindowMethod().solve(recording.slice(0, 1))
+
+
+def test_a_window_with_one_instrument_in_view_says_so_and_what_to_do() -> None:
+    # glove-suturing seed 17 with psm2 out of view from frame 100 on: the PnP starts over the last 300
+    # frames, psm1's tip alone, are determined to 15-30 px where the start wants 10 px, and the window never
+    # starts. The error says why, and that init=nominal starts it (measured: tips 3.4 mm off from frame 150)
+    recording = without_arm(simulate("glove-suturing", frames=900, seed=17), "psm2", 900, start=100)
+    with pytest.raises(DegenerateMotionError) as error:
+        GtsamWindowMethod().solve(recording)
+    assert re.search(
+        r"one instrument alone in view over the last 300 frames \(psm1 in \d+, psm2 in 0\)", str(error.value)
+    )
+    assert "set init=nominal" in str(error.value) and "gtsam-batch" in str(error.value)
+    assert GtsamWindowMethod().solve(recording, init="nominal").diagnostics["init_frame"] == 0
 
 
 def test_non_finite_frames_are_dropped_and_counted(constant) -> None:

@@ -7,12 +7,13 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..errors import DegenerateMotionError, ParameterError
 from ..estimate import Estimate
 from ..methods.base import Method, OnlineMethod, Param, StreamSpec, parse_bool
 from ..recording import Recording
-from .arm_correction import ArmCorrectionConfig, setup_joint_advice
+from .arm_correction import DISAGREEMENT_ARM_FRAMES, ArmCorrectionConfig, setup_joint_advice
 from .batch import SOLVERS, BatchConfig, solve_batch
 from .change import ChangeConfig
 from .factors import ROBUST_KERNELS
@@ -259,6 +260,9 @@ def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params:
         f"{diagnostics['init_attempts']} PnP starts tried, {diagnostics['init_refused_nominal']} of them beyond "
         f"{params['nominal_tolerance_deg']:g} deg of the nominal rig",
     ]
+    one_instrument = _one_instrument_in_view(recording, params["min_confidence"])
+    if one_instrument is not None:
+        reasons.append(one_instrument)
     arms = (
         setup_joint_advice(len({keypoint.psm for keypoint in recording.keypoints.values()}))
         if diagnostics["init_refused_nominal"] and recording.n_frames >= WindowConfig.init_max_frames
@@ -270,4 +274,25 @@ def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params:
         f"{'; '.join(reasons)}; its output would be the nominal rig. Record more frames with the instruments "
         "moving through the view, lower min_confidence, set nominal_roll_deg / nominal_tolerance_deg for a "
         f"camera mounted differently{arms}"
+    )
+
+
+def _one_instrument_in_view(recording: Recording, min_confidence: float) -> str | None:
+    """Why no PnP start was accepted where one instrument alone was in view over the start's buffer (the
+    last ``init_max_frames`` frames): one tip's track leaves the pose to 15-30 px there (glove-suturing seed
+    17, psm2 out of view from frame 100 on), where the start wants 10 px; what to do instead. None where
+    two instruments have detections in at least ``DISAGREEMENT_ARM_FRAMES`` of those frames each."""
+    buffered = slice(max(recording.n_frames - WindowConfig.init_max_frames, 0), None)
+    in_view: dict[str, NDArray[np.bool_]] = {}
+    for keypoint in recording.keypoints.values():
+        seen = keypoint.detected[buffered] & (keypoint.confidence[buffered] >= min_confidence)
+        in_view[keypoint.psm] = in_view.get(keypoint.psm, np.zeros_like(seen)) | seen
+    frames = {psm: int(seen.sum()) for psm, seen in sorted(in_view.items())}
+    if sum(count >= DISAGREEMENT_ARM_FRAMES for count in frames.values()) != 1:
+        return None
+    counts = ", ".join(f"{psm} in {count}" for psm, count in frames.items())
+    return (
+        f"one instrument alone in view over the last {len(next(iter(in_view.values())))} frames ({counts}), and one "
+        "tip's track seldom determines the pose well enough to start: set init=nominal to start from the nominal "
+        "rig, or solve it offline with gtsam-batch"
     )
