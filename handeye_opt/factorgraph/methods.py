@@ -282,7 +282,8 @@ def _one_instrument_in_view(recording: Recording, min_confidence: float) -> str 
     last ``init_max_frames`` frames): one tip's track leaves the pose to 15-30 px there (glove-suturing seed
     17, psm2 out of view from frame 100 on), where the start wants 10 px; what to do instead. None where
     two instruments have detections in at least ``DISAGREEMENT_ARM_FRAMES`` of those frames each."""
-    buffered = slice(max(recording.n_frames - WindowConfig.init_max_frames, 0), None)
+    frames_buffered = min(recording.n_frames, WindowConfig.init_max_frames)
+    buffered = slice(recording.n_frames - frames_buffered, None)
     in_view: dict[str, NDArray[np.bool_]] = {}
     for keypoint in recording.keypoints.values():
         seen = keypoint.detected[buffered] & (keypoint.confidence[buffered] >= min_confidence)
@@ -292,7 +293,7 @@ def _one_instrument_in_view(recording: Recording, min_confidence: float) -> str 
         return None
     counts = ", ".join(f"{psm} in {count}" for psm, count in frames.items())
     return (
-        f"one instrument alone in view over the last {len(next(iter(in_view.values())))} frames ({counts}), and one "
-        "tip's track seldom determines the pose well enough to start: set init=nominal to start from the nominal "
-        "rig, or solve it offline with gtsam-batch"
+        f"one instrument alone in view over the last {frames_buffered} frames ({counts}), and one tip's track "
+        "seldom determines the pose well enough to start: set init=nominal to start from the nominal rig, or "
+        "solve it offline with gtsam-batch"
     )
