@@ -387,14 +387,17 @@ def test_a_run_of_one_arms_detections_is_not_a_test(seed: int) -> None:
         assert sample.full and sample.arms == arms
 
 
-def test_a_change_with_one_arm_in_view_restarts_from_the_corrected_detections() -> None:
-    # psm1's kinematics 3.7 mm off, psm2 out of view for frames 200-800 (seed 3): the change declared at
-    # frame 268 is tested before its onset and turns the correction on. The PnP on the detections since
-    # the onset, psm1's alone with the fitted shift, is too weakly determined to start a stream (reference
-    # std 89 px); the change's restart, fitted uncorrected, was kept instead and contradicted the applied
-    # shift: 135 px over the 100 frames after the change, psm1's tips 31 mm off. From the PnP's pose:
-    # 52 px (measured), against 68 px with the correction off; 23 px once settled (frames 500-800)
-    recording = with_arm_offset(synthetic_recording(1200, seed=3)[0], "psm1", ARM_OFFSET_M)
+@pytest.mark.parametrize("seed", [3, 9])
+def test_a_change_with_one_arm_in_view_restarts_from_the_corrected_detections(seed: int) -> None:
+    # psm1's kinematics 3.7 mm off, psm2 out of view for frames 200-800: the change declared at frame 268
+    # (seed 3) or 253 (seed 9) is tested before its onset and turns the correction on. The restart comes
+    # from the detections since the onset, psm1's alone, with the fitted shift: on seed 3 a PnP too weakly
+    # determined to start a stream (reference std 89 px), on seed 9, where the PnP's pose is a flipped one
+    # (163 deg from the nominal rig), the change's restart refined on them. The change's restart, fitted
+    # uncorrected, was kept instead and contradicted the applied shift: 135 px over the 100 frames after
+    # the change on seed 3. Now 52 and 31 px (measured), against 68 and 52 px with the correction off;
+    # 23 and 25 px once settled (frames 500-800)
+    recording = with_arm_offset(synthetic_recording(1200, seed=seed)[0], "psm1", ARM_OFFSET_M)
     recording = without_arm(recording, "psm2", 800, start=200)
     window = GtsamWindowMethod()
     estimates = {auto: window.solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=auto) for auto in (True, False)}

@@ -72,6 +72,7 @@ from .initialise import (
     detections_covariance,
     nominal_transform,
     pnp_initialisation,
+    refine_pose,
 )
 from .motion_model import pose_key, velocity_key
 from .prequential import (
@@ -678,9 +679,9 @@ class WindowSession:
         segment (a sample that restarted at each change never filled where changes came every 40-110
         frames); after a test that finds the arms agree the sample starts afresh. Arms apart (whose
         disagreement is what sets off such early changes) turn the correction on, and the window restarts
-        from a PnP on the frames since the onset with the fitted shifts applied, under its covariance; the
+        from the frames since the onset with the fitted shifts applied (:meth:`_restart_corrected`); the
         change's restart fitted them uncorrected, and the correction's filter took the difference for
-        shifts (8 sigma off on one synthetic recording). The PnP is taken even where it is too weakly
+        shifts (8 sigma off on one synthetic recording). Their PnP is taken even where it is too weakly
         determined to start a stream (``accepted``), as the change's own restart is: with one arm in view
         the change's restart, kept instead, contradicted the applied shifts (psm1 3.7 mm off, psm2 out of
         view for frames 200-800: 135 px over the 100 frames after the change, against 52 px from the
@@ -696,13 +697,30 @@ class WindowSession:
             return
         self._retest = None
         if recent is not None:
-            init = pnp_initialisation(
-                recent.points_ecm + drift.fit.shifts[recent.arm], recent.pixels, recent.sigmas, self.spec.camera,
-                T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
-            )  # fmt: skip
-            if init is not None:
-                self._restart_smoother(frame, init.T_cam_ecm, 4.0 * init.covariance)
+            self._restart_corrected(frame, recent, drift.fit.shifts)
         self._turn_correction_on(drift, f"before the change declared at frame {frame.index}")
+
+    def _restart_corrected(self, frame: _PendingFrame, recent: ArmDetections, shifts: NDArray[np.float64]) -> None:
+        """Restart at ``frame`` from the detections since a change's onset, ``recent``, with the arms' fitted
+        ``shifts (A, 3)`` m applied: from a PnP on them, or, where the PnP has no pose within the nominal
+        tolerance (on one arm's track it found flipped ones, 70-163 deg from the nominal rig), from the
+        change's restart (the window's pose) refined on them; either under 4x its detections' covariance.
+        Where neither has a pose the change's restart stays."""
+        points_ecm = recent.points_ecm + shifts[recent.arm]
+        init = pnp_initialisation(
+            points_ecm, recent.pixels, recent.sigmas, self.spec.camera,
+            T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
+        )  # fmt: skip
+        if init is not None:
+            self._restart_smoother(frame, init.T_cam_ecm, 4.0 * init.covariance)
+            return
+        refined = refine_pose(points_ecm, recent.pixels, recent.sigmas, self.spec.camera, self._T)
+        if refined is None or rotation_error(refined[0], self._T_nominal) > self.config.nominal_tolerance_rad:
+            return
+        T_refined, inliers, _ = refined
+        determined = detections_covariance(T_refined, points_ecm[inliers], self.spec.camera, recent.sigmas[inliers])
+        if determined is not None:
+            self._restart_smoother(frame, T_refined, 4.0 * determined[0])
 
     def _next_run(self) -> None:
         """After a test that found the arms to agree, sample the next run of 300 frames with detections
