@@ -226,7 +226,7 @@ def test_a_window_with_one_instrument_in_view_says_so_and_what_to_do() -> None:
     with pytest.raises(DegenerateMotionError) as error:
         GtsamWindowMethod().solve(recording)
     assert re.search(
-        r"one instrument alone in view over the last 300 frames \(psm1 in \d+, psm2 in 0\)", str(error.value)
+        r"only one instrument in view in 30 or more of the last 300 frames \(psm1 in \d+, psm2 in 0\)", str(error.value)
     )
     assert "set init=nominal" in str(error.value) and "gtsam-batch" in str(error.value)
     assert GtsamWindowMethod().solve(recording, init="nominal").diagnostics["init_frame"] == 0

@@ -278,10 +278,10 @@ def _never_started(recording: Recording, diagnostics: Mapping[str, Any], params:
 
 
 def _one_instrument_in_view(recording: Recording, min_confidence: float) -> str | None:
-    """Why no PnP start was accepted where one instrument alone was in view over the start's buffer (the
-    last ``init_max_frames`` frames): one tip's track leaves the pose to 15-30 px there (glove-suturing seed
-    17, psm2 out of view from frame 100 on), where the start wants 10 px; what to do instead. None where
-    two instruments have detections in at least ``DISAGREEMENT_ARM_FRAMES`` of those frames each."""
+    """Why no PnP start was accepted where only one instrument has detections in ``DISAGREEMENT_ARM_FRAMES``
+    or more of the start's buffer (the last ``init_max_frames`` frames): one tip's track leaves the pose to
+    15-30 px there (glove-suturing seed 17, psm2 out of view from frame 100 on), where the start wants
+    10 px; what to do instead. None where two or more instruments (or none) do."""
     frames_buffered = min(recording.n_frames, WindowConfig.init_max_frames)
     buffered = slice(recording.n_frames - frames_buffered, None)
     in_view: dict[str, NDArray[np.bool_]] = {}
@@ -293,7 +293,7 @@ def _one_instrument_in_view(recording: Recording, min_confidence: float) -> str 
         return None
     counts = ", ".join(f"{psm} in {count}" for psm, count in frames.items())
     return (
-        f"one instrument alone in view over the last {frames_buffered} frames ({counts}), and one tip's track "
-        "seldom determines the pose well enough to start: set init=nominal to start from the nominal rig, or "
-        "solve it offline with gtsam-batch"
+        f"only one instrument in view in {DISAGREEMENT_ARM_FRAMES} or more of the last {frames_buffered} frames "
+        f"({counts}), and one tip's track seldom determines the pose well enough to start: set init=nominal to "
+        "start from the nominal rig, or solve it offline with gtsam-batch"
     )
