@@ -409,9 +409,9 @@ def test_a_change_with_one_arm_in_view_restarts_from_the_corrected_detections(se
         auto: reference_errors_px(estimate.T_cam_ecm, recording.truth.T_cam_ecm, recording)
         for auto, estimate in estimates.items()
     }
-    after_change = {auto: np.sqrt(np.mean(errors[changed : changed + 100] ** 2)) for auto, errors in errors_px.items()}
+    after_change = {auto: rms(errors[changed : changed + 100]) for auto, errors in errors_px.items()}
     assert after_change[True] < after_change[False]
-    assert np.sqrt(np.mean(errors_px[True][500:800] ** 2)) < 30.0
+    assert rms(errors_px[True][500:800]) < 30.0
 
 
 def test_a_window_started_from_the_nominal_rig_is_corrected_by_the_second_test() -> None:

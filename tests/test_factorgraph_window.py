@@ -6,7 +6,6 @@ import copy
 import dataclasses
 import logging
 import pickle
-import re
 
 import numpy as np
 import pytest
@@ -223,11 +222,9 @@ def test_a_window_with_one_instrument_in_view_says_so_and_what_to_do() -> None:
     # frames, psm1's tip alone, are determined to 15-30 px where the start wants 10 px, and the window never
     # starts. The error says why, and that init=nominal starts it (measured: tips 3.4 mm off from frame 150)
     recording = without_arm(simulate("glove-suturing", frames=900, seed=17), "psm2", 900, start=100)
-    with pytest.raises(DegenerateMotionError) as error:
+    one_instrument = r"only one instrument in view in 30 or more of the last 300 frames \(psm1 in \d+, psm2 in 0\)"
+    with pytest.raises(DegenerateMotionError, match=one_instrument) as error:
         GtsamWindowMethod().solve(recording)
-    assert re.search(
-        r"only one instrument in view in 30 or more of the last 300 frames \(psm1 in \d+, psm2 in 0\)", str(error.value)
-    )
     assert "set init=nominal" in str(error.value) and "gtsam-batch" in str(error.value)
     assert GtsamWindowMethod().solve(recording, init="nominal").diagnostics["init_frame"] == 0
 
