@@ -400,8 +400,11 @@ def coverage_table(seeds: int, frames: int) -> None:
     random walk on a truth that is that random walk. On a truth the model does not describe (a constant
     truth under a random walk, a deterministic ramp under the smooth model) the covariance is the model's
     posterior and is conservative by design (a Kalman filter's error on a constant truth has variance
-    ``K R / (2 - K)`` against its ``K R``: half).
+    ``K R / (2 - K)`` against its ``K R``: half). The presets' rows run the defaults on kinematic errors
+    that no model here describes: what their covariance holds there, not a consistency test.
     """
+    from handeye_opt.sim import simulate
+
     print("\n## 4. 95 % ellipsoid coverage and mean d^2 / 6 (ANEES; 1 = consistent, from frame 100)")
     print("the interval is chi2's for independent samples: frames of one run are correlated, so it is optimistic")
     print(
@@ -417,15 +420,23 @@ def coverage_table(seeds: int, frames: int) -> None:
         ("gtsam-window arm-corrected", "random walk (window's q)", {"walk": walk}, forced, True, (frames, 5), "frames"),
         ("gtsam-window smooth", "smooth ramp", {"drift": True}, SYNTHETIC_WINDOW, False, (frames, 5), "frames"),
         ("gtsam-batch", "smooth ramp", {"drift": True}, EXACT, False, (frames, 5), "frames"),
+    ) + tuple(  # the presets' kinematic errors, under the defaults (the arm correction on by itself)
+        (method, f"{preset} (kinematic errors)", preset, {}, False, (600, seeds_of), "frames")
+        for method, seeds_of in (("gtsam-window", 10), ("gtsam-batch", 6))
+        for preset in PRESETS
     )
     corrected = solves = 0
     for label, truth, make, params, matched, (n_frames, n_seeds), samples in rows:
         d2 = []
         for seed in range(n_seeds):
-            recording, _ = synthetic_recording(n_frames, seed, **make)
+            if isinstance(make, str):
+                recording = simulate(make, frames=n_frames, seed=seed)
+            else:
+                recording, _ = synthetic_recording(n_frames, seed, **make)
             estimate = get_method(label.split()[0]).solve(recording, **params)
-            corrected += estimate.diagnostics["psm_correction_auto_on"]
-            solves += 1
+            if not isinstance(make, str):
+                corrected += estimate.diagnostics["psm_correction_auto_on"]
+                solves += 1
             values = _nees(estimate, recording)
             d2.append(values[len(values) // 2 : len(values) // 2 + 1] if samples == "one" else values)
         d2 = np.concatenate(d2)
@@ -434,7 +445,12 @@ def coverage_table(seeds: int, frames: int) -> None:
             f"| {label} | {truth} | {'yes' if matched else 'no'} | {n_frames} x {n_seeds} | "
             f"{np.mean(d2 <= CHI2_6_95):.3f} | {d2.mean() / 6:.2f} | {low:.2f}-{high:.2f} | {d2.size} ({samples}) |"
         )
-    print(f"the arm correction turned itself on in {corrected} of {solves} solves (exact kinematics: none expected)")
+    print(
+        f"the arm correction turned itself on in {corrected} of {solves} synthetic solves (exact kinematics: "
+        "none expected)"
+    )
+    print("arm-corrected: its covariance holds the arms' common shift at its prior (1.4 mm per axis), which")
+    print("the synthetic rig's exact arms lack, so it is conservative there")
 
 
 def _nees(estimate, recording, skip: int = 100) -> np.ndarray:

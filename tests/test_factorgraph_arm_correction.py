@@ -122,12 +122,32 @@ def test_with_the_arm_correction_the_windows_ellipsoid_holds_the_truth(seed: int
     # exact arms, the correction forced on (2 mm), a constant truth, 1000 frames: the smoother's covariance
     # took the applied shifts as exact while the pose carried the errors of every shift applied since the
     # start, and its 95 % ellipsoid held the truth on 37 % and 0 % of the frames from 100 (ANEES 17 and 20).
-    # The correction filter's second moment about the output holds it on 100 % of them (ANEES 0.58, 0.75)
+    # The correction filter's second moment about the output holds it on 100 % of them (ANEES 0.58, 0.75;
+    # 0.35, 0.42 with the arms' common shift at its prior, which these exact arms lack)
     recording, _ = synthetic_recording(1000, seed=seed)
     estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_mm=2.0)
     xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
     d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
     assert np.mean(d2 <= 12.59) > 0.9 and d2.mean() / 6 < 1.5  # chi-square 6 at 95 %
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_a_shift_common_to_the_arms_is_in_the_covariance_at_its_prior(seed: int) -> None:
+    # both arms' kinematics off by the same c: a translation of the hand-eye, which no detection tells apart
+    # from it, so the estimates take c (T_true = T Exp([0, c])) and their covariances must hold it. Under the
+    # correction's prior (2 mm per arm and axis) the mean shift has sigma 2 / sqrt(2) = 1.4 mm per axis; c is
+    # about 1 sigma of it. Without it in the covariance the truth was outside every frame's 95 % ellipsoid
+    # (the window's translation sigma ~0.1 mm)
+    recording, _ = synthetic_recording(1000, seed=seed)
+    c = np.array([1.5, -1.0, 1.2]) * 1e-3
+    shifted = with_arm_offset(with_arm_offset(recording, "psm1", c), "psm2", c)
+    window = GtsamWindowMethod().solve(shifted, sigma_px=SIGMA_PX, psm_correction_mm=2.0)
+    batch = GtsamBatchMethod().solve(shifted, sigma_px=SIGMA_PX, psm_correction_mm=2.0)
+    for estimate, frames in ((window, slice(100, None)), (batch, slice(500, 501))):  # the batch: one error
+        xi = se3_log(inverse(estimate.T_cam_ecm[frames]) @ recording.truth.T_cam_ecm[frames])
+        np.testing.assert_allclose(np.median(xi[:, 3:], axis=0), c, atol=8e-4)  # measured within 0.45 mm
+        d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[frames]), xi)
+        assert np.mean(d2 <= 12.59) > 0.9, estimate.method  # chi-square 6 at 95 %
 
 
 def synthetic_detections(frames: int, seed: int, b: np.ndarray):

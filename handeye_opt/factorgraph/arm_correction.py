@@ -9,7 +9,8 @@ estimated recursively instead, jointly with a random-walk hand-eye, and the wind
 shifts of each new frame's kinematic points.
 
 Only the arms' differences are estimated (zero-sum contrasts of the shifts): a shift common to all arms
-is a translation of the hand-eye, and is left to it. With one arm there is nothing to estimate.
+is a translation of the hand-eye, and is left to it and to its covariance, at the shifts' prior
+(:func:`common_shift_covariance`). With one arm there is nothing to estimate.
 """
 
 from __future__ import annotations
@@ -430,6 +431,19 @@ def log_auto_correction(
     )
 
 
+def common_shift_covariance(sigma_m: float, arms: int) -> NDArray[np.float64]:
+    """The hand-eye's tangent covariance ``(6, 6)`` from the shift common to ``arms`` arms whose shifts have
+    prior sigma ``sigma_m`` (m) per axis: ``sigma_m^2 / arms`` on the translation's diagonal.
+
+    The correction estimates the arms' zero-sum contrasts only. Their mean shift ``c`` moves every kinematic
+    point alike, which is the hand-eye's translation ``T_cam_ecm Exp([0, c])``; no detection tells the two
+    apart, so the estimate carries ``c`` at its prior (``docs/methods/gtsam.md``, *Coverage*).
+    """
+    covariance = np.zeros((6, 6))
+    covariance[3:, 3:] = np.eye(3) * sigma_m**2 / arms
+    return covariance
+
+
 def zero_sum_basis(arms: int) -> NDArray[np.float64]:
     """Orthonormal ``(3 A, 3 (A - 1))`` map from contrasts to the arms' stacked shifts, which sum to zero."""
     helmert = np.linalg.svd(np.eye(arms) - 1.0 / arms)[0][:, : arms - 1]  # (A, A - 1), columns sum to 0
@@ -456,6 +470,12 @@ class ArmCorrectionFilter:
         The camera's model, as the reprojection factors'.
     robust, robust_k
         The reprojection factors' kernel (as :class:`~handeye_opt.factorgraph.graph.GraphConfig`).
+
+    Attributes
+    ----------
+    common_shift_covariance : (6, 6)
+        What the shift common to the arms, which the filter does not estimate, adds to its hand-eye's
+        covariance (:func:`common_shift_covariance`).
     """
 
     def __init__(
@@ -474,6 +494,7 @@ class ArmCorrectionFilter:
         self.T_cam_ecm: NDArray[np.float64] | None = None
         self._covariance = np.zeros((self._size, self._size))
         self._walk_density = np.array([config.q_rot**2] * 3 + [config.q_trans**2] * 3)  # rad^2/s, m^2/s
+        self.common_shift_covariance = common_shift_covariance(config.sigma_m, arms)
         self.failed_updates = 0
 
     @property

@@ -31,6 +31,7 @@ from .arm_correction import (
     ArmCorrectionFilter,
     ArmDetections,
     SampleSegment,
+    common_shift_covariance,
     disagreement_calls_for_correction,
     disagreement_warning,
     largest_difference_mm,
@@ -342,6 +343,8 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
             covariance = (
                 0.5 * (covariance + np.swapaxes(covariance, 1, 2)) * robust_covariance_scale(g.robust, g.robust_k)
             )
+            if corrections is not None and len(corrections) >= 2:  # the zero-sum factor holds their mean at 0
+                covariance += common_shift_covariance(config.psm_correction_sigma_m, len(corrections))
         if g.estimate_offset:
             offset = float(values.atVector(OFFSET_KEY)[0])
             offset_sigma = float(np.sqrt(_marginal_covariance(marginals, OFFSET_KEY)[0, 0]))

@@ -273,17 +273,18 @@ class WindowSession:
         """With the arm correction started, the covariance of the output ``T (4, 4)``: the correction
         filter's posterior second moment about it, ``P_arm + delta delta^T`` with ``delta = Log(T^-1 T_arm)``
         (``P_arm`` the filter's marginal pose covariance, the shifts' uncertainty integrated out), as the
-        static output's; None without the correction.
+        static output's, plus the arms' common shift at its prior (a translation of the hand-eye no
+        detection determines, :func:`.arm_correction.common_shift_covariance`); None without the correction.
 
         The window's own covariance takes the applied shifts as exact, but its pose carries the errors of
         every shift applied since the start (its factors keep theirs): with exact arms on the synthetic rig
         (1000 frames, seeds 0-4, from frame 100) the window was 24 mrad off over frames 100-200 where the
         filter was 5, and its 95 % ellipsoid held the truth on 28-36 % of the frames; this one on 90-94 %.
-        A shift common to the arms is not in it: it is a translation of the hand-eye (:mod:`.arm_correction`).
         """
         if self._arms is None or not self._arms.started:
             return None
-        return _second_moment(self._arms.pose_covariance, T, self._arms.T_cam_ecm)
+        moment = _second_moment(self._arms.pose_covariance, T, self._arms.T_cam_ecm)
+        return moment + self._arms.common_shift_covariance
 
     def _update(self, frame: Frame) -> FrameEstimate:
         points, pixels, confidence = _frame_arrays(frame, self.spec.keypoint_names)
