@@ -428,13 +428,14 @@ def coverage_table(seeds: int, frames: int) -> None:
     corrected = solves = 0
     for label, truth, make, params, matched, (n_frames, n_seeds), samples in rows:
         d2 = []
+        synthetic = not isinstance(make, str)  # else a preset's name
         for seed in range(n_seeds):
-            if isinstance(make, str):
-                recording = simulate(make, frames=n_frames, seed=seed)
-            else:
+            if synthetic:
                 recording, _ = synthetic_recording(n_frames, seed, **make)
+            else:
+                recording = simulate(make, frames=n_frames, seed=seed)
             estimate = get_method(label.split()[0]).solve(recording, **params)
-            if not isinstance(make, str):
+            if synthetic:
                 corrected += estimate.diagnostics["psm_correction_auto_on"]
                 solves += 1
             values = _nees(estimate, recording)
@@ -449,8 +450,9 @@ def coverage_table(seeds: int, frames: int) -> None:
         f"the arm correction turned itself on in {corrected} of {solves} synthetic solves (exact kinematics: "
         "none expected)"
     )
-    print("arm-corrected: its covariance holds the arms' common shift at its prior (1.4 mm per axis), which")
-    print("the synthetic rig's exact arms lack, so it is conservative there")
+    common_mm = forced["psm_correction_mm"] / np.sqrt(2)  # the prior's sigma of two arms' mean shift
+    print(f"arm-corrected: its covariance holds the arms' common shift at its prior ({common_mm:.1f} mm per")
+    print("axis), which the synthetic rig's exact arms lack, so it is conservative there")
 
 
 def _nees(estimate, recording, skip: int = 100) -> np.ndarray:
