@@ -412,20 +412,23 @@ def coverage_table(seeds: int, frames: int) -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
     walk = (WINDOW_DEFAULTS["q_rot"], WINDOW_DEFAULTS["q_trans"])
+    # the synthetic rig's arms are exact, and its rows say so but the forced one: the automatic correction's
+    # covariance carries the arms' common shift at its prior on every frame
+    exact = {**EXACT, "psm_correction_auto": False}
     forced = {**EXACT, "psm_correction_mm": 2.0}  # the arm correction on, the arms exact
+    smooth = {**SYNTHETIC_WINDOW, "psm_correction_auto": False}
     rows = (  # one sample per seed for a static estimate (its frames share one error): many short seeds
-        ("gtsam-batch", "constant", {}, EXACT, True, (600, seeds), "one"),
-        ("gtsam-window", "random walk (window's q)", {"walk": walk}, EXACT, True, (frames, 5), "frames"),
-        ("gtsam-window", "constant", {}, EXACT, False, (frames, 5), "frames"),
+        ("gtsam-batch", "constant", {}, exact, True, (600, seeds), "one"),
+        ("gtsam-window", "random walk (window's q)", {"walk": walk}, exact, True, (frames, 5), "frames"),
+        ("gtsam-window", "constant", {}, exact, False, (frames, 5), "frames"),
         ("gtsam-window arm-corrected", "random walk (window's q)", {"walk": walk}, forced, True, (frames, 5), "frames"),
-        ("gtsam-window smooth", "smooth ramp", {"drift": True}, SYNTHETIC_WINDOW, False, (frames, 5), "frames"),
-        ("gtsam-batch", "smooth ramp", {"drift": True}, EXACT, False, (frames, 5), "frames"),
+        ("gtsam-window smooth", "smooth ramp", {"drift": True}, smooth, False, (frames, 5), "frames"),
+        ("gtsam-batch", "smooth ramp", {"drift": True}, exact, False, (frames, 5), "frames"),
     ) + tuple(  # the presets' kinematic errors, under the defaults (the arm correction on by itself)
         (method, f"{preset} (kinematic errors)", preset, {}, False, (600, seeds_of), "frames")
         for method, seeds_of in (("gtsam-window", 10), ("gtsam-batch", 6))
         for preset in PRESETS
     )
-    corrected = solves = 0
     for label, truth, make, params, matched, (n_frames, n_seeds), samples in rows:
         d2 = []
         synthetic = not isinstance(make, str)  # else a preset's name
@@ -435,9 +438,6 @@ def coverage_table(seeds: int, frames: int) -> None:
             else:
                 recording = simulate(make, frames=n_frames, seed=seed)
             estimate = get_method(label.split()[0]).solve(recording, **params)
-            if synthetic:
-                corrected += estimate.diagnostics["psm_correction_auto_on"]
-                solves += 1
             values = _nees(estimate, recording)
             d2.append(values[len(values) // 2 : len(values) // 2 + 1] if samples == "one" else values)
         d2 = np.concatenate(d2)
@@ -446,10 +446,7 @@ def coverage_table(seeds: int, frames: int) -> None:
             f"| {label} | {truth} | {'yes' if matched else 'no'} | {n_frames} x {n_seeds} | "
             f"{np.mean(d2 <= CHI2_6_95):.3f} | {d2.mean() / 6:.2f} | {low:.2f}-{high:.2f} | {d2.size} ({samples}) |"
         )
-    print(
-        f"the arm correction turned itself on in {corrected} of {solves} synthetic solves (exact kinematics: "
-        "none expected)"
-    )
+    print("synthetic rows: the arms declared exact (psm_correction_auto=false) but the arm-corrected one")
     common_mm = forced["psm_correction_mm"] / np.sqrt(2)  # the prior's sigma of two arms' mean shift
     print(f"arm-corrected: its covariance holds the arms' common shift at its prior ({common_mm:.1f} mm per")
     print("axis), which the synthetic rig's exact arms lack, so it is conservative there")

@@ -131,23 +131,44 @@ def test_with_the_arm_correction_the_windows_ellipsoid_holds_the_truth(seed: int
     assert np.mean(d2 <= 12.59) > 0.9 and d2.mean() / 6 < 1.5  # chi-square 6 at 95 %
 
 
-@pytest.mark.parametrize("seed", [2, 3])
-def test_a_shift_common_to_the_arms_is_in_the_covariance_at_its_prior(seed: int) -> None:
+@pytest.mark.parametrize(
+    ("seed", "setting"), [(2, {"psm_correction_mm": 2.0}), (3, {"psm_correction_mm": 2.0}), (2, {})]
+)
+def test_a_shift_common_to_the_arms_is_in_the_covariance_at_its_prior(seed: int, setting: dict) -> None:
     # both arms' kinematics off by the same c: a translation of the hand-eye, which no detection tells apart
     # from it, so the estimates take c (T_true = T Exp([0, c])) and their covariances must hold it. Under the
     # correction's prior (2 mm per arm and axis) the mean shift has sigma 2 / sqrt(2) = 1.4 mm per axis; c is
     # about 1 sigma of it. Without it in the covariance the truth was outside every frame's 95 % ellipsoid
-    # (the window's translation sigma ~0.1 mm)
+    # (the window's translation sigma ~0.1 mm). The correction set, or the automatic one (the defaults),
+    # whose test sees the arms' differences only and stays off here: before its prior's common shift was
+    # on every frame, the defaults' ellipsoids held the truth on none of the window's frames from 100
     recording, _ = synthetic_recording(1000, seed=seed)
     c = np.array([1.5, -1.0, 1.2]) * 1e-3
     shifted = with_arm_offset(with_arm_offset(recording, "psm1", c), "psm2", c)
-    window = GtsamWindowMethod().solve(shifted, sigma_px=SIGMA_PX, psm_correction_mm=2.0)
-    batch = GtsamBatchMethod().solve(shifted, sigma_px=SIGMA_PX, psm_correction_mm=2.0)
+    window = GtsamWindowMethod().solve(shifted, sigma_px=SIGMA_PX, **setting)
+    batch = GtsamBatchMethod().solve(shifted, sigma_px=SIGMA_PX, **setting)
     for estimate, frames in ((window, slice(100, None)), (batch, slice(500, 501))):  # the batch: one error
+        assert estimate.diagnostics["psm_correction_auto_on"] is False
         xi = se3_log(inverse(estimate.T_cam_ecm[frames]) @ recording.truth.T_cam_ecm[frames])
         np.testing.assert_allclose(np.median(xi[:, 3:], axis=0), c, atol=8e-4)  # measured within 0.45 mm
         d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[frames]), xi)
         assert np.mean(d2 <= 12.59) > 0.9, estimate.method  # chi-square 6 at 95 %
+
+
+def test_arms_declared_exact_carry_no_common_shift() -> None:
+    # the automatic correction allows for arm errors at its 2 mm prior, so both methods' covariances carry
+    # the arms' common shift at 2^2 / 2 mm^2 per translation axis on every frame, turned on or not;
+    # psm_correction_auto=false declares the arms exact: the same estimate, without it
+    recording, _ = synthetic_recording(300, seed=0)
+    common = np.zeros((6, 6))
+    common[3:, 3:] = np.eye(3) * 2e-6
+    for method in (GtsamWindowMethod(), GtsamBatchMethod()):
+        automatic = method.solve(recording, sigma_px=SIGMA_PX)
+        exact = method.solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
+        assert not automatic.diagnostics["psm_correction_auto_on"]
+        np.testing.assert_array_equal(automatic.T_cam_ecm, exact.T_cam_ecm)
+        difference = automatic.covariance - exact.covariance
+        np.testing.assert_allclose(difference, np.broadcast_to(common, difference.shape), rtol=0, atol=1e-15)
 
 
 def synthetic_detections(frames: int, seed: int, b: np.ndarray):

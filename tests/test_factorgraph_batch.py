@@ -32,8 +32,10 @@ def rms(values: np.ndarray) -> float:
 def test_batch_recovers_a_constant_hand_eye_near_the_cramer_rao_bound() -> None:
     # one realisation: the reference error of an efficient estimator is ~CRB * sqrt(chi2_6 / 6), whose
     # 99.9 % quantile is 1.93; the Cauchy kernel's 95 % efficiency adds 3 %: 2x is the bound's tail
+    # and the arms declared exact, so the covariance is the detections' alone (the automatic correction's
+    # would carry their common shift at its prior: 27 px at the reference point here)
     recording, inliers = synthetic_recording(600, seed=0)
-    estimate = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX)
+    estimate = GtsamBatchMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
     assert estimate.diagnostics["drift_model"] == "static"  # held-out data show no drift on a constant truth
     errors = reference_errors_px(estimate.T_cam_ecm, recording.truth.T_cam_ecm, recording)
     bound = bounds.constant_bound(recording, SIGMA_PX, inliers)

@@ -470,12 +470,6 @@ class ArmCorrectionFilter:
         The camera's model, as the reprojection factors'.
     robust, robust_k
         The reprojection factors' kernel (as :class:`~handeye_opt.factorgraph.graph.GraphConfig`).
-
-    Attributes
-    ----------
-    common_shift_covariance : (6, 6)
-        What the shift common to the arms, which the filter does not estimate, adds to its hand-eye's
-        covariance (:func:`common_shift_covariance`).
     """
 
     def __init__(
@@ -494,7 +488,6 @@ class ArmCorrectionFilter:
         self.T_cam_ecm: NDArray[np.float64] | None = None
         self._covariance = np.zeros((self._size, self._size))
         self._walk_density = np.array([config.q_rot**2] * 3 + [config.q_trans**2] * 3)  # rad^2/s, m^2/s
-        self.common_shift_covariance = common_shift_covariance(config.sigma_m, arms)
         self.failed_updates = 0
 
     @property

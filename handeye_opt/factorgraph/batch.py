@@ -277,6 +277,22 @@ def levenberg_marquardt(
     return values, info
 
 
+def _common_shift(recording: Recording, config: BatchConfig) -> NDArray[np.float64]:
+    """The arms' common shift ``(6, 6)`` in the hand-eye's covariance, at the arm prior the solve allows for
+    (the correction's, set or turned on; else the automatic one's, where its test stayed off), with two arms
+    or more; zero where the arms are declared exact (``psm_correction_auto=false``) or with the time offset.
+
+    Their mean shift is a translation of the hand-eye that no detection determines: the zero-sum factor
+    holds it at 0 where the shifts are estimated, and the test of the arms sees their differences only
+    (the window's :meth:`~handeye_opt.factorgraph.window.WindowSession._with_common_shift`).
+    """
+    arms = len(correction_keys(recording))
+    sigma_m = config.psm_correction_sigma_m
+    if sigma_m == 0.0 and config.psm_correction_auto and not config.graph.estimate_offset:
+        sigma_m = UNCORRECTED_ARM_SIGMA_M
+    return common_shift_covariance(sigma_m, arms) if arms >= 2 and sigma_m > 0.0 else np.zeros((6, 6))
+
+
 def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     """Initialise with robust PnP over all detections, build the graph, solve, read poses and covariances.
 
@@ -343,8 +359,7 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
             covariance = (
                 0.5 * (covariance + np.swapaxes(covariance, 1, 2)) * robust_covariance_scale(g.robust, g.robust_k)
             )
-            if corrections is not None and len(corrections) >= 2:  # the zero-sum factor holds their mean at 0
-                covariance += common_shift_covariance(config.psm_correction_sigma_m, len(corrections))
+            covariance += _common_shift(recording, config)
         if g.estimate_offset:
             offset = float(values.atVector(OFFSET_KEY)[0])
             offset_sigma = float(np.sqrt(_marginal_covariance(marginals, OFFSET_KEY)[0, 0]))

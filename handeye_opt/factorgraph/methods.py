@@ -60,8 +60,10 @@ COMMON_PARAMS: dict[str, Param] = {
     "psm_correction_auto": Param(True, "with psm_correction_mm=0: turn the arm correction on (2 mm) when a test "
                                  "of the arms (the window's at its start, then on each of up to 10 runs of 300 "
                                  "frames with detections; the batch's over its recording in such runs) puts them "
-                                 "apart beyond chance (false alarm 1e-3) or more than 10 mm; not with time_offset "
-                                 "(the test allows for a lag of about a frame only)", parse_bool),
+                                 "apart beyond chance (false alarm 1e-3) or more than 10 mm; on or off, the "
+                                 "covariance carries the arms' common shift at 2 mm per arm (no test sees it); "
+                                 "false declares the arms exact; not with time_offset (the test allows for a lag "
+                                 "of about a frame only)", parse_bool),
 }  # fmt: skip
 
 WINDOW_PARAMS: dict[str, Param] = {

@@ -38,6 +38,7 @@ from .arm_correction import (
     JointFit,
     StartSample,
     TolerantFit,
+    common_shift_covariance,
     disagreement_calls_for_correction,
     disagreement_warning,
     largest_difference_mm,
@@ -223,6 +224,14 @@ class WindowSession:
         # against none at 40 ms
         self._auto_arms = None if self._g.estimate_offset else config.auto_arm_correction
         retest = self._auto_arms is not None and self._arms is None and len(self._arm_psms) >= 2
+        # the arms' common shift at the prior of the correction the session allows for (set, or automatic),
+        # on every output from the first frame: no test or correction determines it (:meth:`_with_common_shift`)
+        prior = config.arm_correction or self._auto_arms
+        self._common_shift = (
+            common_shift_covariance(prior.sigma_m, len(self._arm_psms))
+            if prior is not None and len(self._arm_psms) >= 2
+            else None
+        )
         self._retest = StartSample() if retest else None
         self._arm_tests: list[dict[str, Any]] = []  # every later test, in the diagnostics
         self._stats: dict[str, Any] = {
@@ -269,12 +278,24 @@ class WindowSession:
         shifts = np.zeros((len(self._arm_psms), 3)) if applied is None else applied
         return replace(out, psm_correction_m=dict(zip(self._arm_psms, shifts.copy(), strict=True)))
 
+    def _with_common_shift(self, covariance: NDArray[np.float64]) -> NDArray[np.float64]:
+        """An output's ``covariance (6, 6)`` plus the arms' common shift at the session's arm prior, where it
+        allows for arm errors (``psm_correction_mm``, or the automatic correction) with two arms or more.
+
+        The mean shift of the arms moves every kinematic point alike, a translation of the hand-eye no
+        detection determines (:func:`.arm_correction.common_shift_covariance`): the estimate carries it
+        whether the correction is on or not, and the automatic correction's tests see the arms'
+        differences only. Before this was on every frame, the presets' frames before the correction
+        turned on held the truth as rarely as 0.5 % of the time (``docs/methods/gtsam.md``, *Coverage*).
+        ``psm_correction_auto=false`` declares the arms exact.
+        """
+        return covariance if self._common_shift is None else covariance + self._common_shift
+
     def _arm_covariance(self, T: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """With the arm correction started, the covariance of the output ``T (4, 4)``: the correction
         filter's posterior second moment about it, ``P_arm + delta delta^T`` with ``delta = Log(T^-1 T_arm)``
         (``P_arm`` the filter's marginal pose covariance, the shifts' uncertainty integrated out), as the
-        static output's, plus the arms' common shift at its prior (a translation of the hand-eye no
-        detection determines, :func:`.arm_correction.common_shift_covariance`); None without the correction.
+        static output's; None without the correction.
 
         The window's own covariance takes the applied shifts as exact, but its pose carries the errors of
         every shift applied since the start (its factors keep theirs): with exact arms on the synthetic rig
@@ -283,8 +304,7 @@ class WindowSession:
         """
         if self._arms is None or not self._arms.started:
             return None
-        moment = _second_moment(self._arms.pose_covariance, T, self._arms.T_cam_ecm)
-        return moment + self._arms.common_shift_covariance
+        return _second_moment(self._arms.pose_covariance, T, self._arms.T_cam_ecm)
 
     def _update(self, frame: Frame) -> FrameEstimate:
         points, pixels, confidence = _frame_arrays(frame, self.spec.keypoint_names)
@@ -340,7 +360,7 @@ class WindowSession:
             if not self._try_initialise():
                 if self._stats["frames"] == self.config.init_max_frames:
                     self._warn_unusable()
-                return FrameEstimate(self._T.copy(), predicted.copy(), self._cov.copy())
+                return FrameEstimate(self._T.copy(), predicted.copy(), self._with_common_shift(self._cov.copy()))
             self._reset_static()
             if self._arms is not None:
                 if not self._arms.started:  # init=nominal, or the joint fit failed
@@ -1057,7 +1077,9 @@ class WindowSession:
                 smoothed = smoothed_index = None
         covariance = self._arm_covariance(self._T)
         covariance = self._cov.copy() if covariance is None else covariance
-        return FrameEstimate(self._T.copy(), np.array(predicted), covariance, smoothed, smoothed_index)
+        return FrameEstimate(
+            self._T.copy(), np.array(predicted), self._with_common_shift(covariance), smoothed, smoothed_index
+        )
 
     def _static_output(self, static_predicted: NDArray[np.float64]) -> FrameEstimate:
         """The static estimate; its smoothed estimate of the frame leaving the window is the same pose.
@@ -1075,7 +1097,9 @@ class WindowSession:
             smoothed, smoothed_index = T.copy(), self._frames_in_window[0][1]
         covariance = self._arm_covariance(T)  # with the arm correction: its filter's, about the static pose
         covariance = _second_moment(self._cov, self._T, T) if covariance is None else covariance
-        return FrameEstimate(T, np.array(static_predicted), covariance, smoothed, smoothed_index)
+        return FrameEstimate(
+            T, np.array(static_predicted), self._with_common_shift(covariance), smoothed, smoothed_index
+        )
 
     # ------------------------------------------------------------------ per-frame data handling
     def _velocities(self, points: NDArray[np.float64], dt: float) -> NDArray[np.float64] | None:
