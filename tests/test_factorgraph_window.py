@@ -10,6 +10,7 @@ import pickle
 import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording, without_arm
+from test_factorgraph_change import with_jump
 
 from baselines.pnp import PnPMethod
 from handeye_opt.errors import DegenerateMotionError, ParameterError, ValidationError
@@ -338,14 +339,30 @@ def test_time_offset_is_estimated_with_its_uncertainty() -> None:
     assert abs(diagnostics["time_offset_s"] - 0.04) < 0.2 * 0.04 + 4 * sigma
 
 
+@pytest.mark.parametrize("seed", [0, 2])
+def test_with_the_time_offset_a_lag_of_frames_is_not_taken_for_a_change(seed: int) -> None:
+    # 100 ms (3 frames): the gate, the change detector and its fits scored the detections against the
+    # kinematics at their own time, tips moving at tens of mm/s centimetres away, and declared 15 and 7
+    # changes on these recordings (reference error from frame 300 34.5 and 15.5 px). At the offset's
+    # estimate, as the factors model them: 0 of them, 0.9-3.2 px over seeds 0-7 (0.6-0.9 px at 40 ms; the
+    # first-order model's error grows as the lag squared)
+    recording, _ = synthetic_recording(1000, seed=seed, time_offset_s=0.1)
+    estimate = GtsamWindowMethod().solve(recording, time_offset=True, sigma_px=SIGMA_PX)
+    assert estimate.diagnostics["changes_detected"] <= 1
+    errors = reference_errors_px(estimate.T_cam_ecm[300:], recording.truth.T_cam_ecm[300:], recording)
+    assert np.sqrt(np.nanmean(errors**2)) < 5.0
+
+
 def test_the_time_offset_survives_a_restart_and_no_arm_correction_takes_a_lag_for_arms_apart() -> None:
-    # a restart (here the declared changes a 4.5-frame lag sets off) re-added the offset's prior at zero:
-    # 150 ms read 9-10 ms; the window's own bias (above) allows 20 %, and a 2 ms sigma
-    recording, _ = synthetic_recording(400, seed=0, time_offset_s=0.15)
+    # a restart (here the declared change of a camera moved at frame 200) re-added the offset's prior at
+    # zero: 150 ms read 9-10 ms; the window's own bias (above) allows 20 %, and a 2 ms sigma. The lag itself
+    # (4.5 frames) sets off no change: before the change detector scored detections at the offset's
+    # estimate it declared changes at frames 115 and 225-365
+    recording = with_jump(synthetic_recording(400, seed=1, time_offset_s=0.15)[0], 200)
     diagnostics = (
         GtsamWindowMethod().solve(recording, time_offset=True, sigma_px=SIGMA_PX, psm_correction_auto=False).diagnostics
     )
-    assert diagnostics["changes_detected"] >= 1
+    assert diagnostics["changes_detected"] >= 1 and min(diagnostics["change_frames"]) >= 200
     assert diagnostics["time_offset_s"] > 0.8 * 0.15 - 4 * diagnostics["time_offset_sigma_s"]
     # the automatic arm test has no lag and read a 40 ms one as arms apart: the correction turned on and the
     # offset read 2.0 +- 1.5 ms on this recording (36.0 without it); with a time offset it does not run

@@ -330,7 +330,7 @@ class WindowSession:
         initialised = self._stats["init_frame"] is not None
         if initialised:
             predicted = self._g.motion.predict(self._T, self._V, dt)
-            use = self._gate(use, points, pixels, confidence, predicted, dt)
+            use = self._gate(use, self._at_offset(points, velocities), pixels, confidence, predicted, dt)
         else:
             predicted = self._T
         pending = _PendingFrame(
@@ -350,7 +350,8 @@ class WindowSession:
             self._check_for_change(pending, at_predicted)
             self._follow_drift()
             if self._arms is not None:
-                detections = ArmDetections(kinematic_points[use], pending.arm, pending.pixels, pending.sigmas)
+                at_video = self._at_offset(kinematic_points[use], pending.velocities_ecm)
+                detections = ArmDetections(at_video, pending.arm, pending.pixels, pending.sigmas)
                 self._arms.update(detections, dt)
                 self._refresh_shifts()
             elif self._retest is not None and self._retest.full:
@@ -552,7 +553,8 @@ class WindowSession:
         """Record the frame's detections and their innovations (``at_predicted``, None without detections);
         on a due check that declares a change, restart the smoother."""
         innovations = at_predicted.distance if at_predicted is not None else np.zeros(0)
-        self._change.add(frame.index, frame.dt, frame.points_ecm, frame.pixels, frame.sigmas, innovations)
+        points = self._at_offset(frame.points_ecm, frame.velocities_ecm)
+        self._change.add(frame.index, frame.dt, points, frame.pixels, frame.sigmas, innovations)
         if not self._change.due() or self._smoother is None:
             return
         try:
@@ -983,12 +985,12 @@ class WindowSession:
             graph.add(linearised_factor(key, rows[0], rows[1], values))
 
     def _residuals(self, frame: _PendingFrame, T: NDArray[np.float64]) -> Residuals | None:
-        """The frame's detections' residuals and Jacobians at ``T``, weighted by the factors' kernel; None
-        without detections."""
+        """The frame's detections' residuals and Jacobians at ``T`` (its points at the video's time under the
+        offset estimate), weighted by the factors' kernel; None without detections."""
         if not len(frame.points_ecm):
             return None
         return residuals(
-            T, frame.points_ecm, frame.pixels, frame.sigmas, self._lean,
+            T, self._at_offset(frame.points_ecm, frame.velocities_ecm), frame.pixels, frame.sigmas, self._lean,
             with_jacobian=True, robust=self._g.robust, robust_k=self._g.robust_k,
         )  # fmt: skip
 
@@ -1055,6 +1057,21 @@ class WindowSession:
             self._stats["covariance_fallbacks"] += 1
             return None
         return 0.5 * (cov + cov.T)
+
+    def _at_offset(self, points: NDArray[np.float64], velocities: NDArray[np.float64] | None) -> NDArray[np.float64]:
+        """Points ``(K, 3)`` m where the kinematics put them at the video's time under the time offset's
+        estimate, ``p + delta v`` as the reprojection factors model them (``velocities (K, 3)`` m/s); the
+        points as they are without ``time_offset``.
+
+        For all that scores detections against a pose outside the factors: the innovation gate, the change
+        detector's innovations and fits, the arm correction's filter. At the kinematics' own time a lag of
+        two frames or more put tips moving at tens of mm/s centimetres from their detections: on the
+        synthetic rig (1000 frames, seeds 0-2) lags of 66-150 ms set off 5-17 declared changes a recording
+        (0 at 40 ms), and the reference error from frame 300 was 13-56 px against 0.6-0.9 px.
+        """
+        if not self._g.estimate_offset or velocities is None:
+            return points
+        return points + self._offset[0] * velocities
 
     def _offset_variance(self) -> float | None:
         try:
