@@ -41,6 +41,7 @@ from comparisons.bounds import case_bound  # noqa: E402
 from handeye_opt.errors import DegenerateMotionError  # noqa: E402
 from handeye_opt.estimate import Estimate  # noqa: E402
 from handeye_opt.factorgraph import bounds  # noqa: E402
+from handeye_opt.factorgraph.arm_correction import SHIFT_RESIDUAL_SIGMA_M  # noqa: E402
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS  # noqa: E402
 from handeye_opt.geometry import inverse, se3_log  # noqa: E402
 from handeye_opt.methods import StreamSpec, get_method  # noqa: E402
@@ -411,7 +412,7 @@ def coverage_table(seeds: int, frames: int) -> None:
         "| estimate | truth | model matches truth | frames x seeds | coverage | ANEES | ANEES 95 % interval | samples |"
     )
     print("|---|---|---|---|---|---|---|---|")
-    walk = (WINDOW_DEFAULTS["q_rot"], WINDOW_DEFAULTS["q_trans"])
+    walk = {"walk": (WINDOW_DEFAULTS["q_rot"], WINDOW_DEFAULTS["q_trans"])}  # the window's own random walk
     # the synthetic rig's arms are exact, and its rows say so but the forced one: the automatic correction's
     # covariance carries the arms' common shift at its prior on every frame
     exact = {**EXACT, "psm_correction_auto": False}
@@ -419,9 +420,9 @@ def coverage_table(seeds: int, frames: int) -> None:
     smooth = {**SYNTHETIC_WINDOW, "psm_correction_auto": False}
     rows = (  # one sample per seed for a static estimate (its frames share one error): many short seeds
         ("gtsam-batch", "constant", {}, exact, True, (600, seeds), "one"),
-        ("gtsam-window", "random walk (window's q)", {"walk": walk}, exact, True, (frames, 5), "frames"),
+        ("gtsam-window", "random walk (window's q)", walk, exact, True, (frames, 5), "frames"),
         ("gtsam-window", "constant", {}, exact, False, (frames, 5), "frames"),
-        ("gtsam-window arm-corrected", "random walk (window's q)", {"walk": walk}, forced, True, (frames, 5), "frames"),
+        ("gtsam-window arm-corrected", "random walk (window's q)", walk, forced, False, (frames, 5), "frames"),
         ("gtsam-window smooth", "smooth ramp", {"drift": True}, smooth, False, (frames, 5), "frames"),
         ("gtsam-batch", "smooth ramp", {"drift": True}, exact, False, (frames, 5), "frames"),
     ) + tuple(  # the presets' kinematic errors, under the defaults (the arm correction on by itself)
@@ -448,8 +449,10 @@ def coverage_table(seeds: int, frames: int) -> None:
         )
     print("synthetic rows: the arms declared exact (psm_correction_auto=false) but the arm-corrected one")
     common_mm = forced["psm_correction_mm"] / np.sqrt(2)  # the prior's sigma of two arms' mean shift
+    floor_mm = 1e3 * SHIFT_RESIDUAL_SIGMA_M
     print(f"arm-corrected: its covariance holds the arms' common shift at its prior ({common_mm:.1f} mm per")
-    print("axis), which the synthetic rig's exact arms lack, so it is conservative there")
+    print(f"axis) and their contrasts known no better than {floor_mm:.0f} mm, errors the synthetic rig's exact arms")
+    print("lack: conservative there by design")
 
 
 def _nees(estimate, recording, skip: int = 100) -> np.ndarray:

@@ -18,6 +18,7 @@ from handeye_opt.factorgraph.arm_correction import (
     ArmDetections,
     SampleSegment,
     StartSample,
+    contrast_floor_covariance,
     recording_samples,
     start_sample,
     zero_sum_basis,
@@ -153,6 +154,45 @@ def test_a_shift_common_to_the_arms_is_in_the_covariance_at_its_prior(seed: int,
         np.testing.assert_allclose(np.median(xi[:, 3:], axis=0), c, atol=8e-4)  # measured within 0.45 mm
         d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[frames]), xi)
         assert np.mean(d2 <= 12.59) > 0.9, estimate.method  # chi-square 6 at 95 %
+
+
+def test_contrasts_known_no_better_than_their_floor_widen_the_pose_covariance() -> None:
+    # a joint posterior of a pose (6) and contrasts (3): where the contrasts' posterior is tighter than the
+    # floor F, the pose gains K (F - P_cc) K^T along those directions (K = P_xc P_cc^-1: the pose moved by
+    # contrasts off by the floor rather than by their posterior); where it is wider, nothing
+    rng = np.random.default_rng(0)
+    root = rng.normal(size=(9, 9)) * 1e-3
+    joint = root @ root.T + 1e-9 * np.eye(9)
+    cross, contrasts = joint[:6, 6:], joint[6:, 6:]
+    regression = cross @ np.linalg.inv(contrasts)
+    variances, axes = np.linalg.eigh(contrasts)
+    above = 2.0 * np.sqrt(variances[-1])
+    expected = regression @ (above**2 * np.eye(3) - contrasts) @ regression.T
+    np.testing.assert_allclose(contrast_floor_covariance(cross, contrasts, above), expected, rtol=1e-9, atol=1e-24)
+    assert not contrast_floor_covariance(cross, contrasts, 0.5 * np.sqrt(variances[0])).any()
+    between = np.sqrt(variances[1])  # only the tightest direction is below it
+    moved = regression @ axes[:, 0]
+    np.testing.assert_allclose(
+        contrast_floor_covariance(cross, contrasts, between),
+        (between**2 - variances[0]) * np.outer(moved, moved),
+        rtol=1e-9,
+        atol=1e-24,
+    )
+
+
+@pytest.mark.parametrize("seed", [10, 11])
+def test_on_a_preset_the_windows_ellipsoid_allows_for_arm_errors_that_are_not_constant_shifts(seed: int) -> None:
+    # glove-suturing's arm errors (joint offsets, the shaft's sag, backlash) move with the arms' poses, and
+    # the correction's filter took them for constant shifts: its contrasts' posterior shrank with the frames
+    # while they stayed millimetres off, and the 95 % ellipsoid held the truth on 27 % and 32 % of these
+    # recordings' frames from 100 (ANEES 3.2, 2.6). With the contrasts known no better than 1 mm: 100 %
+    # (0.6, 0.9). Prostatectomy's are held less well (0.00-1.00 over seeds 10-14; docs/methods/gtsam.md)
+    recording = simulate("glove-suturing", frames=1500, seed=seed)
+    estimate = GtsamWindowMethod().solve(recording)
+    assert estimate.diagnostics["psm_correction_auto_on"]
+    xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
+    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
+    assert np.mean(d2 <= 12.59) > 0.9  # chi-square 6 at 95 %
 
 
 def test_arms_declared_exact_carry_no_common_shift() -> None:

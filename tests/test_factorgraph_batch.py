@@ -5,15 +5,20 @@ from __future__ import annotations
 import dataclasses
 import logging
 
+import gtsam
 import numpy as np
 import pytest
 from factorgraph_synthetic import synthetic_recording, with_arm_offset
 
 from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph import bounds
-from handeye_opt.factorgraph.factors import robust_covariance_scale
+from handeye_opt.factorgraph.arm_correction import contrast_floor_covariance, zero_sum_basis
+from handeye_opt.factorgraph.batch import _contrast_floor, _joint_covariance, build_graph, correction_keys
+from handeye_opt.factorgraph.factors import CallbackCounters, robust_covariance_scale
+from handeye_opt.factorgraph.graph import FrameCounts
 from handeye_opt.factorgraph.initialise import pose_information, reference_std_px
-from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
+from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod, graph_config
+from handeye_opt.factorgraph.motion_model import pose_key
 from handeye_opt.factorgraph.selection import choose
 from handeye_opt.factorgraph.time_offset import central_velocities, shifted_points
 from handeye_opt.geometry import transform_points
@@ -224,6 +229,29 @@ def test_arm_corrections_take_each_arms_kinematic_offset_and_the_hand_eye_its_co
 def tip_rms_mm(estimate, recording, *, use_psm_correction: bool = True) -> float:
     keypoints = frame_errors(estimate, recording, use_psm_correction=use_psm_correction)["keypoints"].values()
     return rms(np.concatenate([k["tip_error_mm"] for k in keypoints]))
+
+
+def test_the_contrast_floor_reads_the_poses_regression_on_the_shifts_off_the_graph() -> None:
+    # the batch solves the linearised graph with the shifts held at each contrast direction for the poses'
+    # regression on the contrasts (one elimination each): it must be each frame's joint marginal's
+    # P_xc P_cc^-1, computed here directly (one joint of pose and shifts per frame, ~20 ms each)
+    recording, _ = synthetic_recording(150, seed=0)
+    biased = with_arm_offset(recording, "psm1", np.array([3.0, -2.0, 1.0]) * 1e-3)
+    graph_settings = graph_config(GtsamBatchMethod().resolve_params({"sigma_px": SIGMA_PX}))
+    shifts = {psm: np.zeros(3) for psm in ("psm1", "psm2")}
+    graph, values = build_graph(
+        biased, graph_settings, biased.truth.T_cam_ecm, FrameCounts(), CallbackCounters(), None, 2e-3, shifts
+    )
+    linear = graph.linearize(values)
+    tree = linear.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(linear), gtsam.EliminateQR)
+    floor = _contrast_floor(linear, tree, biased, 2e-3)
+    keys = list(correction_keys(biased).values())
+    basis = zero_sum_basis(len(keys))
+    for t in (0, 75, 149):
+        P = _joint_covariance(tree, [pose_key(t), *keys])
+        expected = contrast_floor_covariance(P[:6, 6:] @ basis, basis.T @ P[6:, 6:] @ basis, 1e-3)
+        assert np.abs(expected).max() > 0  # the floor is above the posterior somewhere: a term to compare
+        np.testing.assert_allclose(floor[t], expected, rtol=1e-5, atol=1e-6 * np.abs(expected).max())
 
 
 def test_on_arms_centimetres_apart_the_batch_starts_from_the_joint_fit() -> None:

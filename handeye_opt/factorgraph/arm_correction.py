@@ -444,6 +444,31 @@ def common_shift_covariance(sigma_m: float, arms: int) -> NDArray[np.float64]:
     return covariance
 
 
+SHIFT_RESIDUAL_SIGMA_M = 1e-3
+"""How far the arms' kinematic errors stay from constant shifts (m, per contrast and axis, on the footing of
+the correction's prior): joint offsets and the shaft's sag move with the arm's pose, backlash with its
+motion, so the estimated contrasts are known no better than this however many frames the filter has seen.
+On glove-suturing (seeds 0-5) the arms' half-difference was 0.03-2.8 mm off per axis, with a posterior
+that claimed a fraction of that (``docs/methods/gtsam.md``, *The contrasts' floor*)."""
+
+
+def contrast_floor_covariance(
+    cross: NDArray[np.float64], contrasts: NDArray[np.float64], floor_m: float
+) -> NDArray[np.float64]:
+    """What contrasts known no better than ``floor_m`` (m, per contrast and axis) add to a pose's covariance
+    ``(6, 6)``: ``K (F - P_cc)_+ K^T`` from the pose-contrast block ``cross (6, d)`` and the contrasts'
+    posterior ``contrasts (d, d)``.
+
+    ``K = P_xc P_cc^-1`` is the pose's regression on the contrasts, ``F = floor_m^2 I``, and ``(.)_+`` keeps
+    the directions of ``P_cc``'s eigenbasis tighter than the floor: what contrasts off by it there move the
+    pose by (a consider covariance).
+    """
+    variances, axes = np.linalg.eigh(contrasts)
+    gap = np.maximum(floor_m**2 - variances, 0.0)
+    regression = cross @ axes / np.maximum(variances, 1e-300)  # K in the eigenbasis
+    return (regression * gap) @ regression.T
+
+
 def zero_sum_basis(arms: int) -> NDArray[np.float64]:
     """Orthonormal ``(3 A, 3 (A - 1))`` map from contrasts to the arms' stacked shifts, which sum to zero."""
     helmert = np.linalg.svd(np.eye(arms) - 1.0 / arms)[0][:, : arms - 1]  # (A, A - 1), columns sum to 0
@@ -770,6 +795,14 @@ class ArmCorrectionFilter:
     def pose_covariance(self) -> NDArray[np.float64]:
         """Marginal tangent covariance ``(6, 6)`` of :attr:`T_cam_ecm`."""
         return self._covariance[:6, :6].copy()
+
+    @property
+    def output_covariance(self) -> NDArray[np.float64]:
+        """:attr:`pose_covariance` ``(6, 6)`` with the contrasts known no better than their floor
+        (:data:`SHIFT_RESIDUAL_SIGMA_M`, at most the prior; :func:`contrast_floor_covariance`)."""
+        P = self._covariance
+        floor_m = min(SHIFT_RESIDUAL_SIGMA_M, self.config.sigma_m)
+        return P[:6, :6] + contrast_floor_covariance(P[:6, 6:], P[6:, 6:], floor_m)
 
     @property
     def degrees_of_freedom(self) -> int:

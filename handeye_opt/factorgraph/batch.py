@@ -27,11 +27,13 @@ from ..geometry import require_spread
 from ..recording import Recording
 from .arm_correction import (
     DISAGREEMENT_WARNED_MM,
+    SHIFT_RESIDUAL_SIGMA_M,
     ArmCorrectionConfig,
     ArmCorrectionFilter,
     ArmDetections,
     SampleSegment,
     common_shift_covariance,
+    contrast_floor_covariance,
     disagreement_calls_for_correction,
     disagreement_warning,
     largest_difference_mm,
@@ -40,6 +42,7 @@ from .arm_correction import (
     offset_disagreement_warning,
     recording_samples,
     setup_joint_advice,
+    zero_sum_basis,
 )
 from .factors import (
     CallbackCounters,
@@ -78,6 +81,8 @@ RESAMPLE_FRACTION = 0.1
 """A tenth of a frame: the first-order model's error, quadratic in the move, is then ~1 % of a frame's."""
 ZERO_SUM_SCALE = 1e-3
 """The arms' zero-sum constraint's sigma as a fraction of their prior's: a constraint in effect."""
+_HELD_SIGMA_M, _HELD_STEP_M = 1e-9, 1e-3
+"""The shifts held for the poses' regression on the contrasts: the prior's sigma, and the step (m)."""
 
 
 @dataclass(frozen=True)
@@ -359,6 +364,8 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
             covariance = (
                 0.5 * (covariance + np.swapaxes(covariance, 1, 2)) * robust_covariance_scale(g.robust, g.robust_k)
             )
+            if corrections is not None and len(corrections) >= 2:
+                covariance += _contrast_floor(linear, marginals, recording, config.psm_correction_sigma_m)
             covariance += _common_shift(recording, config)
         if g.estimate_offset:
             offset = float(values.atVector(OFFSET_KEY)[0])
@@ -415,6 +422,48 @@ def _select_drift(
         "heldout_costs": {f"{r[0]:g}": round(float(r[1].sum()), 3) for r in results},
     }
     return chosen, T, info
+
+
+def _contrast_floor(
+    linear: gtsam.GaussianFactorGraph, tree: gtsam.GaussianBayesTree, recording: Recording, sigma_m: float
+) -> NDArray[np.float64]:
+    """Per frame ``(N, 6, 6)``: what the arms' contrasts, known no better than their floor
+    (:data:`~handeye_opt.factorgraph.arm_correction.SHIFT_RESIDUAL_SIGMA_M`, at most the prior ``sigma_m``),
+    add to the pose's covariance (:func:`~handeye_opt.factorgraph.arm_correction.contrast_floor_covariance`).
+
+    The poses' regression on the contrasts is read off the linearised graph solved with the shifts held at
+    each contrast direction in turn (one elimination each, QR), the contrasts' posterior from the shifts'
+    joint marginal.
+    """
+    keys = list(correction_keys(recording).values())
+    basis = zero_sum_basis(len(keys))  # stacked shifts (3 A) = basis @ contrasts (3 (A - 1))
+    contrasts = basis.T @ _joint_covariance(tree, keys) @ basis
+    held = gtsam.noiseModel.Isotropic.Sigma(3, _HELD_SIGMA_M)
+
+    def poses_with_shifts(shifts: NDArray[np.float64]) -> NDArray[np.float64]:
+        graph = linear.clone()
+        for key, shift in zip(keys, shifts.reshape(-1, 3), strict=True):
+            graph.add(gtsam.JacobianFactor(key, np.eye(3), shift, held))
+        delta = graph.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(graph), gtsam.EliminateQR)
+        solution = delta.optimize()
+        return np.stack([solution.at(pose_key(t)) for t in range(recording.n_frames)])
+
+    base = poses_with_shifts(np.zeros(basis.shape[0]))
+    regression = np.stack(
+        [(poses_with_shifts(_HELD_STEP_M * column) - base) / _HELD_STEP_M for column in basis.T], axis=-1
+    )  # (N, 6, 3 (A - 1)): d pose / d contrast
+    floor_m = min(SHIFT_RESIDUAL_SIGMA_M, sigma_m)
+    return np.stack([contrast_floor_covariance(K @ contrasts, contrasts, floor_m) for K in regression])
+
+
+def _joint_covariance(tree: gtsam.GaussianBayesTree, keys: list[int]) -> NDArray[np.float64]:
+    """Joint marginal covariance of ``keys``, in their order, with QR throughout."""
+    ordering = gtsam.Ordering()
+    for key in keys:
+        ordering.push_back(key)
+    A, _ = tree.joint(gtsam.KeyVector(keys), gtsam.EliminateQR).jacobian(ordering)
+    R_inv = np.linalg.inv(np.linalg.qr(A, mode="r"))
+    return R_inv @ R_inv.T
 
 
 def _marginal_covariance(tree: gtsam.GaussianBayesTree, key: int) -> NDArray[np.float64]:

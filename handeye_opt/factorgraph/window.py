@@ -294,8 +294,9 @@ class WindowSession:
     def _arm_covariance(self, T: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """With the arm correction started, the covariance of the output ``T (4, 4)``: the correction
         filter's posterior second moment about it, ``P_arm + delta delta^T`` with ``delta = Log(T^-1 T_arm)``
-        (``P_arm`` the filter's marginal pose covariance, the shifts' uncertainty integrated out), as the
-        static output's; None without the correction.
+        (``P_arm`` the filter's pose covariance, the shifts' uncertainty integrated out and held at least
+        at their floor: :attr:`.ArmCorrectionFilter.output_covariance`), as the static output's; None
+        without the correction.
 
         The window's own covariance takes the applied shifts as exact, but its pose carries the errors of
         every shift applied since the start (its factors keep theirs): with exact arms on the synthetic rig
@@ -304,7 +305,7 @@ class WindowSession:
         """
         if self._arms is None or not self._arms.started:
             return None
-        return _second_moment(self._arms.pose_covariance, T, self._arms.T_cam_ecm)
+        return _second_moment(self._arms.output_covariance, T, self._arms.T_cam_ecm)
 
     def _update(self, frame: Frame) -> FrameEstimate:
         points, pixels, confidence = _frame_arrays(frame, self.spec.keypoint_names)
