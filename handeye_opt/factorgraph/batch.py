@@ -439,13 +439,13 @@ def _contrast_floor(
     basis = zero_sum_basis(len(keys))  # stacked shifts (3 A) = basis @ contrasts (3 (A - 1))
     contrasts = basis.T @ _joint_covariance(tree, keys) @ basis
     held = gtsam.noiseModel.Isotropic.Sigma(3, _HELD_SIGMA_M)
+    ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)  # the held priors add no variable
 
     def poses_with_shifts(shifts: NDArray[np.float64]) -> NDArray[np.float64]:
         graph = linear.clone()
         for key, shift in zip(keys, shifts.reshape(-1, 3), strict=True):
             graph.add(gtsam.JacobianFactor(key, np.eye(3), shift, held))
-        delta = graph.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(graph), gtsam.EliminateQR)
-        solution = delta.optimize()
+        solution = graph.eliminateMultifrontal(ordering, gtsam.EliminateQR).optimize()
         return np.stack([solution.at(pose_key(t)) for t in range(recording.n_frames)])
 
     base = poses_with_shifts(np.zeros(basis.shape[0]))
