@@ -123,6 +123,16 @@ def with_arm_offset(recording: Recording, psm: str, offset_m: np.ndarray, from_f
     return dataclasses.replace(recording, T_ecm_psm=reported)
 
 
+def with_arm_turn(recording: Recording, psm: str, turn_rad: np.ndarray, centre_m: np.ndarray) -> Recording:
+    """The recording with ``psm``'s reported tip points turned by the rotation vector ``turn_rad (3,)``
+    (first order) about ``centre_m (3,)`` in the ECM frame (its truth and detections unchanged)."""
+    reported = dict(recording.T_ecm_psm)
+    reported[psm] = reported[psm].copy()
+    tips = recording.points_ecm(f"{psm}_tip")
+    reported[psm][:, :3, 3] += np.cross(turn_rad, tips - centre_m)
+    return dataclasses.replace(recording, T_ecm_psm=reported)
+
+
 def without_arm(recording: Recording, psm: str, stop: int, start: int = 0) -> Recording:
     """The recording with ``psm``'s keypoints undetected (NaN pixels, confidence 0) on frames
     ``[start, stop)``: an instrument out of view."""

@@ -197,8 +197,9 @@ def test_on_a_preset_the_windows_ellipsoid_allows_for_arm_errors_that_are_not_co
 
 def test_arms_declared_exact_carry_no_common_shift() -> None:
     # the automatic correction allows for arm errors at its 2 mm prior, so both methods' covariances carry
-    # the arms' common shift at 2^2 / 2 mm^2 per translation axis on every frame, turned on or not;
-    # psm_correction_auto=false declares the arms exact: the same estimate, without it
+    # the arms' common shift at 2^2 / 2 mm^2 per translation axis on every frame, turned on or not, and the
+    # batch's also their turns about their centroids (positive semidefinite, test_factorgraph_batch);
+    # psm_correction_auto=false declares the arms exact: the same estimate, without either
     recording, _ = synthetic_recording(300, seed=0)
     common = np.zeros((6, 6))
     common[3:, 3:] = np.eye(3) * 2e-6
@@ -207,8 +208,12 @@ def test_arms_declared_exact_carry_no_common_shift() -> None:
         exact = method.solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
         assert not automatic.diagnostics["psm_correction_auto_on"]
         np.testing.assert_array_equal(automatic.T_cam_ecm, exact.T_cam_ecm)
-        difference = automatic.covariance - exact.covariance
-        np.testing.assert_allclose(difference, np.broadcast_to(common, difference.shape), rtol=0, atol=1e-15)
+        extra = automatic.covariance - exact.covariance - common
+        if isinstance(method, GtsamWindowMethod):
+            np.testing.assert_allclose(extra, 0.0, rtol=0, atol=1e-15)
+        else:
+            eigenvalues = np.linalg.eigvalsh(0.5 * (extra + np.swapaxes(extra, 1, 2)))
+            assert eigenvalues.min() > -1e-12 * eigenvalues.max() and eigenvalues.max() > 0
 
 
 def synthetic_detections(frames: int, seed: int, b: np.ndarray):

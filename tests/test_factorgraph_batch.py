@@ -8,20 +8,32 @@ import logging
 import gtsam
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording, with_arm_offset
+from factorgraph_synthetic import synthetic_recording, with_arm_offset, with_arm_turn
 
 from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph import bounds
-from handeye_opt.factorgraph.arm_correction import contrast_floor_covariance, zero_sum_basis
-from handeye_opt.factorgraph.batch import _contrast_floor, _joint_covariance, build_graph, correction_keys
+from handeye_opt.factorgraph.arm_correction import (
+    ARM_ROTATION_SIGMA_RAD,
+    contrast_floor_covariance,
+    zero_sum_basis,
+)
+from handeye_opt.factorgraph.batch import (
+    _arm_rotation,
+    _contrast_floor,
+    _joint_covariance,
+    build_graph,
+    correction_keys,
+    corrections_of,
+    levenberg_marquardt,
+)
 from handeye_opt.factorgraph.factors import CallbackCounters, robust_covariance_scale
 from handeye_opt.factorgraph.graph import FrameCounts
 from handeye_opt.factorgraph.initialise import pose_information, reference_std_px
 from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod, graph_config
 from handeye_opt.factorgraph.motion_model import pose_key
-from handeye_opt.factorgraph.selection import choose
+from handeye_opt.factorgraph.selection import choose, poses
 from handeye_opt.factorgraph.time_offset import central_velocities, shifted_points
-from handeye_opt.geometry import transform_points
+from handeye_opt.geometry import inverse, se3_log, transform_points
 from handeye_opt.methods import get_method
 from handeye_opt.recording import Keypoint
 from handeye_opt.scoring import frame_errors, reference_errors_px
@@ -243,8 +255,9 @@ def test_the_contrast_floor_reads_the_poses_regression_on_the_shifts_off_the_gra
         biased, graph_settings, biased.truth.T_cam_ecm, FrameCounts(), CallbackCounters(), None, 2e-3, shifts
     )
     linear = graph.linearize(values)
-    tree = linear.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(linear), gtsam.EliminateQR)
-    floor = _contrast_floor(linear, tree, biased, 2e-3)
+    ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
+    tree = linear.eliminateMultifrontal(ordering, gtsam.EliminateQR)
+    floor = _contrast_floor(linear, ordering, tree, biased, 2e-3)
     keys = list(correction_keys(biased).values())
     basis = zero_sum_basis(len(keys))
     for t in (0, 75, 149):
@@ -252,6 +265,57 @@ def test_the_contrast_floor_reads_the_poses_regression_on_the_shifts_off_the_gra
         expected = contrast_floor_covariance(P[:6, 6:] @ basis, basis.T @ P[6:, 6:] @ basis, 1e-3)
         assert np.abs(expected).max() > 0  # the floor is above the posterior somewhere: a term to compare
         np.testing.assert_allclose(floor[t], expected, rtol=1e-5, atol=1e-6 * np.abs(expected).max())
+
+
+def test_the_arms_turns_read_the_poses_response_off_the_graph() -> None:
+    # the batch reads the poses' response to each arm's points turned about their centroid off the
+    # linearised graph (a right-hand side per turn): it must be what re-solving the nonlinear graph with the
+    # reported kinematics turned by 1 mrad gives, up to the robust kernel's curvature, which the
+    # linearisation's fixed weights leave out (measured 0.6-2.2 % of the largest entry)
+    recording, _ = synthetic_recording(150, seed=0)
+    biased = with_arm_offset(recording, "psm1", np.array([3.0, -2.0, 1.0]) * 1e-3)
+    settings = graph_config(GtsamBatchMethod().resolve_params({"sigma_px": SIGMA_PX}))
+    shifts = {psm: np.zeros(3) for psm in ("psm1", "psm2")}
+    rows: list[tuple[int, int, int]] = []
+    graph, values = build_graph(
+        biased, settings, biased.truth.T_cam_ecm, FrameCounts(), CallbackCounters(), None, 2e-3, shifts, rows=rows
+    )
+    values, _ = levenberg_marquardt(graph, values, 100, rel_tol=1e-12)
+    linear = graph.linearize(values)
+    consider = _arm_rotation(linear, gtsam.Ordering.ColamdGaussianFactorGraph(linear), rows, biased)
+    solved, solved_shifts = poses(values, 150), corrections_of(biased, values)
+    names = tuple(biased.keypoints)
+    step = 1e-3
+    responses = []
+    for psm in ("psm1", "psm2"):
+        used = [(t, k) for _, t, k in rows if names[k] == f"{psm}_tip"]
+        centre = np.mean([biased.points_ecm(names[k])[t] for t, k in used], axis=0)
+        for axis in range(3):
+            turned = with_arm_turn(biased, psm, step * np.eye(3)[axis], centre)
+            graph, values = build_graph(
+                turned, settings, solved, FrameCounts(), CallbackCounters(), None, 2e-3, solved_shifts
+            )
+            values, _ = levenberg_marquardt(graph, values, 100, rel_tol=1e-12)
+            responses.append(se3_log(inverse(solved) @ poses(values, 150)) / step)
+    K = np.stack(responses, axis=-1)  # (N, 6, 6): d pose / d turn
+    expected = ARM_ROTATION_SIGMA_RAD**2 * np.einsum("nik,njk->nij", K, K)
+    assert np.abs(expected).max() > 1e-6  # the turns move the poses by more than the detections fix them
+    for t in (0, 75, 149):
+        np.testing.assert_allclose(consider[t], expected[t], rtol=5e-2, atol=5e-2 * np.abs(expected[t]).max())
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_on_a_preset_the_batchs_ellipsoid_allows_for_the_arms_turns(seed: int) -> None:
+    # glove-suturing's arm joint offsets (0.3-1 deg in yaw and pitch) turn each arm's points about its RCM:
+    # a shift, which the correction estimates, and a turn about the points' centroid, which nothing did and
+    # which the hand-eye's weakly held rotation took up. The 95 % ellipsoid held the truth on 10 % and 11 %
+    # of these recordings' frames from 100 (ANEES 2.8, 3.2); with the turns at 1 deg per axis: 100 %
+    # (1.1, 1.3). Prostatectomy's are held less well (docs/methods/gtsam.md, *Coverage*)
+    recording = simulate("glove-suturing", frames=600, seed=seed)
+    estimate = GtsamBatchMethod().solve(recording)
+    xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
+    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
+    assert np.mean(d2 <= 12.59) > 0.9  # chi-square 6 at 95 %
 
 
 def test_on_arms_centimetres_apart_the_batch_starts_from_the_joint_fit() -> None:

@@ -26,6 +26,7 @@ from ..errors import DegenerateMotionError
 from ..geometry import require_spread
 from ..recording import Recording
 from .arm_correction import (
+    ARM_ROTATION_SIGMA_RAD,
     DISAGREEMENT_WARNED_MM,
     SHIFT_RESIDUAL_SIGMA_M,
     ArmCorrectionConfig,
@@ -41,6 +42,7 @@ from .arm_correction import (
     millimetres_by_psm,
     offset_disagreement_warning,
     recording_samples,
+    rotation_consider_covariance,
     setup_joint_advice,
     zero_sum_basis,
 )
@@ -135,6 +137,7 @@ def build_graph(
     correction_sigma_m: float = 0.0,
     corrections_init: dict[str, NDArray[np.float64]] | None = None,
     time_shift_s: float = 0.0,
+    rows: list[tuple[int, int, int]] | None = None,
 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The whole-recording graph and its initial values (frame t at ``T_init[t]``, ``(N, 4, 4)``).
 
@@ -143,6 +146,7 @@ def build_graph(
     zero-mean isotropic prior of that sigma (m), starting at ``corrections_init[psm] (3,)`` m (else 0), and
     with two arms or more the shifts sum to zero (:func:`zero_sum_factor`). With a time offset its model is
     first order about ``time_shift_s`` (s; :func:`.time_offset.shifted_points`), where the offset starts.
+    ``rows``, when given, receives each reprojection factor's ``(index in the graph, frame, keypoint)``.
     """
     n = recording.n_frames
     names = tuple(recording.keypoints)
@@ -196,9 +200,12 @@ def build_graph(
         counts.frames_without_detections += int(not use.any())
         vel = None if velocities is None else velocities[t][use]
         arms = None if keypoint_correction_keys is None else keypoint_correction_keys[use].tolist()
-        for factor in reprojection_factors(
+        factors = reprojection_factors(
             config, lean, key, points[t][use], pixels[t][use], confidence[t][use], counters, offset_key, vel, arms
-        ):
+        )
+        for k, factor in zip(np.flatnonzero(use), factors, strict=True):
+            if rows is not None:
+                rows.append((graph.size(), t, int(k)))
             graph.add(factor)
     return graph, values
 
@@ -282,20 +289,26 @@ def levenberg_marquardt(
     return values, info
 
 
+def _arm_prior_m(recording: Recording, config: BatchConfig) -> float:
+    """The arm prior (m) the solve allows for with two arms or more: the correction's, set or turned on;
+    else the automatic one's, where its test stayed off; 0 where the arms are declared exact
+    (``psm_correction_auto=false``), with one arm, or with the time offset."""
+    sigma_m = config.psm_correction_sigma_m
+    if sigma_m == 0.0 and config.psm_correction_auto and not config.graph.estimate_offset:
+        sigma_m = UNCORRECTED_ARM_SIGMA_M
+    return sigma_m if len(correction_keys(recording)) >= 2 else 0.0
+
+
 def _common_shift(recording: Recording, config: BatchConfig) -> NDArray[np.float64]:
-    """The arms' common shift ``(6, 6)`` in the hand-eye's covariance, at the arm prior the solve allows for
-    (the correction's, set or turned on; else the automatic one's, where its test stayed off), with two arms
-    or more; zero where the arms are declared exact (``psm_correction_auto=false``) or with the time offset.
+    """The arms' common shift ``(6, 6)`` in the hand-eye's covariance, at the arm prior in force
+    (:func:`_arm_prior_m`; zero without one).
 
     Their mean shift is a translation of the hand-eye that no detection determines: the zero-sum factor
     holds it at 0 where the shifts are estimated, and the test of the arms sees their differences only
     (the window's :meth:`~handeye_opt.factorgraph.window.WindowSession._with_common_shift`).
     """
-    arms = len(correction_keys(recording))
-    sigma_m = config.psm_correction_sigma_m
-    if sigma_m == 0.0 and config.psm_correction_auto and not config.graph.estimate_offset:
-        sigma_m = UNCORRECTED_ARM_SIGMA_M
-    return common_shift_covariance(sigma_m, arms) if arms >= 2 and sigma_m > 0.0 else np.zeros((6, 6))
+    sigma_m = _arm_prior_m(recording, config)
+    return common_shift_covariance(sigma_m, len(correction_keys(recording))) if sigma_m > 0.0 else np.zeros((6, 6))
 
 
 def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
@@ -330,9 +343,10 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     selection: dict[str, Any] = {}
     if config.select_drift and len(candidate_configs(g)) > 1 and n >= 4:
         g, T_start, selection = _select_drift(recording, g, T_start, config, corrections)
+    rows: list[tuple[int, int, int]] = []
     graph, values = build_graph(
         recording, g, T_start, counts, counters, correction_sigma_m=config.psm_correction_sigma_m,
-        corrections_init=corrections,
+        corrections_init=corrections, rows=rows,
     )  # fmt: skip
     values, solve_info = _solve(graph, values, config)
     resamples = 0
@@ -341,10 +355,10 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
         shift = 0.0
         while resamples < MAX_RESAMPLES and abs(values.atVector(OFFSET_KEY)[0] - shift) > tolerance_s:
             shift = float(values.atVector(OFFSET_KEY)[0])
-            counts, counters = FrameCounts(), CallbackCounters()
+            counts, counters, rows = FrameCounts(), CallbackCounters(), []
             graph, values = build_graph(
                 recording, g, poses(values, n), counts, counters, correction_sigma_m=config.psm_correction_sigma_m,
-                corrections_init=corrections_of(recording, values), time_shift_s=shift,
+                corrections_init=corrections_of(recording, values), time_shift_s=shift, rows=rows,
             )  # fmt: skip
             values, solve_info = _solve(graph, values, config)
             resamples += 1
@@ -358,15 +372,18 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     correction_sigmas = None
     if config.covariance or g.estimate_offset:
         linear = graph.linearize(values)
-        marginals = linear.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(linear), gtsam.EliminateQR)
+        ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
+        marginals = linear.eliminateMultifrontal(ordering, gtsam.EliminateQR)
         if config.covariance:
             covariance = np.stack([_marginal_covariance(marginals, pose_key(t)) for t in range(n)])
             covariance = (
                 0.5 * (covariance + np.swapaxes(covariance, 1, 2)) * robust_covariance_scale(g.robust, g.robust_k)
             )
             if corrections is not None and len(corrections) >= 2:
-                covariance += _contrast_floor(linear, marginals, recording, config.psm_correction_sigma_m)
+                covariance += _contrast_floor(linear, ordering, marginals, recording, config.psm_correction_sigma_m)
             covariance += _common_shift(recording, config)
+            if _arm_prior_m(recording, config) > 0.0:
+                covariance += _arm_rotation(linear, ordering, rows, recording)
         if g.estimate_offset:
             offset = float(values.atVector(OFFSET_KEY)[0])
             offset_sigma = float(np.sqrt(_marginal_covariance(marginals, OFFSET_KEY)[0, 0]))
@@ -425,7 +442,11 @@ def _select_drift(
 
 
 def _contrast_floor(
-    linear: gtsam.GaussianFactorGraph, tree: gtsam.GaussianBayesTree, recording: Recording, sigma_m: float
+    linear: gtsam.GaussianFactorGraph,
+    ordering: gtsam.Ordering,
+    tree: gtsam.GaussianBayesTree,
+    recording: Recording,
+    sigma_m: float,
 ) -> NDArray[np.float64]:
     """Per frame ``(N, 6, 6)``: what the arms' contrasts, known no better than their floor
     (:data:`~handeye_opt.factorgraph.arm_correction.SHIFT_RESIDUAL_SIGMA_M`, at most the prior ``sigma_m``),
@@ -438,8 +459,7 @@ def _contrast_floor(
     keys = list(correction_keys(recording).values())
     basis = zero_sum_basis(len(keys))  # stacked shifts (3 A) = basis @ contrasts (3 (A - 1))
     contrasts = basis.T @ _joint_covariance(tree, keys) @ basis
-    held = gtsam.noiseModel.Isotropic.Sigma(3, _HELD_SIGMA_M)
-    ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)  # the held priors add no variable
+    held = gtsam.noiseModel.Isotropic.Sigma(3, _HELD_SIGMA_M)  # unary on existing variables: the same ordering
 
     def poses_with_shifts(shifts: NDArray[np.float64]) -> NDArray[np.float64]:
         graph = linear.clone()
@@ -454,6 +474,69 @@ def _contrast_floor(
     )  # (N, 6, 3 (A - 1)): d pose / d contrast
     floor_m = min(SHIFT_RESIDUAL_SIGMA_M, sigma_m)
     return np.stack([contrast_floor_covariance(K @ contrasts, contrasts, floor_m) for K in regression])
+
+
+def _arm_rotation(
+    linear: gtsam.GaussianFactorGraph,
+    ordering: gtsam.Ordering,
+    rows: list[tuple[int, int, int]],
+    recording: Recording,
+) -> NDArray[np.float64]:
+    """Per frame ``(N, 6, 6)``: what each arm's kinematic points turned about their centroid, by
+    :data:`~handeye_opt.factorgraph.arm_correction.ARM_ROTATION_SIGMA_RAD` per axis, add to the pose's
+    covariance (:func:`~handeye_opt.factorgraph.arm_correction.rotation_consider_covariance`).
+
+    The poses' response to a turn ``w`` of arm ``a`` is the linearised graph's solution with each of the
+    arm's reprojection rows ``rows`` (from :func:`build_graph`) moved by its point's move ``w x (p - c_a)``:
+    a factor's whitened Jacobian in the point is its pose block's translation columns (``p`` enters as
+    ``R p + t``), so the move changes its right-hand side by ``-A_t (w x (p - c_a))``.
+    """
+    n = recording.n_frames
+    names = tuple(recording.keypoints)
+    psms = sorted({recording.keypoints[name].psm for name in names})
+    frames, keypoints = np.array([row[1] for row in rows]), np.array([row[2] for row in rows])
+    points = np.stack([recording.points_ecm(name) for name in names], axis=1)[frames, keypoints]  # (M, 3)
+    arms = np.array([psms.index(recording.keypoints[name].psm) for name in names])[keypoints]
+    factors = [linear.at(row[0]) for row in rows]
+    blocks = np.stack([factor.getA()[:, 3:6] for factor in factors])  # (M, 2, 3): rows' d residual / d point
+    in_rows = np.zeros(linear.size(), dtype=bool)
+    in_rows[[row[0] for row in rows]] = True
+    others = gtsam.GaussianFactorGraph()
+    for index in np.flatnonzero(~in_rows):
+        others.push_back(linear.at(int(index)))
+    unit = gtsam.noiseModel.Unit.Create(2)
+
+    def poses_with_moves(moves: NDArray[np.float64]) -> NDArray[np.float64]:
+        graph = others.clone()
+        rhs = np.stack([factor.getb() for factor in factors]) - np.einsum("mij,mj->mi", blocks, moves)
+        for factor, b in zip(factors, rhs, strict=True):
+            graph.push_back(_with_rhs(factor, b, unit))
+        solution = graph.eliminateMultifrontal(ordering, gtsam.EliminateQR).optimize()
+        return np.stack([solution.at(pose_key(t)) for t in range(n)])
+
+    base = poses_with_moves(np.zeros_like(points))
+    response = np.zeros((n, 6, 3 * len(psms)))
+    for a in range(len(psms)):
+        mine = arms == a
+        if not mine.any():
+            continue
+        lever = np.where(mine[:, None], points - points[mine].mean(axis=0), 0.0)
+        for axis in range(3):
+            turn = np.zeros(3)
+            turn[axis] = 1.0  # rad: the graph is linear, so a unit turn is read exactly
+            response[:, :, 3 * a + axis] = poses_with_moves(np.cross(turn, lever)) - base
+    return rotation_consider_covariance(response, ARM_ROTATION_SIGMA_RAD)
+
+
+def _with_rhs(
+    factor: gtsam.JacobianFactor, b: NDArray[np.float64], model: gtsam.noiseModel.Base
+) -> gtsam.JacobianFactor:
+    """``factor`` with the right-hand side ``b``: the same keys and (whitened) blocks."""
+    keys = list(factor.keys())
+    A = factor.getA()
+    if len(keys) == 1:
+        return gtsam.JacobianFactor(keys[0], A, b, model)
+    return gtsam.JacobianFactor(keys[0], A[:, :6], keys[1], A[:, 6:], b, model)
 
 
 def _joint_covariance(tree: gtsam.GaussianBayesTree, keys: list[int]) -> NDArray[np.float64]:
