@@ -43,6 +43,7 @@ from handeye_opt.estimate import Estimate  # noqa: E402
 from handeye_opt.factorgraph import bounds  # noqa: E402
 from handeye_opt.factorgraph.arm_correction import SHIFT_RESIDUAL_SIGMA_M  # noqa: E402
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS  # noqa: E402
+from handeye_opt.factorgraph.turns import ARM_ROTATION_SIGMA_RAD  # noqa: E402
 from handeye_opt.geometry import inverse, se3_log  # noqa: E402
 from handeye_opt.methods import StreamSpec, get_method  # noqa: E402
 from handeye_opt.recording import Recording  # noqa: E402
@@ -451,8 +452,9 @@ def coverage_table(seeds: int, frames: int) -> None:
     common_mm = forced["psm_correction_mm"] / np.sqrt(2)  # the prior's sigma of two arms' mean shift
     floor_mm = 1e3 * SHIFT_RESIDUAL_SIGMA_M
     print(f"arm-corrected: its covariance holds the arms' common shift at its prior ({common_mm:.1f} mm per")
-    print(f"axis) and their contrasts known no better than {floor_mm:.0f} mm, errors the synthetic rig's exact arms")
-    print("lack: conservative there by design")
+    print(f"axis), their contrasts known no better than {floor_mm:.0f} mm and their turns at")
+    print(f"{np.degrees(ARM_ROTATION_SIGMA_RAD):.0f} deg per axis, errors the synthetic rig's exact arms lack:")
+    print("conservative there by design")
 
 
 def _nees(estimate, recording, skip: int = 100) -> np.ndarray:

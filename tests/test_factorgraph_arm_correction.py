@@ -8,7 +8,7 @@ import logging
 import gtsam
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording, with_arm_offset, without_arm
+from factorgraph_synthetic import synthetic_recording, with_arm_offset, with_arm_turn, without_arm
 from test_factorgraph_change import with_jump
 
 from handeye_opt.errors import DegenerateMotionError
@@ -26,7 +26,9 @@ from handeye_opt.factorgraph.arm_correction import (
 from handeye_opt.factorgraph.factors import LeanCamera
 from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
 from handeye_opt.factorgraph.time_offset import central_velocities
+from handeye_opt.factorgraph.turns import ARM_ROTATION_SIGMA_RAD
 from handeye_opt.geometry import inverse, make_transform, se3_log, so3_exp
+from handeye_opt.methods.base import StreamSpec
 from handeye_opt.scoring import frame_errors, reference_errors_px
 from handeye_opt.sim import simulate
 
@@ -195,10 +197,49 @@ def test_on_a_preset_the_windows_ellipsoid_allows_for_arm_errors_that_are_not_co
     assert np.mean(d2 <= 12.59) > 0.9  # chi-square 6 at 95 %
 
 
+@pytest.mark.parametrize("static_choice", [False, True])
+def test_the_windows_response_to_the_arms_turns_is_what_turned_kinematics_do_to_it(static_choice: bool) -> None:
+    # the window follows its estimate's response to each arm's points turned about a fixed centre frame by
+    # frame (turns.TurnResponse, for the drift model and the static alternative): it must be what re-running
+    # the window on the kinematics turned by 1 mrad gives. Measured within 3 % after the start and 4-14 %
+    # later (the robust kernel's curvature, which fixed weights leave out, and the gate), seeds 0-1
+    recording, _ = synthetic_recording(300, seed=0)
+    params = {"sigma_px": SIGMA_PX, "static_choice": static_choice}
+    session = GtsamWindowMethod().open_session(StreamSpec.from_recording(recording), **params)
+    outputs = [session.update(frame) for frame in recording.frames()]
+    T = np.stack([out.T_cam_ecm for out in outputs])
+    exact = GtsamWindowMethod().solve(recording, psm_correction_auto=False, **params)
+    turns = np.stack([out.covariance for out in outputs]) - exact.covariance
+    turns[:, 3:, 3:] -= np.eye(3) * 2e-6  # the arms' common shift at the automatic 2 mm
+    step, responses = 1e-3, []
+    for arm, psm in enumerate(("psm1", "psm2")):
+        for axis in range(3):
+            turned = with_arm_turn(recording, psm, step * np.eye(3)[axis], session._turn_rows.centres[arm])
+            responses.append(se3_log(inverse(T) @ GtsamWindowMethod().solve(turned, **params).T_cam_ecm) / step)
+    K = np.stack(responses, axis=-1)
+    expected = ARM_ROTATION_SIGMA_RAD**2 * np.einsum("nik,njk->nij", K, K)
+    start = session.diagnostics()["init_frame"] + 1
+    assert np.abs(expected[299]).max() > 10 * np.abs(exact.covariance[299]).max()  # it dominates there
+    for t in (start, 50, 150, 299):
+        np.testing.assert_allclose(turns[t], expected[t], rtol=0, atol=0.25 * np.abs(expected[t]).max())
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_on_a_preset_the_windows_ellipsoid_allows_for_the_arms_turns(seed: int) -> None:
+    # prostatectomy's arm joint offsets turn each arm's points about its centroid, which the window's
+    # weakly held rotation took up: its 95 % ellipsoid held the truth on 31 % and 42 % of these recordings'
+    # frames from 100 (ANEES 3.8, 2.4); with the turns at 1 deg per axis on 100 % (0.9, 0.8)
+    recording = simulate("prostatectomy", frames=600, seed=seed)
+    estimate = GtsamWindowMethod().solve(recording)
+    xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
+    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
+    assert np.mean(d2 <= 12.59) > 0.9  # chi-square 6 at 95 %
+
+
 def test_arms_declared_exact_carry_no_common_shift() -> None:
     # the automatic correction allows for arm errors at its 2 mm prior, so both methods' covariances carry
-    # the arms' common shift at 2^2 / 2 mm^2 per translation axis on every frame, turned on or not, and the
-    # batch's also their turns about their centroids (positive semidefinite, test_factorgraph_batch);
+    # the arms' common shift at 2^2 / 2 mm^2 per translation axis on every frame, turned on or not, and their
+    # turns about their centroids (positive semidefinite; tests above and in test_factorgraph_batch);
     # psm_correction_auto=false declares the arms exact: the same estimate, without either
     recording, _ = synthetic_recording(300, seed=0)
     common = np.zeros((6, 6))
@@ -208,12 +249,9 @@ def test_arms_declared_exact_carry_no_common_shift() -> None:
         exact = method.solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
         assert not automatic.diagnostics["psm_correction_auto_on"]
         np.testing.assert_array_equal(automatic.T_cam_ecm, exact.T_cam_ecm)
-        extra = automatic.covariance - exact.covariance - common
-        if isinstance(method, GtsamWindowMethod):
-            np.testing.assert_allclose(extra, 0.0, rtol=0, atol=1e-15)
-        else:
-            eigenvalues = np.linalg.eigvalsh(0.5 * (extra + np.swapaxes(extra, 1, 2)))
-            assert eigenvalues.min() > -1e-12 * eigenvalues.max() and eigenvalues.max() > 0
+        turns = automatic.covariance - exact.covariance - common
+        eigenvalues = np.linalg.eigvalsh(0.5 * (turns + np.swapaxes(turns, 1, 2)))
+        assert eigenvalues.min() > -1e-12 * eigenvalues.max() and eigenvalues.max() > 0
 
 
 def synthetic_detections(frames: int, seed: int, b: np.ndarray):

@@ -12,11 +12,7 @@ from factorgraph_synthetic import synthetic_recording, with_arm_offset, with_arm
 
 from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph import bounds
-from handeye_opt.factorgraph.arm_correction import (
-    ARM_ROTATION_SIGMA_RAD,
-    contrast_floor_covariance,
-    zero_sum_basis,
-)
+from handeye_opt.factorgraph.arm_correction import contrast_floor_covariance, zero_sum_basis
 from handeye_opt.factorgraph.batch import (
     _arm_rotation,
     _contrast_floor,
@@ -33,6 +29,7 @@ from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod,
 from handeye_opt.factorgraph.motion_model import pose_key
 from handeye_opt.factorgraph.selection import choose, poses
 from handeye_opt.factorgraph.time_offset import central_velocities, shifted_points
+from handeye_opt.factorgraph.turns import ARM_ROTATION_SIGMA_RAD
 from handeye_opt.geometry import inverse, se3_log, transform_points
 from handeye_opt.methods import get_method
 from handeye_opt.recording import Keypoint

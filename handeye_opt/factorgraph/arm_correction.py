@@ -444,21 +444,6 @@ def common_shift_covariance(sigma_m: float, arms: int) -> NDArray[np.float64]:
     return covariance
 
 
-ARM_ROTATION_SIGMA_RAD = math.radians(1.0)
-"""Prior sigma (rad, per axis) of each arm's kinematic points turned about their centroid, where the arms
-are not declared exact. Offsets of an arm's yaw and pitch joints turn its points about the RCM, which is
-that turn about the points' centroid plus a shift; the shift is the correction's, the turn is not, and no
-frame's detections tell it from the hand-eye's weakly held rotation. 1 deg is the simulator presets'
-0.3-1.2 deg and the low end of the dVRK's 0.5-5 deg (``dvrk.md``, *Error magnitudes*)."""
-
-
-def rotation_consider_covariance(response: NDArray[np.float64], sigma_rad: float) -> NDArray[np.float64]:
-    """What the arms' unknown turns add to the poses' covariance, ``(N, 6, 6)``: ``sigma^2 K K^T`` from the
-    poses' response ``K (N, 6, 3 A)`` to each arm's turn about each axis (tangent per rad): a consider
-    covariance (Schmidt), the turns held at zero in the estimate and allowed for in its uncertainty."""
-    return sigma_rad**2 * np.einsum("nik,njk->nij", response, response)
-
-
 SHIFT_RESIDUAL_SIGMA_M = 1e-3
 """How far the arms' kinematic errors stay from constant shifts (m, per contrast and axis, on the footing of
 the correction's prior): joint offsets and the shaft's sag move with the arm's pose, backlash with its

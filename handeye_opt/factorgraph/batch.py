@@ -26,7 +26,6 @@ from ..errors import DegenerateMotionError
 from ..geometry import require_spread
 from ..recording import Recording
 from .arm_correction import (
-    ARM_ROTATION_SIGMA_RAD,
     DISAGREEMENT_WARNED_MM,
     SHIFT_RESIDUAL_SIGMA_M,
     ArmCorrectionConfig,
@@ -42,7 +41,6 @@ from .arm_correction import (
     millimetres_by_psm,
     offset_disagreement_warning,
     recording_samples,
-    rotation_consider_covariance,
     setup_joint_advice,
     zero_sum_basis,
 )
@@ -67,6 +65,7 @@ from .initialise import MAX_START_STD_PX, UNCORRECTED_ARM_SIGMA_M, nominal_trans
 from .motion_model import RandomWalk, pose_key, velocity_key
 from .selection import candidate_configs, choose, heldout_cost, poses
 from .time_offset import OFFSET_KEY, central_velocities, shifted_points
+from .turns import ARM_ROTATION_SIGMA_RAD, rotation_consider_covariance
 
 logger = logging.getLogger(__name__)
 
@@ -305,7 +304,7 @@ def _common_shift(recording: Recording, config: BatchConfig) -> NDArray[np.float
 
     Their mean shift is a translation of the hand-eye that no detection determines: the zero-sum factor
     holds it at 0 where the shifts are estimated, and the test of the arms sees their differences only
-    (the window's :meth:`~handeye_opt.factorgraph.window.WindowSession._with_common_shift`).
+    (the window's :meth:`~handeye_opt.factorgraph.window.WindowSession._with_arm_errors`).
     """
     sigma_m = _arm_prior_m(recording, config)
     return common_shift_covariance(sigma_m, len(correction_keys(recording))) if sigma_m > 0.0 else np.zeros((6, 6))
@@ -483,8 +482,8 @@ def _arm_rotation(
     recording: Recording,
 ) -> NDArray[np.float64]:
     """Per frame ``(N, 6, 6)``: what each arm's kinematic points turned about their centroid, by
-    :data:`~handeye_opt.factorgraph.arm_correction.ARM_ROTATION_SIGMA_RAD` per axis, add to the pose's
-    covariance (:func:`~handeye_opt.factorgraph.arm_correction.rotation_consider_covariance`).
+    :data:`~handeye_opt.factorgraph.turns.ARM_ROTATION_SIGMA_RAD` per axis, add to the pose's
+    covariance (:func:`~handeye_opt.factorgraph.turns.rotation_consider_covariance`).
 
     The poses' response to a turn ``w`` of arm ``a`` is the linearised graph's solution with each of the
     arm's reprojection rows ``rows`` (from :func:`build_graph`) moved by its point's move ``w x (p - c_a)``:

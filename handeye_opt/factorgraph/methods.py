@@ -61,10 +61,9 @@ COMMON_PARAMS: dict[str, Param] = {
                                  "of the arms (the window's at its start, then on each of up to 10 runs of 300 "
                                  "frames with detections; the batch's over its recording in such runs) puts them "
                                  "apart beyond chance (false alarm 1e-3) or more than 10 mm; on or off, the "
-                                 "covariance carries the arms' common shift at 2 mm per arm (no test sees it) and, "
-                                 "in the batch, their turns about their centroids at 1 deg; false declares the "
-                                 "arms exact; not with time_offset (the test allows for a lag of about a frame "
-                                 "only)", parse_bool),
+                                 "covariance carries the arms' common shift at 2 mm per arm (no test sees it) and "
+                                 "their turns about their centres at 1 deg; false declares the arms exact; not with "
+                                 "time_offset (the test allows for a lag of about a frame only)", parse_bool),
 }  # fmt: skip
 
 WINDOW_PARAMS: dict[str, Param] = {

@@ -86,6 +86,7 @@ from .prequential import (
     weighted_rows,
 )
 from .time_offset import OFFSET_KEY, backward_velocities
+from .turns import TurnResponse, TurnRows
 
 logger = logging.getLogger(__name__)
 
@@ -225,13 +226,19 @@ class WindowSession:
         self._auto_arms = None if self._g.estimate_offset else config.auto_arm_correction
         retest = self._auto_arms is not None and self._arms is None and len(self._arm_psms) >= 2
         # the arms' common shift at the prior of the correction the session allows for (set, or automatic),
-        # on every output from the first frame: no test or correction determines it (:meth:`_with_common_shift`)
+        # on every output from the first frame: no test or correction determines it (:meth:`_with_arm_errors`)
         prior = config.arm_correction or self._auto_arms
         self._common_shift = (
             common_shift_covariance(prior.sigma_m, len(self._arm_psms))
             if prior is not None and len(self._arm_psms) >= 2
             else None
         )
+        # the arms' turns about fixed centres where the session allows for arm errors (:mod:`.turns`): the
+        # drift model's response to them, and the static alternative's
+        turns = self._common_shift is not None
+        self._turn_rows = TurnRows(len(self._arm_psms)) if turns else None
+        self._turns = TurnResponse(len(self._arm_psms)) if turns else None
+        self._static_turns = TurnResponse(len(self._arm_psms)) if turns and self._static is not None else None
         self._retest = StartSample() if retest else None
         self._arm_tests: list[dict[str, Any]] = []  # every later test, in the diagnostics
         self._stats: dict[str, Any] = {
@@ -278,9 +285,10 @@ class WindowSession:
         shifts = np.zeros((len(self._arm_psms), 3)) if applied is None else applied
         return replace(out, psm_correction_m=dict(zip(self._arm_psms, shifts.copy(), strict=True)))
 
-    def _with_common_shift(self, covariance: NDArray[np.float64]) -> NDArray[np.float64]:
-        """An output's ``covariance (6, 6)`` plus the arms' common shift at the session's arm prior, where it
-        allows for arm errors (``psm_correction_mm``, or the automatic correction) with two arms or more.
+    def _with_arm_errors(self, covariance: NDArray[np.float64], turns: TurnResponse | None) -> NDArray[np.float64]:
+        """An output's ``covariance (6, 6)`` plus the arms' common shift at the session's arm prior and the
+        arms' turns' share (``turns``: the output's response to them), where the session allows for arm
+        errors (``psm_correction_mm``, or the automatic correction) with two arms or more.
 
         The mean shift of the arms moves every kinematic point alike, a translation of the hand-eye no
         detection determines (:func:`.arm_correction.common_shift_covariance`): the estimate carries it
@@ -289,7 +297,10 @@ class WindowSession:
         turned on held the truth as rarely as 0.5 % of the time (``docs/methods/gtsam.md``, *Coverage*).
         ``psm_correction_auto=false`` declares the arms exact.
         """
-        return covariance if self._common_shift is None else covariance + self._common_shift
+        if self._common_shift is None:
+            return covariance
+        covariance = covariance + self._common_shift
+        return covariance if turns is None else covariance + turns.covariance
 
     def _arm_covariance(self, T: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """With the arm correction started, the covariance of the output ``T (4, 4)``: the correction
@@ -346,8 +357,13 @@ class WindowSession:
         if initialised:
             # the frame's residuals at the prediction: the static choice's score and the graph's factors
             at_predicted = self._residuals(pending, predicted)
-            static_predicted = self._predict_static(pending, at_predicted)
+            turn_rows = None  # the frame's rows and their derivatives in the arms' turns, for both estimates
+            if self._turn_rows is not None and at_predicted is not None:
+                turn_rows = self._turn_rows(at_predicted, pending.points_ecm, pending.arm)
+            static_predicted = self._predict_static(pending, at_predicted, turn_rows)
             self._add(pending, predicted, dt, at_predicted)
+            if self._turns is not None:
+                self._turns.update(turn_rows, self._cov)
             self._check_for_change(pending, at_predicted)
             self._follow_drift()
             if self._arms is not None:
@@ -362,7 +378,7 @@ class WindowSession:
             if not self._try_initialise():
                 if self._stats["frames"] == self.config.init_max_frames:
                     self._warn_unusable()
-                return FrameEstimate(self._T.copy(), predicted.copy(), self._with_common_shift(self._cov.copy()))
+                return FrameEstimate(self._T.copy(), predicted.copy(), self._with_arm_errors(self._cov.copy(), None))
             self._reset_static()
             if self._arms is not None:
                 if not self._arms.started:  # init=nominal, or the joint fit failed
@@ -483,11 +499,28 @@ class WindowSession:
             if fit is not None:
                 self._start_arms(arms, fit)
                 self._T, prior_cov = fit.T_cam_ecm, 4.0 * fit.pose_covariance
-            frames = [_without_detections(frames[-1])]
+            buffered, frames = frames, [_without_detections(frames[-1])]
         else:
-            prior_cov = self._prior_cov
+            buffered, prior_cov = [], self._prior_cov
         self._begin(frames, prior_cov)
+        self._start_turns(buffered, prior_cov)
         return True
+
+    def _start_turns(self, buffered: list[_PendingFrame], prior_cov: NDArray[np.float64]) -> None:
+        """The started window's response to the arms' turns: the fit of ``self._T`` (with the arm correction's
+        shifts, where it started) to the ``buffered`` frames (none for a nominal start), summarised as the
+        prior ``prior_cov (6, 6)`` beside the axis prior. A joint fit's is taken as the pose's alone."""
+        if self._turns is None or not buffered:
+            return
+        detections = _arm_detections(buffered)
+        points = detections.points_ecm
+        if self._arms is not None and self._arms.started:
+            points = points + self._arms.shifts[detections.arm]
+        at_start = residuals(
+            self._T, points, detections.pixels, detections.sigmas, self._lean,
+            with_jacobian=True, robust=self._g.robust, robust_k=self._g.robust_k,
+        )  # fmt: skip
+        self._turns.start(self._turn_rows(at_start, points, detections.arm), prior_cov, self._cov)
 
     def _warn_unusable(self) -> None:
         """Once, when the window has not started after ``init_max_frames`` frames: detections dropped as
@@ -547,6 +580,7 @@ class WindowSession:
         rms_px = float(np.sqrt(np.mean((distance * sigmas)[inliers] ** 2)))
         self._stats.update(init_inliers=int(inliers.sum()), init_rms_px=rms_px, init_joint_fit=True)
         self._begin([_without_detections(frames[-1])], 4.0 * fit.pose_covariance)
+        self._start_turns(frames, 4.0 * fit.pose_covariance)
         return True
 
     # ------------------------------------------------------------------ change detection
@@ -602,6 +636,8 @@ class WindowSession:
             self._V = np.zeros(6)
         self._start([_without_detections(frame)], T, cov, axis_prior_allowed=False)
         self._change.reset()
+        if self._turns is not None:
+            self._turns.reset()
         self._reset_static()
 
     # ------------------------------------------------------------------ arm correction
@@ -615,8 +651,7 @@ class WindowSession:
         self._applied_shifts = self._arms.shifts.copy()
         self._shift_refreshes += 1
         if self._static is not None:
-            self._static.reset(self._T, self._cov)
-            self._since_static_reset = 0
+            self._static_from_drift()
 
     def _joint_fit(
         self, arms: ArmCorrectionFilter, detections: ArmDetections, T_start: NDArray[np.float64]
@@ -822,9 +857,11 @@ class WindowSession:
         self._stats["arm_disagreement_mm"] = largest_difference_mm(fit.shifts)
 
     # ------------------------------------------------------------------ static alternative
-    def _predict_static(self, frame: _PendingFrame, at_predicted: Residuals | None) -> NDArray[np.float64] | None:
+    def _predict_static(
+        self, frame: _PendingFrame, at_predicted: Residuals | None, turn_rows: tuple[NDArray, NDArray] | None
+    ) -> NDArray[np.float64] | None:
         """Score both predictions of this frame (the drift model's residuals ``at_predicted``), then let the
-        static filter see it; its prediction."""
+        static filter see it, and its response to the arms' turns the frame's ``turn_rows``; its prediction."""
         if self._static is None:
             return None
         static_predicted = self._static.T_cam_ecm
@@ -833,7 +870,11 @@ class WindowSession:
             static_cost, drift_cost, scored = prediction_costs(at_static, at_predicted, self._g)
             if scored:
                 self._choice.add(static_cost, drift_cost)
+            before = self._static.information
             self._static.update(at_static)
+            if self._static_turns is not None and self._static.information is not before:  # a step was taken
+                # the drift model's rows: the two poses differ by milliradians, their Jacobians relatively as little
+                self._static_turns.update_information(turn_rows, before, self._static.information)
         return static_predicted
 
     def _follow_drift(self) -> None:
@@ -843,16 +884,21 @@ class WindowSession:
             return
         self._since_static_reset += 1
         if self._since_static_reset >= self._static_reset_every:
-            self._static.reset(self._T, self._cov)
-            self._since_static_reset = 0
+            self._static_from_drift()
             self._stats["static_resets"] += 1
 
     def _reset_static(self) -> None:
         """The static filter from the drift model's current state, the choice back to static."""
         if self._static is None:
             return
-        self._static.reset(self._T, self._cov)
+        self._static_from_drift()
         self._choice.reset()
+
+    def _static_from_drift(self) -> None:
+        """The static filter, and its response to the arms' turns, restarted from the drift model's."""
+        self._static.reset(self._T, self._cov)
+        if self._static_turns is not None:
+            self._static_turns.reset(self._turns)
         self._since_static_reset = 0
 
     # ------------------------------------------------------------------ graph building
@@ -1094,10 +1140,8 @@ class WindowSession:
             if smoothed is not None and not np.isfinite(smoothed).all():
                 smoothed = smoothed_index = None
         covariance = self._arm_covariance(self._T)
-        covariance = self._cov.copy() if covariance is None else covariance
-        return FrameEstimate(
-            self._T.copy(), np.array(predicted), self._with_common_shift(covariance), smoothed, smoothed_index
-        )
+        covariance = self._with_arm_errors(self._cov.copy() if covariance is None else covariance, self._turns)
+        return FrameEstimate(self._T.copy(), np.array(predicted), covariance, smoothed, smoothed_index)
 
     def _static_output(self, static_predicted: NDArray[np.float64]) -> FrameEstimate:
         """The static estimate; its smoothed estimate of the frame leaving the window is the same pose.
@@ -1115,9 +1159,8 @@ class WindowSession:
             smoothed, smoothed_index = T.copy(), self._frames_in_window[0][1]
         covariance = self._arm_covariance(T)  # with the arm correction: its filter's, about the static pose
         covariance = _second_moment(self._cov, self._T, T) if covariance is None else covariance
-        return FrameEstimate(
-            T, np.array(static_predicted), self._with_common_shift(covariance), smoothed, smoothed_index
-        )
+        covariance = self._with_arm_errors(covariance, self._static_turns)
+        return FrameEstimate(T, np.array(static_predicted), covariance, smoothed, smoothed_index)
 
     # ------------------------------------------------------------------ per-frame data handling
     def _velocities(self, points: NDArray[np.float64], dt: float) -> NDArray[np.float64] | None:
