@@ -11,7 +11,8 @@ import dataclasses
 
 import numpy as np
 
-from handeye_opt.geometry import T_CAM_ISI, inverse, make_transform, se3_exp, so3_exp, transform_points
+from handeye_opt.estimate import Estimate
+from handeye_opt.geometry import T_CAM_ISI, inverse, make_transform, se3_exp, se3_log, so3_exp, transform_points
 from handeye_opt.recording import Keypoint, Recording, Truth
 from handeye_opt.sim.cameras import CAMERA_MODELS
 
@@ -111,6 +112,17 @@ def synthetic_recording(
         name=f"synthetic-{'walk' if walk else 'drift' if drift else 'constant'}-{seed}",
     )
     return recording.validate(), inlier
+
+
+CHI2_6_95 = 12.5916
+"""The chi-square(6) 95 % quantile: a pose's 95 % ellipsoid in GTSAM's 6-d tangent."""
+
+
+def truth_d2(estimate: Estimate, recording: Recording, frames: slice = slice(100, None)) -> np.ndarray:
+    """Each frame's squared Mahalanobis distance ``(N,)`` of the true hand-eye from the estimate, under its
+    covariance (GTSAM's tangent ``[omega, v]``), over ``frames``."""
+    xi = se3_log(inverse(estimate.T_cam_ecm[frames]) @ recording.truth.T_cam_ecm[frames])
+    return np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[frames]), xi)
 
 
 def with_arm_offset(recording: Recording, psm: str, offset_m: np.ndarray, from_frame: int = 0) -> Recording:

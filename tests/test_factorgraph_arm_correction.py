@@ -8,7 +8,7 @@ import logging
 import gtsam
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording, with_arm_offset, with_arm_turn, without_arm
+from factorgraph_synthetic import CHI2_6_95, synthetic_recording, truth_d2, with_arm_offset, with_arm_turn, without_arm
 from test_factorgraph_change import with_jump
 
 from handeye_opt.errors import DegenerateMotionError
@@ -129,9 +129,8 @@ def test_with_the_arm_correction_the_windows_ellipsoid_holds_the_truth(seed: int
     # 0.35, 0.42 with the arms' common shift at its prior, which these exact arms lack)
     recording, _ = synthetic_recording(1000, seed=seed)
     estimate = GtsamWindowMethod().solve(recording, sigma_px=SIGMA_PX, psm_correction_mm=2.0)
-    xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
-    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
-    assert np.mean(d2 <= 12.59) > 0.9 and d2.mean() / 6 < 1.5  # chi-square 6 at 95 %
+    d2 = truth_d2(estimate, recording)
+    assert np.mean(d2 <= CHI2_6_95) > 0.9 and d2.mean() / 6 < 1.5
 
 
 @pytest.mark.parametrize(
@@ -154,8 +153,8 @@ def test_a_shift_common_to_the_arms_is_in_the_covariance_at_its_prior(seed: int,
         assert estimate.diagnostics["psm_correction_auto_on"] is False
         xi = se3_log(inverse(estimate.T_cam_ecm[frames]) @ recording.truth.T_cam_ecm[frames])
         np.testing.assert_allclose(np.median(xi[:, 3:], axis=0), c, atol=8e-4)  # measured within 0.45 mm
-        d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[frames]), xi)
-        assert np.mean(d2 <= 12.59) > 0.9, estimate.method  # chi-square 6 at 95 %
+        d2 = truth_d2(estimate, recording, frames)
+        assert np.mean(d2 <= CHI2_6_95) > 0.9, estimate.method
 
 
 def test_contrasts_known_no_better_than_their_floor_widen_the_pose_covariance() -> None:
@@ -192,9 +191,8 @@ def test_on_a_preset_the_windows_ellipsoid_allows_for_arm_errors_that_are_not_co
     recording = simulate("glove-suturing", frames=1500, seed=seed)
     estimate = GtsamWindowMethod().solve(recording)
     assert estimate.diagnostics["psm_correction_auto_on"]
-    xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
-    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
-    assert np.mean(d2 <= 12.59) > 0.9  # chi-square 6 at 95 %
+    d2 = truth_d2(estimate, recording)
+    assert np.mean(d2 <= CHI2_6_95) > 0.9
 
 
 @pytest.mark.parametrize("static_choice", [False, True])
@@ -231,9 +229,8 @@ def test_on_a_preset_the_windows_ellipsoid_allows_for_the_arms_turns(seed: int) 
     # frames from 100 (ANEES 3.8, 2.4); with the turns at 1 deg per axis on 100 % (0.9, 0.8)
     recording = simulate("prostatectomy", frames=600, seed=seed)
     estimate = GtsamWindowMethod().solve(recording)
-    xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
-    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
-    assert np.mean(d2 <= 12.59) > 0.9  # chi-square 6 at 95 %
+    d2 = truth_d2(estimate, recording)
+    assert np.mean(d2 <= CHI2_6_95) > 0.9
 
 
 def test_arms_declared_exact_carry_no_common_shift() -> None:

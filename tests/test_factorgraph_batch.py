@@ -8,7 +8,7 @@ import logging
 import gtsam
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording, with_arm_offset, with_arm_turn
+from factorgraph_synthetic import CHI2_6_95, synthetic_recording, truth_d2, with_arm_offset, with_arm_turn
 
 from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph import bounds
@@ -310,9 +310,8 @@ def test_on_a_preset_the_batchs_ellipsoid_allows_for_the_arms_turns(seed: int) -
     # (1.1, 1.3). Prostatectomy's are held less well (docs/methods/gtsam.md, *Coverage*)
     recording = simulate("glove-suturing", frames=600, seed=seed)
     estimate = GtsamBatchMethod().solve(recording)
-    xi = se3_log(inverse(estimate.T_cam_ecm[100:]) @ recording.truth.T_cam_ecm[100:])
-    d2 = np.einsum("ni,nij,nj->n", xi, np.linalg.inv(estimate.covariance[100:]), xi)
-    assert np.mean(d2 <= 12.59) > 0.9  # chi-square 6 at 95 %
+    d2 = truth_d2(estimate, recording)
+    assert np.mean(d2 <= CHI2_6_95) > 0.9
 
 
 def test_on_arms_centimetres_apart_the_batch_starts_from_the_joint_fit() -> None:
