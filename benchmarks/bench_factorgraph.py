@@ -42,8 +42,8 @@ from handeye_opt.errors import DegenerateMotionError  # noqa: E402
 from handeye_opt.estimate import Estimate  # noqa: E402
 from handeye_opt.factorgraph import bounds  # noqa: E402
 from handeye_opt.factorgraph.arm_correction import SHIFT_RESIDUAL_SIGMA_M  # noqa: E402
+from handeye_opt.factorgraph.arm_errors import ARM_ROTATION_SIGMA_RAD  # noqa: E402
 from handeye_opt.factorgraph.methods import WINDOW_PARAMS  # noqa: E402
-from handeye_opt.factorgraph.turns import ARM_ROTATION_SIGMA_RAD  # noqa: E402
 from handeye_opt.geometry import inverse, se3_log  # noqa: E402
 from handeye_opt.methods import StreamSpec, get_method  # noqa: E402
 from handeye_opt.recording import Recording  # noqa: E402

@@ -156,3 +156,35 @@ def without_arm(recording: Recording, psm: str, stop: int, start: int = 0) -> Re
             keypoint = dataclasses.replace(keypoint, pixels=pixels, confidence=confidence)
         keypoints[name] = keypoint
     return dataclasses.replace(recording, keypoints=keypoints)
+
+
+def window_arm_errors(recording: Recording, **params) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The window's allowance for the arms' errors on ``recording`` with the correction off (as on the
+    synthetic rig), ``(N, 6, 6)``: its outputs' covariances less those of arms declared exact; what
+    re-running it on moved kinematics gives, ``sigma_w^2 K_w K_w^T + sigma_s^2 K_s K_s^T``, the responses
+    ``K`` by finite differences (each arm's points turned by 1 mrad about the session's centre for it, and
+    shifted by 0.1 mm; the automatic correction's 2 mm prior); the exact arms' covariances; and the
+    session's diagnostics."""
+    from handeye_opt.factorgraph.arm_errors import ARM_ROTATION_SIGMA_RAD
+    from handeye_opt.factorgraph.methods import GtsamWindowMethod
+    from handeye_opt.methods.base import StreamSpec
+
+    method = GtsamWindowMethod()
+    session = method.open_session(StreamSpec.from_recording(recording), **params)
+    outputs = [session.update(frame) for frame in recording.frames()]
+    T = np.stack([out.T_cam_ecm for out in outputs])
+    exact = method.solve(recording, psm_correction_auto=False, **params)
+    share = np.stack([out.covariance for out in outputs]) - exact.covariance
+
+    def response(moved: Recording, step: float) -> np.ndarray:
+        return se3_log(inverse(T) @ method.solve(moved, **params).T_cam_ecm) / step
+
+    turns, shifts = [], []
+    for psm, centre in zip(("psm1", "psm2"), session._arm_error_rows.centres, strict=True):
+        for axis in np.eye(3):
+            turns.append(response(with_arm_turn(recording, psm, 1e-3 * axis, centre), 1e-3))
+            shifts.append(response(with_arm_offset(recording, psm, 1e-4 * axis), 1e-4))
+    K_turns, K_shifts = np.stack(turns, axis=-1), np.stack(shifts, axis=-1)
+    expected = ARM_ROTATION_SIGMA_RAD**2 * np.einsum("nik,njk->nij", K_turns, K_turns)
+    expected += 2e-3**2 * np.einsum("nik,njk->nij", K_shifts, K_shifts)
+    return share, expected, exact.covariance, session.diagnostics()

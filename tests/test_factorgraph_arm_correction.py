@@ -8,7 +8,14 @@ import logging
 import gtsam
 import numpy as np
 import pytest
-from factorgraph_synthetic import CHI2_6_95, synthetic_recording, truth_d2, with_arm_offset, with_arm_turn, without_arm
+from factorgraph_synthetic import (
+    CHI2_6_95,
+    synthetic_recording,
+    truth_d2,
+    window_arm_errors,
+    with_arm_offset,
+    without_arm,
+)
 from test_factorgraph_change import with_jump
 
 from handeye_opt.errors import DegenerateMotionError
@@ -26,9 +33,7 @@ from handeye_opt.factorgraph.arm_correction import (
 from handeye_opt.factorgraph.factors import LeanCamera
 from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod
 from handeye_opt.factorgraph.time_offset import central_velocities
-from handeye_opt.factorgraph.turns import ARM_ROTATION_SIGMA_RAD
 from handeye_opt.geometry import inverse, make_transform, se3_log, so3_exp
-from handeye_opt.methods.base import StreamSpec
 from handeye_opt.scoring import frame_errors, reference_errors_px
 from handeye_opt.sim import simulate
 
@@ -196,30 +201,22 @@ def test_on_a_preset_the_windows_ellipsoid_allows_for_arm_errors_that_are_not_co
 
 
 @pytest.mark.parametrize("static_choice", [False, True])
-def test_the_windows_response_to_the_arms_turns_is_what_turned_kinematics_do_to_it(static_choice: bool) -> None:
-    # the window follows its estimate's response to each arm's points turned about a fixed centre frame by
-    # frame (turns.TurnResponse, for the drift model and the static alternative): it must be what re-running
-    # the window on the kinematics turned by 1 mrad gives. Measured within 3 % after the start and 4-14 %
-    # later (the robust kernel's curvature, which fixed weights leave out, and the gate), seeds 0-1
+def test_the_windows_response_to_the_arms_errors_is_what_moved_kinematics_do_to_it(static_choice: bool) -> None:
+    # the window follows its estimate's response to each arm's points turned about a fixed centre and, the
+    # correction off (it never turns on on this rig), shifted, frame by frame (arm_errors.ArmErrorResponse,
+    # for the drift model and the static alternative): it must be what re-running the window on the
+    # kinematics turned by 1 mrad, or shifted by 0.1 mm, gives. Measured (largest entry's share, seeds 0-2):
+    # 2.5-10 % at the start's fit, median 0.6-10 % over the frames from 100, 0.5-3.5 % at the last; the
+    # first frames after the start, whose large steps the first order leaves out, up to 77 %. With fixed
+    # kernel weights, not their slope, the medians were 10-53 %
     recording, _ = synthetic_recording(300, seed=0)
-    params = {"sigma_px": SIGMA_PX, "static_choice": static_choice}
-    session = GtsamWindowMethod().open_session(StreamSpec.from_recording(recording), **params)
-    outputs = [session.update(frame) for frame in recording.frames()]
-    T = np.stack([out.T_cam_ecm for out in outputs])
-    exact = GtsamWindowMethod().solve(recording, psm_correction_auto=False, **params)
-    turns = np.stack([out.covariance for out in outputs]) - exact.covariance
-    turns[:, 3:, 3:] -= np.eye(3) * 2e-6  # the arms' common shift at the automatic 2 mm
-    step, responses = 1e-3, []
-    for arm, psm in enumerate(("psm1", "psm2")):
-        for axis in range(3):
-            turned = with_arm_turn(recording, psm, step * np.eye(3)[axis], session._turn_rows.centres[arm])
-            responses.append(se3_log(inverse(T) @ GtsamWindowMethod().solve(turned, **params).T_cam_ecm) / step)
-    K = np.stack(responses, axis=-1)
-    expected = ARM_ROTATION_SIGMA_RAD**2 * np.einsum("nik,njk->nij", K, K)
-    start = session.diagnostics()["init_frame"] + 1
-    assert np.abs(expected[299]).max() > 10 * np.abs(exact.covariance[299]).max()  # it dominates there
-    for t in (start, 50, 150, 299):
-        np.testing.assert_allclose(turns[t], expected[t], rtol=0, atol=0.25 * np.abs(expected[t]).max())
+    share, expected, exact, diagnostics = window_arm_errors(recording, sigma_px=SIGMA_PX, static_choice=static_choice)
+    assert not diagnostics["psm_correction_auto_on"]
+    assert np.abs(expected[299]).max() > 10 * np.abs(exact[299]).max()  # it dominates there
+    started = slice(diagnostics["init_frame"], None)
+    relative = np.abs(share[started] - expected[started]).max(axis=(1, 2)) / np.abs(expected[started]).max(axis=(1, 2))
+    assert relative[0] < 0.15 and relative[-1] < 0.1
+    assert np.median(relative[100 - diagnostics["init_frame"] :]) < 0.15
 
 
 @pytest.mark.parametrize("seed", [3, 4])
@@ -233,21 +230,31 @@ def test_on_a_preset_the_windows_ellipsoid_allows_for_the_arms_turns(seed: int) 
     assert np.mean(d2 <= CHI2_6_95) > 0.9
 
 
-def test_arms_declared_exact_carry_no_common_shift() -> None:
+def test_on_a_preset_the_windows_ellipsoid_allows_for_the_arms_shifts_while_the_correction_is_off() -> None:
+    # prostatectomy seed 6: its arms are apart within chance of the tests (0.26 mm), so the correction never
+    # turns on, but 3.65 mm apart along the camera's axis, which detections barely see and which moves the
+    # pose. With the arms' common shift alone in the covariance its 95 % ellipsoid held the truth on 23 % of
+    # the frames from 100; with each arm's shift at the 2 mm prior, through the pose's response, on 100 %
+    recording = simulate("prostatectomy", frames=600, seed=6)
+    estimate = GtsamWindowMethod().solve(recording)
+    assert not estimate.diagnostics["psm_correction_auto_on"]
+    d2 = truth_d2(estimate, recording)
+    assert np.mean(d2 <= CHI2_6_95) > 0.9
+
+
+def test_arms_declared_exact_carry_no_arm_errors() -> None:
     # the automatic correction allows for arm errors at its 2 mm prior, so both methods' covariances carry
-    # the arms' common shift at 2^2 / 2 mm^2 per translation axis on every frame, turned on or not, and their
-    # turns about their centroids (positive semidefinite; tests above and in test_factorgraph_batch);
-    # psm_correction_auto=false declares the arms exact: the same estimate, without either
+    # the arms' turns about their centroids and, the correction off, their shifts (positive semidefinite;
+    # tests above and in test_factorgraph_batch); psm_correction_auto=false declares the arms exact: the
+    # same estimate, without either
     recording, _ = synthetic_recording(300, seed=0)
-    common = np.zeros((6, 6))
-    common[3:, 3:] = np.eye(3) * 2e-6
     for method in (GtsamWindowMethod(), GtsamBatchMethod()):
         automatic = method.solve(recording, sigma_px=SIGMA_PX)
         exact = method.solve(recording, sigma_px=SIGMA_PX, psm_correction_auto=False)
         assert not automatic.diagnostics["psm_correction_auto_on"]
         np.testing.assert_array_equal(automatic.T_cam_ecm, exact.T_cam_ecm)
-        turns = automatic.covariance - exact.covariance - common
-        eigenvalues = np.linalg.eigvalsh(0.5 * (turns + np.swapaxes(turns, 1, 2)))
+        errors_share = automatic.covariance - exact.covariance
+        eigenvalues = np.linalg.eigvalsh(0.5 * (errors_share + np.swapaxes(errors_share, 1, 2)))
         assert eigenvalues.min() > -1e-12 * eigenvalues.max() and eigenvalues.max() > 0
 
 

@@ -13,8 +13,9 @@ from factorgraph_synthetic import CHI2_6_95, synthetic_recording, truth_d2, with
 from handeye_opt.errors import DegenerateMotionError
 from handeye_opt.factorgraph import bounds
 from handeye_opt.factorgraph.arm_correction import contrast_floor_covariance, zero_sum_basis
+from handeye_opt.factorgraph.arm_errors import ARM_ROTATION_SIGMA_RAD
 from handeye_opt.factorgraph.batch import (
-    _arm_rotation,
+    _arm_errors,
     _contrast_floor,
     _joint_covariance,
     build_graph,
@@ -29,10 +30,9 @@ from handeye_opt.factorgraph.methods import GtsamBatchMethod, GtsamWindowMethod,
 from handeye_opt.factorgraph.motion_model import pose_key
 from handeye_opt.factorgraph.selection import choose, poses
 from handeye_opt.factorgraph.time_offset import central_velocities, shifted_points
-from handeye_opt.factorgraph.turns import ARM_ROTATION_SIGMA_RAD
 from handeye_opt.geometry import inverse, se3_log, transform_points
 from handeye_opt.methods import get_method
-from handeye_opt.recording import Keypoint
+from handeye_opt.recording import Keypoint, Recording
 from handeye_opt.scoring import frame_errors, reference_errors_px
 from handeye_opt.sim import simulate
 
@@ -264,38 +264,53 @@ def test_the_contrast_floor_reads_the_poses_regression_on_the_shifts_off_the_gra
         np.testing.assert_allclose(floor[t], expected, rtol=1e-5, atol=1e-6 * np.abs(expected).max())
 
 
-def test_the_arms_turns_read_the_poses_response_off_the_graph() -> None:
-    # the batch reads the poses' response to each arm's points turned about their centroid off the
-    # linearised graph (a right-hand side per turn): it must be what re-solving the nonlinear graph with the
-    # reported kinematics turned by 1 mrad gives, up to the robust kernel's curvature, which the
-    # linearisation's fixed weights leave out (measured 0.6-2.2 % of the largest entry)
+@pytest.mark.parametrize("estimated", [True, False])
+def test_the_arms_errors_read_the_poses_response_off_the_graph(estimated: bool) -> None:
+    # the batch reads the poses' response to each arm's points turned about their centroid, and (the shifts
+    # not estimated) shifted, off the linearised graph (a right-hand side per move): it must be what
+    # re-solving the nonlinear graph with the reported kinematics turned by 1 mrad, or shifted by 0.1 mm,
+    # gives, up to the robust kernel's curvature, which the linearisation's fixed weights leave out
+    # (measured 0.6-2.2 % of the largest entry)
     recording, _ = synthetic_recording(150, seed=0)
-    biased = with_arm_offset(recording, "psm1", np.array([3.0, -2.0, 1.0]) * 1e-3)
+    biased = with_arm_offset(recording, "psm1", np.array([3.0, -2.0, 1.0]) * 1e-3) if estimated else recording
     settings = graph_config(GtsamBatchMethod().resolve_params({"sigma_px": SIGMA_PX}))
-    shifts = {psm: np.zeros(3) for psm in ("psm1", "psm2")}
+    correction_m, shift_sigma_m = (2e-3, 0.0) if estimated else (0.0, 2e-3)
+    shifts = {psm: np.zeros(3) for psm in ("psm1", "psm2")} if estimated else None
     rows: list[tuple[int, int, int]] = []
     graph, values = build_graph(
-        biased, settings, biased.truth.T_cam_ecm, FrameCounts(), CallbackCounters(), None, 2e-3, shifts, rows=rows
-    )
+        biased, settings, biased.truth.T_cam_ecm, FrameCounts(), CallbackCounters(), None, correction_m, shifts,
+        rows=rows,
+    )  # fmt: skip
     values, _ = levenberg_marquardt(graph, values, 100, rel_tol=1e-12)
     linear = graph.linearize(values)
-    consider = _arm_rotation(linear, gtsam.Ordering.ColamdGaussianFactorGraph(linear), rows, biased)
-    solved, solved_shifts = poses(values, 150), corrections_of(biased, values)
+    ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
+    consider = _arm_errors(linear, ordering, rows, biased, shift_sigma_m)
+    solved = poses(values, 150)
+    solved_shifts = corrections_of(biased, values) if estimated else None
     names = tuple(biased.keypoints)
-    step = 1e-3
-    responses = []
+
+    def response(moved: Recording, step: float) -> np.ndarray:
+        graph, values = build_graph(
+            moved, settings, solved, FrameCounts(), CallbackCounters(), None, correction_m, solved_shifts
+        )
+        values, _ = levenberg_marquardt(graph, values, 100, rel_tol=1e-12)
+        return se3_log(inverse(solved) @ poses(values, 150)) / step
+
+    turns, moves = [], []
     for psm in ("psm1", "psm2"):
         used = [(t, k) for _, t, k in rows if names[k] == f"{psm}_tip"]
         centre = np.mean([biased.points_ecm(names[k])[t] for t, k in used], axis=0)
         for axis in range(3):
-            turned = with_arm_turn(biased, psm, step * np.eye(3)[axis], centre)
-            graph, values = build_graph(
-                turned, settings, solved, FrameCounts(), CallbackCounters(), None, 2e-3, solved_shifts
-            )
-            values, _ = levenberg_marquardt(graph, values, 100, rel_tol=1e-12)
-            responses.append(se3_log(inverse(solved) @ poses(values, 150)) / step)
-    K = np.stack(responses, axis=-1)  # (N, 6, 6): d pose / d turn
-    expected = ARM_ROTATION_SIGMA_RAD**2 * np.einsum("nik,njk->nij", K, K)
+            turns.append(response(with_arm_turn(biased, psm, 1e-3 * np.eye(3)[axis], centre), 1e-3))
+            if not estimated:
+                moves.append(response(with_arm_offset(biased, psm, 1e-4 * np.eye(3)[axis]), 1e-4))
+    K_turns = np.stack(turns, axis=-1)  # (N, 6, 6): d pose / d turn
+    expected = ARM_ROTATION_SIGMA_RAD**2 * np.einsum("nik,njk->nij", K_turns, K_turns)
+    if not estimated:
+        K_shifts = np.stack(moves, axis=-1)  # (N, 6, 6): d pose / d shift
+        shifts_share = shift_sigma_m**2 * np.einsum("nik,njk->nij", K_shifts, K_shifts)
+        assert np.abs(shifts_share).max() > 1e-6  # the shifts move the poses by more than the detections fix them
+        expected = expected + shifts_share
     assert np.abs(expected).max() > 1e-6  # the turns move the poses by more than the detections fix them
     for t in (0, 75, 149):
         np.testing.assert_allclose(consider[t], expected[t], rtol=5e-2, atol=5e-2 * np.abs(expected[t]).max())

@@ -7,7 +7,7 @@ import dataclasses
 import gtsam
 import numpy as np
 import pytest
-from factorgraph_synthetic import synthetic_recording
+from factorgraph_synthetic import synthetic_recording, window_arm_errors
 
 from handeye_opt.errors import ParameterError
 from handeye_opt.factorgraph import bounds, window
@@ -107,6 +107,21 @@ def test_with_the_arm_correction_a_jump_restarts_the_pose_and_keeps_the_shifts(j
         assert np.all(np.abs(shift) < 4.0 * np.array(sigma) + 0.05)
 
 
+def test_after_a_restart_the_response_to_the_arms_errors_is_the_refits(jumped) -> None:
+    # a declared change restarts the window from the pose fitted to the last block's detections, which
+    # moves with the arms' kinematics as the start's PnP does: the restarted estimate's response to them is
+    # the refit's, followed from there (it was reset to zero, so the first frames after a restart allowed
+    # for no arm error). Re-running on moved kinematics must give it (the response test in
+    # test_factorgraph_arm_correction, across the restart)
+    recording = jumped[0].slice(0, 420)
+    share, expected, _, diagnostics = window_arm_errors(recording, sigma_px=SIGMA_PX)
+    assert diagnostics["changes_detected"] == 1 and not diagnostics["psm_correction_auto_on"]
+    restart = diagnostics["last_change_frame"]
+    after = slice(restart, None)
+    relative = np.abs(share[after] - expected[after]).max(axis=(1, 2)) / np.abs(expected[after]).max(axis=(1, 2))
+    assert relative[0] < 0.1 and np.median(relative) < 0.1  # measured 1-5 %, 1-3 % (seeds 5-7)
+
+
 def test_without_change_detection_the_jump_is_held_out_by_the_kernel(jumped) -> None:
     # the failure the detector exists for: the Cauchy kernel rejects every post-jump detection and the
     # random walk holds the old pose, so the error stays near the jump's ~45 px on the reference points
@@ -167,8 +182,9 @@ def test_a_recent_pose_beyond_the_nominal_tolerance_is_no_verdict(jumped, refuse
     for frame in list(recording.frames())[-DEFAULTS.window_frames :]:
         seen = np.isfinite(frame.pixels).all(axis=1)
         sigmas = np.full(int(seen.sum()), SIGMA_PX)
+        arm = np.zeros(len(sigmas), dtype=np.intp)
         detector.add(
-            frame.index, 1.0 / 30.0, frame.points_ecm[seen], frame.pixels[seen], sigmas, np.full(len(sigmas), 99.0)
+            frame.index, 1.0 / 30.0, frame.points_ecm[seen], frame.pixels[seen], sigmas, arm, np.full(len(sigmas), 99.0)
         )
     T_before = recording.truth.T_cam_ecm[0]
     check, _ = detector.check(T_before, np.diag([1e-6] * 3 + [1e-8] * 3), RandomWalk(2e-4, 2e-5))

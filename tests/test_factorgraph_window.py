@@ -265,7 +265,8 @@ def test_linearised_reprojection_factors_equal_the_nonlinear_ones(constant, robu
     # each nonlinear factor linearised once: no more callbacks than detections
     assert 0 < nonlinear.diagnostics["callback_calls"] <= nonlinear.diagnostics["detections_used"]
     np.testing.assert_allclose(linear.T_cam_ecm, nonlinear.T_cam_ecm, atol=1e-9)
-    np.testing.assert_allclose(linear.covariance, nonlinear.covariance, rtol=1e-6, atol=1e-16)
+    # to rounding of the largest entries: a cross term of the arms' errors' share cancels to 1e-8 of them
+    np.testing.assert_allclose(linear.covariance, nonlinear.covariance, rtol=1e-6, atol=1e-12)
     assert linear.diagnostics["frames_static_output"] == nonlinear.diagnostics["frames_static_output"]
 
 

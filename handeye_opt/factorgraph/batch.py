@@ -44,6 +44,7 @@ from .arm_correction import (
     setup_joint_advice,
     zero_sum_basis,
 )
+from .arm_errors import ARM_ROTATION_SIGMA_RAD, arm_error_covariance
 from .factors import (
     CallbackCounters,
     LeanCamera,
@@ -65,7 +66,6 @@ from .initialise import MAX_START_STD_PX, UNCORRECTED_ARM_SIGMA_M, nominal_trans
 from .motion_model import RandomWalk, pose_key, velocity_key
 from .selection import candidate_configs, choose, heldout_cost, poses
 from .time_offset import OFFSET_KEY, central_velocities, shifted_points
-from .turns import ARM_ROTATION_SIGMA_RAD, rotation_consider_covariance
 
 logger = logging.getLogger(__name__)
 
@@ -298,18 +298,6 @@ def _arm_prior_m(recording: Recording, config: BatchConfig) -> float:
     return sigma_m if len(correction_keys(recording)) >= 2 else 0.0
 
 
-def _common_shift(recording: Recording, config: BatchConfig) -> NDArray[np.float64]:
-    """The arms' common shift ``(6, 6)`` in the hand-eye's covariance, at the arm prior in force
-    (:func:`_arm_prior_m`; zero without one).
-
-    Their mean shift is a translation of the hand-eye that no detection determines: the zero-sum factor
-    holds it at 0 where the shifts are estimated, and the test of the arms sees their differences only
-    (the window's :meth:`~handeye_opt.factorgraph.window.WindowSession._with_arm_errors`).
-    """
-    sigma_m = _arm_prior_m(recording, config)
-    return common_shift_covariance(sigma_m, len(correction_keys(recording))) if sigma_m > 0.0 else np.zeros((6, 6))
-
-
 def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     """Initialise with robust PnP over all detections, build the graph, solve, read poses and covariances.
 
@@ -378,11 +366,15 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
             covariance = (
                 0.5 * (covariance + np.swapaxes(covariance, 1, 2)) * robust_covariance_scale(g.robust, g.robust_k)
             )
-            if corrections is not None and len(corrections) >= 2:
-                covariance += _contrast_floor(linear, ordering, marginals, recording, config.psm_correction_sigma_m)
-            covariance += _common_shift(recording, config)
-            if _arm_prior_m(recording, config) > 0.0:
-                covariance += _arm_rotation(linear, ordering, rows, recording)
+            arm_prior_m = _arm_prior_m(recording, config)
+            if arm_prior_m > 0.0:  # the arms' errors the estimate does not take (:mod:`.arm_errors`)
+                if corrections is not None and len(corrections) >= 2:
+                    # the shifts estimated: their contrasts no better than their floor, and their mean, a
+                    # translation of the hand-eye the zero-sum factor holds at 0, at its prior
+                    covariance += _contrast_floor(linear, ordering, marginals, recording, arm_prior_m)
+                    covariance += common_shift_covariance(arm_prior_m, len(corrections))
+                    arm_prior_m = 0.0
+                covariance += _arm_errors(linear, ordering, rows, recording, arm_prior_m)
         if g.estimate_offset:
             offset = float(values.atVector(OFFSET_KEY)[0])
             offset_sigma = float(np.sqrt(_marginal_covariance(marginals, OFFSET_KEY)[0, 0]))
@@ -475,20 +467,23 @@ def _contrast_floor(
     return np.stack([contrast_floor_covariance(K @ contrasts, contrasts, floor_m) for K in regression])
 
 
-def _arm_rotation(
+def _arm_errors(
     linear: gtsam.GaussianFactorGraph,
     ordering: gtsam.Ordering,
     rows: list[tuple[int, int, int]],
     recording: Recording,
+    shift_sigma_m: float,
 ) -> NDArray[np.float64]:
     """Per frame ``(N, 6, 6)``: what each arm's kinematic points turned about their centroid, by
-    :data:`~handeye_opt.factorgraph.turns.ARM_ROTATION_SIGMA_RAD` per axis, add to the pose's
-    covariance (:func:`~handeye_opt.factorgraph.turns.rotation_consider_covariance`).
+    :data:`~handeye_opt.factorgraph.arm_errors.ARM_ROTATION_SIGMA_RAD` per axis, and (``shift_sigma_m`` > 0:
+    the shifts not estimated) shifted by ``shift_sigma_m`` per axis, add to the pose's covariance
+    (:func:`~handeye_opt.factorgraph.arm_errors.arm_error_covariance`).
 
-    The poses' response to a turn ``w`` of arm ``a`` is the linearised graph's solution with each of the
-    arm's reprojection rows ``rows`` (from :func:`build_graph`) moved by its point's move ``w x (p - c_a)``:
-    a factor's whitened Jacobian in the point is its pose block's translation columns (``p`` enters as
-    ``R p + t``), so the move changes its right-hand side by ``-A_t (w x (p - c_a))``.
+    The poses' response to a move ``m`` of arm ``a``'s points (``w x (p - c_a)`` for a turn ``w``, ``s`` for
+    a shift) is the linearised graph's solution with each of the arm's reprojection rows ``rows`` (from
+    :func:`build_graph`) moved by it: a factor's whitened Jacobian in the point is its pose block's
+    translation columns (``p`` enters as ``R p + t``), so the move changes its right-hand side by
+    ``-A_t m``. One elimination per arm and axis, and per shift.
     """
     n = recording.n_frames
     names = tuple(recording.keypoints)
@@ -514,17 +509,18 @@ def _arm_rotation(
         return np.stack([solution.at(pose_key(t)) for t in range(n)])
 
     base = poses_with_moves(np.zeros_like(points))
-    response = np.zeros((n, 6, 3 * len(psms)))
+    response = np.zeros((n, 6, 2, len(psms), 3))  # frame, tangent, (turn, shift), arm, axis
     for a in range(len(psms)):
         mine = arms == a
         if not mine.any():
             continue
         lever = np.where(mine[:, None], points - points[mine].mean(axis=0), 0.0)
         for axis in range(3):
-            turn = np.zeros(3)
-            turn[axis] = 1.0  # rad: the graph is linear, so a unit turn is read exactly
-            response[:, :, 3 * a + axis] = poses_with_moves(np.cross(turn, lever)) - base
-    return rotation_consider_covariance(response, ARM_ROTATION_SIGMA_RAD)
+            unit_move = np.eye(3)[axis]  # rad or m: the graph is linear, so a unit move is read exactly
+            response[:, :, 0, a, axis] = poses_with_moves(np.cross(unit_move, lever)) - base
+            if shift_sigma_m > 0.0:
+                response[:, :, 1, a, axis] = poses_with_moves(np.where(mine[:, None], unit_move, 0.0)) - base
+    return arm_error_covariance(response.reshape(n, 6, -1), ARM_ROTATION_SIGMA_RAD, shift_sigma_m)
 
 
 def _with_rhs(

@@ -147,16 +147,18 @@ class ChangeDetector:
         points_ecm: NDArray[np.float64],
         pixels: NDArray[np.float64],
         sigmas_px: NDArray[np.float64],
+        arm: NDArray[np.intp],
         innovations: NDArray[np.float64],
     ) -> None:
-        """Record frame ``index``'s used detections (``(k, 3)`` m, ``(k, 2)`` px, ``(k,)`` px) after ``dt`` s.
+        """Record frame ``index``'s used detections (``(k, 3)`` m, ``(k, 2)`` px, ``(k,)`` px, each one's arm
+        ``(k,)``) after ``dt`` s.
 
         ``innovations (k,)`` are their whitened residual norms ``|r| / sigma`` at the window's prediction
         of this frame (NaN behind the camera, an outlier).
         """
         self._clock += dt
         k = len(sigmas_px)
-        rows = np.column_stack([points_ecm, pixels, sigmas_px, np.full(k, self._clock), np.full(k, float(index))])
+        rows = np.column_stack([points_ecm, pixels, sigmas_px, np.full(k, self._clock), np.full(k, float(index)), arm])
         self._frames.append(rows.astype(np.float64, copy=False))
         self._inlier_counts.append((int(np.count_nonzero(innovations < self.config.threshold_sigmas)), k))
         self._since_check += 1
@@ -212,7 +214,7 @@ class ChangeDetector:
         if window_fraction >= self.config.collapse_fraction:  # the kernel holds the data: the check passes
             self._ransac_wait, self._ransac_interval = 0, 1
             return ConsistencyCheck(None, None, math.nan, math.nan, window_fraction, detections, False, False)
-        block = _Block.of([f for f in list(self._frames)[-m:] if len(f)], self._clock)
+        block = DetectionBlock.of([f for f in list(self._frames)[-m:] if len(f)], self._clock)
         fit = self._fit(T_window, block)
         if fit is None:  # the recent detections agree on no pose (an outlier burst): no verdict
             return None
@@ -241,8 +243,9 @@ class ChangeDetector:
 
     def restart_pose(
         self, T_window: NDArray[np.float64], check: ConsistencyCheck, motion: MotionModel
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
-        """The pose ``(4, 4)`` to restart from, its prior covariance ``(6, 6)``, the estimated change's frame.
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], int, DetectionBlock | None]:
+        """The pose ``(4, 4)`` to restart from, its prior covariance ``(6, 6)``, the estimated change's frame,
+        and the detections the pose was fitted to (None: too few).
 
         The history (the last ``M + K C`` frames, as far back as a change declared in time can be)
         straddles the change, and a single pose can fit both sides of it in the weakly observed
@@ -252,11 +255,12 @@ class ChangeDetector:
         of the two-pose model). The frames after the split are refitted alone (all the data the new
         pose has); their covariance, inflated ``_RESTART_INFLATION`` times for the uncertain split and
         the constant-pose assumption, plus the motion noise over them, is the restart's prior. The frame
-        index is that of the first frame after the split (the estimated onset of the change).
+        index is that of the first frame after the split (the estimated onset of the change). Where they
+        cannot be refitted, the check's recent pose, fitted to the last M frames.
         """
         frames = [f for f in self._frames if len(f)]
         split = self._change_point(T_window, check.T_recent, frames)
-        block = _Block.of(frames[split:], self._clock)
+        block = DetectionBlock.of(frames[split:], self._clock)
         if block is not None:
             refined = refine_pose(
                 block.points, block.pixels, block.sigmas, self.camera, check.T_recent,
@@ -267,9 +271,10 @@ class ChangeDetector:
                 cov = self._fit_covariance(refined[0], mask, block)
                 if cov is not None:
                     prior = _RESTART_INFLATION * cov + block_noise(motion, float(block.ages.max()))
-                    return refined[0], 0.5 * (prior + prior.T), int(frames[split][0, 7])
+                    return refined[0], 0.5 * (prior + prior.T), int(frames[split][0, 7]), block
         prior = _RESTART_INFLATION * check.covariance + block_noise(motion, self._clock - float(frames[0][0, 6]))
-        return check.T_recent, 0.5 * (prior + prior.T), int(frames[0][0, 7])
+        recent = DetectionBlock.of([f for f in list(self._frames)[-self.config.window_frames :] if len(f)], self._clock)
+        return check.T_recent, 0.5 * (prior + prior.T), int(frames[0][0, 7]), recent
 
     def _change_point(self, T_before: NDArray[np.float64], T_after: NDArray[np.float64], frames: list[_Frame]) -> int:
         """Index of the first frame after the change: the split of least total cost (see ``restart_pose``)."""
@@ -286,7 +291,7 @@ class ChangeDetector:
         return float(np.sum(np.minimum(u, k) ** 2))
 
     def _fit(
-        self, T_window: NDArray[np.float64], block: _Block
+        self, T_window: NDArray[np.float64], block: DetectionBlock
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_], bool] | None:
         """A pose most of the block's detections agree on: ``(T (4, 4), inlier mask (n,), by RANSAC)`` or None.
 
@@ -324,7 +329,7 @@ class ChangeDetector:
         return bool(rotation_error(T, self.T_nominal) <= self.nominal_tolerance_rad)
 
     def _fit_covariance(
-        self, T: NDArray[np.float64], mask: NDArray[np.bool_], block: _Block
+        self, T: NDArray[np.float64], mask: NDArray[np.bool_], block: DetectionBlock
     ) -> NDArray[np.float64] | None:
         """Inverse Fisher information ``(6, 6)`` of the inliers, times the a-posteriori variance factor.
 
@@ -343,34 +348,38 @@ class ChangeDetector:
         cov = variance_factor * 0.5 * (cov + cov.T)
         return cov if np.isfinite(cov).all() else None
 
-    def _inlier_mask(self, T: NDArray[np.float64], block: _Block) -> NDArray[np.bool_]:
+    def _inlier_mask(self, T: NDArray[np.float64], block: DetectionBlock) -> NDArray[np.bool_]:
         """Detections within ``threshold_sigmas`` of their projection under ``T`` ``(n,)``."""
         u = normalised_residuals(self.camera, T, block.points, block.pixels, block.sigmas)
         return u < self.config.threshold_sigmas
 
 
 _Frame = NDArray[np.float64]
-"""One frame's detections ``(k, 8)``: ECM point (m), pixel, sigma (px), time on the detector's clock (s),
-frame index."""
+"""One frame's detections ``(k, 9)``: ECM point (m), pixel, sigma (px), time on the detector's clock (s),
+frame index, arm."""
 
 
 @dataclass(frozen=True)
-class _Block:
-    """The detections of a run of frames, stacked, with each detection's age (s) at the newest frame."""
+class DetectionBlock:
+    """The detections of a run of frames, stacked: ECM points ``(n, 3)`` m, pixels ``(n, 2)`` and sigmas
+    ``(n,)`` px, each one's age ``(n,)`` s at the newest frame and its arm ``(n,)``."""
 
     points: NDArray[np.float64]
     pixels: NDArray[np.float64]
     sigmas: NDArray[np.float64]
     ages: NDArray[np.float64]
+    arm: NDArray[np.intp]
 
     @classmethod
-    def of(cls, frames: list[_Frame], clock: float) -> _Block | None:
-        rows = np.concatenate(frames) if frames else np.zeros((0, 8))
+    def of(cls, frames: list[_Frame], clock: float) -> DetectionBlock | None:
+        """The frames' detections at the detector's ``clock`` (s); None with fewer than a pose needs."""
+        rows = np.concatenate(frames) if frames else np.zeros((0, 9))
         if len(rows) < _MIN_POINTS:
             return None
         return cls(
-            np.ascontiguousarray(rows[:, :3]), np.ascontiguousarray(rows[:, 3:5]), rows[:, 5], clock - rows[:, 6]
-        )
+            np.ascontiguousarray(rows[:, :3]), np.ascontiguousarray(rows[:, 3:5]), rows[:, 5], clock - rows[:, 6],
+            rows[:, 8].astype(np.intp),
+        )  # fmt: skip
 
 
 def block_noise(motion: MotionModel, duration_s: float) -> NDArray[np.float64]:

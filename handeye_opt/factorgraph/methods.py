@@ -60,10 +60,11 @@ COMMON_PARAMS: dict[str, Param] = {
     "psm_correction_auto": Param(True, "with psm_correction_mm=0: turn the arm correction on (2 mm) when a test "
                                  "of the arms (the window's at its start, then on each of up to 10 runs of 300 "
                                  "frames with detections; the batch's over its recording in such runs) puts them "
-                                 "apart beyond chance (false alarm 1e-3) or more than 10 mm; on or off, the "
-                                 "covariance carries the arms' common shift at 2 mm per arm (no test sees it) and "
-                                 "their turns about their centres at 1 deg; false declares the arms exact; not with "
-                                 "time_offset (the test allows for a lag of about a frame only)", parse_bool),
+                                 "apart beyond chance (false alarm 1e-3) or more than 10 mm; the covariance "
+                                 "carries the arms' turns about their centres at 1 deg and their shifts at 2 mm per "
+                                 "arm (with the correction on, their common shift, which no test sees); false "
+                                 "declares the arms exact; not with time_offset (the test allows for a lag of about "
+                                 "a frame only)", parse_bool),
 }  # fmt: skip
 
 WINDOW_PARAMS: dict[str, Param] = {

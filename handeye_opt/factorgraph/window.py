@@ -47,6 +47,7 @@ from .arm_correction import (
     offset_disagreement_warning,
     setup_joint_advice,
 )
+from .arm_errors import ArmErrorResponse, ArmErrorRows, ErrorRows
 from .change import ChangeConfig, ChangeDetector, ConsistencyCheck
 from .factors import (
     CallbackCounters,
@@ -86,7 +87,6 @@ from .prequential import (
     weighted_rows,
 )
 from .time_offset import OFFSET_KEY, backward_velocities
-from .turns import TurnResponse, TurnRows
 
 logger = logging.getLogger(__name__)
 
@@ -225,20 +225,21 @@ class WindowSession:
         # against none at 40 ms
         self._auto_arms = None if self._g.estimate_offset else config.auto_arm_correction
         retest = self._auto_arms is not None and self._arms is None and len(self._arm_psms) >= 2
-        # the arms' common shift at the prior of the correction the session allows for (set, or automatic),
-        # on every output from the first frame: no test or correction determines it (:meth:`_with_arm_errors`)
+        # where the session allows for arm errors (the correction set, or automatic; two arms or more), its
+        # prior per arm and axis, at which every output allows for the arms' errors its estimate does not
+        # take (:meth:`_with_arm_errors`; :mod:`.arm_errors`), through the drift model's and the static
+        # alternative's responses to them
         prior = config.arm_correction or self._auto_arms
+        self._arm_sigma_m = prior.sigma_m if prior is not None and len(self._arm_psms) >= 2 else None
         self._common_shift = (
-            common_shift_covariance(prior.sigma_m, len(self._arm_psms))
-            if prior is not None and len(self._arm_psms) >= 2
-            else None
+            None if self._arm_sigma_m is None else common_shift_covariance(self._arm_sigma_m, len(self._arm_psms))
         )
-        # the arms' turns about fixed centres where the session allows for arm errors (:mod:`.turns`): the
-        # drift model's response to them, and the static alternative's
-        turns = self._common_shift is not None
-        self._turn_rows = TurnRows(len(self._arm_psms)) if turns else None
-        self._turns = TurnResponse(len(self._arm_psms)) if turns else None
-        self._static_turns = TurnResponse(len(self._arm_psms)) if turns and self._static is not None else None
+        allowed = self._arm_sigma_m is not None
+        self._arm_error_rows = ArmErrorRows(len(self._arm_psms), self._g.robust, self._g.robust_k) if allowed else None
+        self._arm_response = ArmErrorResponse(len(self._arm_psms)) if allowed else None
+        self._static_arm_response = (
+            ArmErrorResponse(len(self._arm_psms)) if allowed and self._static is not None else None
+        )
         self._retest = StartSample() if retest else None
         self._arm_tests: list[dict[str, Any]] = []  # every later test, in the diagnostics
         self._stats: dict[str, Any] = {
@@ -285,22 +286,31 @@ class WindowSession:
         shifts = np.zeros((len(self._arm_psms), 3)) if applied is None else applied
         return replace(out, psm_correction_m=dict(zip(self._arm_psms, shifts.copy(), strict=True)))
 
-    def _with_arm_errors(self, covariance: NDArray[np.float64], turns: TurnResponse | None) -> NDArray[np.float64]:
-        """An output's ``covariance (6, 6)`` plus the arms' common shift at the session's arm prior and the
-        arms' turns' share (``turns``: the output's response to them), where the session allows for arm
-        errors (``psm_correction_mm``, or the automatic correction) with two arms or more.
+    def _with_arm_errors(
+        self, covariance: NDArray[np.float64], response: ArmErrorResponse | None
+    ) -> NDArray[np.float64]:
+        """An output's ``covariance (6, 6)`` plus the arms' errors the estimate does not take, where the session
+        allows for arm errors (``psm_correction_mm``, or the automatic correction) with two arms or more:
+        their turns' share (``response``: the output's response to the arms' errors), and their shifts'.
 
-        The mean shift of the arms moves every kinematic point alike, a translation of the hand-eye no
-        detection determines (:func:`.arm_correction.common_shift_covariance`): the estimate carries it
-        whether the correction is on or not, and the automatic correction's tests see the arms'
-        differences only. Before this was on every frame, the presets' frames before the correction
-        turned on held the truth as rarely as 0.5 % of the time (``docs/methods/gtsam.md``, *Coverage*).
-        ``psm_correction_auto=false`` declares the arms exact.
+        With the correction on, the shifts' mean ``c`` is what it cannot estimate: it moves every kinematic
+        point alike, a translation of the hand-eye no detection determines
+        (:func:`.arm_correction.common_shift_covariance`). With it off (not yet on, or never), each arm's
+        shift at the prior, through the output's response to it, which holds the common shift's
+        (``-I`` in the translation): the arms' difference along the camera's axis, which the automatic
+        correction's tests barely see, moves the pose too (prostatectomy seed 6, the correction never on:
+        its ellipsoid held the truth on 23 % of the frames with the common shift alone). Before the
+        window starts, the common shift. Before this was on every frame, the presets' frames before the
+        correction turned on held the truth as rarely as 0.5 % of the time (``docs/methods/gtsam.md``,
+        *Coverage*). ``psm_correction_auto=false`` declares the arms exact.
         """
-        if self._common_shift is None:
+        if self._arm_sigma_m is None:
             return covariance
-        covariance = covariance + self._common_shift
-        return covariance if turns is None else covariance + turns.covariance
+        if response is None:
+            return covariance + self._common_shift
+        if self._arms is not None and self._arms.started:
+            return covariance + self._common_shift + response.covariance(0.0)
+        return covariance + response.covariance(self._arm_sigma_m)
 
     def _arm_covariance(self, T: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """With the arm correction started, the covariance of the output ``T (4, 4)``: the correction
@@ -357,13 +367,13 @@ class WindowSession:
         if initialised:
             # the frame's residuals at the prediction: the static choice's score and the graph's factors
             at_predicted = self._residuals(pending, predicted)
-            turn_rows = None  # the frame's rows and their derivatives in the arms' turns, for both estimates
-            if self._turn_rows is not None and at_predicted is not None:
-                turn_rows = self._turn_rows(at_predicted, pending.points_ecm, pending.arm)
-            static_predicted = self._predict_static(pending, at_predicted, turn_rows)
+            error_rows = None  # the frame's rows and their derivatives in the arms' errors, for both estimates
+            if self._arm_error_rows is not None and at_predicted is not None:
+                error_rows = self._arm_error_rows(at_predicted, pending.points_ecm, pending.arm)
+            static_predicted = self._predict_static(pending, at_predicted, error_rows)
             self._add(pending, predicted, dt, at_predicted)
-            if self._turns is not None:
-                self._turns.update(turn_rows, self._cov)
+            if self._arm_response is not None:
+                self._arm_response.update(error_rows, self._cov)
             self._check_for_change(pending, at_predicted)
             self._follow_drift()
             if self._arms is not None:
@@ -503,24 +513,34 @@ class WindowSession:
         else:
             buffered, prior_cov = [], self._prior_cov
         self._begin(frames, prior_cov)
-        self._start_turns(buffered, prior_cov)
+        self._start_arm_response(self._as_fitted(buffered), prior_cov)
         return True
 
-    def _start_turns(self, buffered: list[_PendingFrame], prior_cov: NDArray[np.float64]) -> None:
-        """The started window's response to the arms' turns: the fit of ``self._T`` (with the arm correction's
-        shifts, where it started) to the ``buffered`` frames (none for a nominal start), summarised as the
-        prior ``prior_cov (6, 6)`` beside the axis prior. A joint fit's is taken as the pose's alone."""
-        if self._turns is None or not buffered:
+    def _as_fitted(self, frames: list[_PendingFrame]) -> ArmDetections | None:
+        """The ``frames``' detections as the start's fit saw them: with the arm correction's shifts, where it
+        started; None without frames (a nominal start)."""
+        if not frames:
+            return None
+        detections = _arm_detections(frames)
+        if self._arms is None or not self._arms.started:
+            return detections
+        return replace(detections, points_ecm=detections.points_ecm + self._arms.shifts[detections.arm])
+
+    def _start_arm_response(self, fitted: ArmDetections | None, prior_cov: NDArray[np.float64]) -> None:
+        """The (re)started window's response to the arms' errors: that of the fit of ``self._T`` to the
+        detections ``fitted`` (their points as fitted), summarised as the prior ``prior_cov (6, 6)`` beside
+        the axis prior, if any; zero without them (a nominal start). A joint fit's is taken as the pose's
+        alone. The static alternative restarts from it (:meth:`_reset_static`)."""
+        if self._arm_response is None:
             return
-        detections = _arm_detections(buffered)
-        points = detections.points_ecm
-        if self._arms is not None and self._arms.started:
-            points = points + self._arms.shifts[detections.arm]
-        at_start = residuals(
-            self._T, points, detections.pixels, detections.sigmas, self._lean,
-            with_jacobian=True, robust=self._g.robust, robust_k=self._g.robust_k,
-        )  # fmt: skip
-        self._turns.start(self._turn_rows(at_start, points, detections.arm), prior_cov, self._cov)
+        rows = None
+        if fitted is not None and len(fitted.sigmas):
+            at_fit = residuals(
+                self._T, fitted.points_ecm, fitted.pixels, fitted.sigmas, self._lean,
+                with_jacobian=True, robust=self._g.robust, robust_k=self._g.robust_k,
+            )  # fmt: skip
+            rows = self._arm_error_rows(at_fit, fitted.points_ecm, fitted.arm, fit=True)
+        self._arm_response.start(rows, prior_cov, self._cov)
 
     def _warn_unusable(self) -> None:
         """Once, when the window has not started after ``init_max_frames`` frames: detections dropped as
@@ -580,7 +600,7 @@ class WindowSession:
         rms_px = float(np.sqrt(np.mean((distance * sigmas)[inliers] ** 2)))
         self._stats.update(init_inliers=int(inliers.sum()), init_rms_px=rms_px, init_joint_fit=True)
         self._begin([_without_detections(frames[-1])], 4.0 * fit.pose_covariance)
-        self._start_turns(frames, 4.0 * fit.pose_covariance)
+        self._start_arm_response(self._as_fitted(frames), 4.0 * fit.pose_covariance)
         return True
 
     # ------------------------------------------------------------------ change detection
@@ -589,7 +609,7 @@ class WindowSession:
         on a due check that declares a change, restart the smoother."""
         innovations = at_predicted.distance if at_predicted is not None else np.zeros(0)
         points = self._at_offset(frame.points_ecm, frame.velocities_ecm)
-        self._change.add(frame.index, frame.dt, points, frame.pixels, frame.sigmas, innovations)
+        self._change.add(frame.index, frame.dt, points, frame.pixels, frame.sigmas, frame.arm, innovations)
         if not self._change.due() or self._smoother is None:
             return
         try:
@@ -609,7 +629,7 @@ class WindowSession:
         stream's first frame, is not added again. The drift rate restarts from zero under its prior.
         """
         T_before = self._T
-        T_restart, cov, onset = self._change.restart_pose(self._T, check, self._g.motion)
+        T_restart, cov, onset, block = self._change.restart_pose(self._T, check, self._g.motion)
         self._stats["changes_detected"] += 1
         self._stats["last_change_frame"] = frame.index
         self._stats["last_change_onset_frame"] = onset
@@ -619,7 +639,8 @@ class WindowSession:
             "the window's estimate, %.0f %% of the recent pose): restarting the smoother", frame.index, onset,
             check.distance2, 100 * check.window_inlier_fraction, 100 * check.recent_inlier_fraction,
         )  # fmt: skip
-        self._restart_smoother(frame, T_restart, cov)
+        fitted = None if block is None else ArmDetections(block.points, block.arm, block.pixels, block.sigmas)
+        self._restart_smoother(frame, T_restart, cov, fitted)
         if self._smoother is None:
             self._stats["change_restart_failures"] += 1
         if self._arms is not None:
@@ -627,17 +648,19 @@ class WindowSession:
         if self._retest is not None:
             self._test_before_change(frame, onset, T_before)
 
-    def _restart_smoother(self, frame: _PendingFrame, T: NDArray[np.float64], cov: NDArray[np.float64]) -> None:
-        """A fresh smoother at ``frame`` from ``(T, cov)`` (a failed start rebuilds from there on the next
-        frame), without the optical-axis prior, the drift rate back to zero, the change detector's and the
-        static alternative's past dropped."""
+    def _restart_smoother(
+        self, frame: _PendingFrame, T: NDArray[np.float64], cov: NDArray[np.float64], fitted: ArmDetections | None
+    ) -> None:
+        """A fresh smoother at ``frame`` from ``(T, cov)``, the fit of a pose to the detections ``fitted``
+        (points as fitted; a failed start rebuilds from there on the next frame), without the optical-axis
+        prior, the drift rate back to zero, the change detector's and the static alternative's past dropped,
+        the response to the arms' errors the fit's (:meth:`_start_arm_response`)."""
         self._T, self._cov = T, cov
         if self._V is not None:
             self._V = np.zeros(6)
         self._start([_without_detections(frame)], T, cov, axis_prior_allowed=False)
         self._change.reset()
-        if self._turns is not None:
-            self._turns.reset()
+        self._start_arm_response(fitted, cov)
         self._reset_static()
 
     # ------------------------------------------------------------------ arm correction
@@ -721,14 +744,15 @@ class WindowSession:
         with an arm offset: the velocity takes up part of the disagreement). This frame costs 5-25 ms (the
         fit), once a run.
         """
-        drift = self._test_arms_again(frame.index, self._T)
+        tested = self._test_arms_again(frame.index, self._T)
         now_s = self._retest.clock_s
-        if drift is None:
+        if tested is None:
             self._next_run()
             return
+        drift, fitted = tested
         self._retest = None
         _, Q = self._g.motion.state_transition(max(now_s - drift.mean_time_s, 0.0))
-        self._restart_smoother(frame, drift.fit.T_cam_ecm, 4.0 * drift.fit.pose_covariance + Q[:6, :6])
+        self._restart_smoother(frame, drift.fit.T_cam_ecm, 4.0 * drift.fit.pose_covariance + Q[:6, :6], fitted)
         self._turn_correction_on(drift, f"over {DISAGREEMENT_FRAMES} frames with detections (at frame {frame.index})")
 
     def _test_before_change(self, frame: _PendingFrame, onset: int, T_before: NDArray[np.float64]) -> None:
@@ -750,10 +774,11 @@ class WindowSession:
             self._starved_tests()
             return
         recent = self._retest.split_at(onset)
-        drift = self._test_arms_again(frame.index, T_before)
-        if drift is None:
+        tested = self._test_arms_again(frame.index, T_before)
+        if tested is None:
             self._next_run()
             return
+        drift, _ = tested
         self._retest = None
         if recent is not None:
             self._restart_corrected(frame, recent, drift.fit.shifts)
@@ -766,12 +791,13 @@ class WindowSession:
         change's restart (the window's pose) refined on them; either under 4x its detections' covariance.
         Where neither has a pose the change's restart stays."""
         points_ecm = recent.points_ecm + shifts[recent.arm]
+        fitted = replace(recent, points_ecm=points_ecm)
         init = pnp_initialisation(
             points_ecm, recent.pixels, recent.sigmas, self.spec.camera,
             T_nominal=self._T_nominal, max_deviation_rad=self.config.nominal_tolerance_rad,
         )  # fmt: skip
         if init is not None:
-            self._restart_smoother(frame, init.T_cam_ecm, 4.0 * init.covariance)
+            self._restart_smoother(frame, init.T_cam_ecm, 4.0 * init.covariance, fitted)
             return
         refined = refine_pose(points_ecm, recent.pixels, recent.sigmas, self.spec.camera, self._T)
         if refined is None or rotation_error(refined[0], self._T_nominal) > self.config.nominal_tolerance_rad:
@@ -779,7 +805,7 @@ class WindowSession:
         T_refined, inliers, _ = refined
         determined = detections_covariance(T_refined, points_ecm[inliers], self.spec.camera, recent.sigmas[inliers])
         if determined is not None:
-            self._restart_smoother(frame, T_refined, 4.0 * determined[0])
+            self._restart_smoother(frame, T_refined, 4.0 * determined[0], fitted)
 
     def _next_run(self) -> None:
         """After a test that found the arms to agree, sample the next run of 300 frames with detections
@@ -805,10 +831,11 @@ class WindowSession:
                 _STARVED_TESTS_WARNED, self._stats["last_change_frame"], DISAGREEMENT_MIN_FRAMES,
             )  # fmt: skip
 
-    def _test_arms_again(self, index: int, T_start: NDArray[np.float64]) -> TolerantFit | None:
+    def _test_arms_again(self, index: int, T_start: NDArray[np.float64]) -> tuple[TolerantFit, ArmDetections] | None:
         """The drift- and lag-tolerant test of the arms' disagreement on the sample, from ``T_start (4, 4)``
         at frame ``index`` (recorded in the diagnostics: the latest test's ``arm_retest_*``, and every test in
-        ``arm_retests``); its fit when the arms are apart beyond chance or more than 10 mm, else None. A
+        ``arm_retests``); when the arms are apart beyond chance or more than 10 mm, its fit and the
+        detections its pose was fitted to (the last segment's, with the fitted shifts), else None. A
         sample with fewer than two arms in 30 of its frames each is not tested, nor recorded (nor counted
         among the 10): one arm's detections cannot tell the arms apart."""
         if self._retest.arms < 2:
@@ -828,7 +855,10 @@ class WindowSession:
             "mm": difference_mm, "correction_on": calls,
             "residual_px": None if drift is None else drift.residual_px(self._g.sigma_px),
         })  # fmt: skip
-        return drift if calls else None
+        if not calls:
+            return None
+        last = segments[-1].detections
+        return drift, replace(last, points_ecm=last.points_ecm + drift.fit.shifts[last.arm])
 
     def _turn_correction_on(self, drift: TolerantFit, when: str) -> None:
         """The automatic correction from a later test's fit: its shifts, applied from the next frame, the
@@ -858,10 +888,10 @@ class WindowSession:
 
     # ------------------------------------------------------------------ static alternative
     def _predict_static(
-        self, frame: _PendingFrame, at_predicted: Residuals | None, turn_rows: tuple[NDArray, NDArray] | None
+        self, frame: _PendingFrame, at_predicted: Residuals | None, error_rows: ErrorRows | None
     ) -> NDArray[np.float64] | None:
         """Score both predictions of this frame (the drift model's residuals ``at_predicted``), then let the
-        static filter see it, and its response to the arms' turns the frame's ``turn_rows``; its prediction."""
+        static filter see it, and its response to the arms' errors the frame's ``error_rows``; its prediction."""
         if self._static is None:
             return None
         static_predicted = self._static.T_cam_ecm
@@ -872,9 +902,9 @@ class WindowSession:
                 self._choice.add(static_cost, drift_cost)
             before = self._static.information
             self._static.update(at_static)
-            if self._static_turns is not None and self._static.information is not before:  # a step was taken
+            if self._static_arm_response is not None and self._static.information is not before:  # a step was taken
                 # the drift model's rows: the two poses differ by milliradians, their Jacobians relatively as little
-                self._static_turns.update_information(turn_rows, before, self._static.information)
+                self._static_arm_response.update(error_rows, np.linalg.inv(self._static.information))
         return static_predicted
 
     def _follow_drift(self) -> None:
@@ -895,10 +925,10 @@ class WindowSession:
         self._choice.reset()
 
     def _static_from_drift(self) -> None:
-        """The static filter, and its response to the arms' turns, restarted from the drift model's."""
+        """The static filter, and its response to the arms' errors, restarted from the drift model's."""
         self._static.reset(self._T, self._cov)
-        if self._static_turns is not None:
-            self._static_turns.reset(self._turns)
+        if self._static_arm_response is not None:
+            self._static_arm_response.reset(self._arm_response)
         self._since_static_reset = 0
 
     # ------------------------------------------------------------------ graph building
@@ -1140,7 +1170,7 @@ class WindowSession:
             if smoothed is not None and not np.isfinite(smoothed).all():
                 smoothed = smoothed_index = None
         covariance = self._arm_covariance(self._T)
-        covariance = self._with_arm_errors(self._cov.copy() if covariance is None else covariance, self._turns)
+        covariance = self._with_arm_errors(self._cov.copy() if covariance is None else covariance, self._arm_response)
         return FrameEstimate(self._T.copy(), np.array(predicted), covariance, smoothed, smoothed_index)
 
     def _static_output(self, static_predicted: NDArray[np.float64]) -> FrameEstimate:
@@ -1159,7 +1189,7 @@ class WindowSession:
             smoothed, smoothed_index = T.copy(), self._frames_in_window[0][1]
         covariance = self._arm_covariance(T)  # with the arm correction: its filter's, about the static pose
         covariance = _second_moment(self._cov, self._T, T) if covariance is None else covariance
-        covariance = self._with_arm_errors(covariance, self._static_turns)
+        covariance = self._with_arm_errors(covariance, self._static_arm_response)
         return FrameEstimate(T, np.array(static_predicted), covariance, smoothed, smoothed_index)
 
     # ------------------------------------------------------------------ per-frame data handling
