@@ -219,25 +219,18 @@ def test_the_windows_response_to_the_arms_errors_is_what_moved_kinematics_do_to_
     assert np.median(relative[100 - diagnostics["init_frame"] :]) < 0.15
 
 
-@pytest.mark.parametrize("seed", [3, 4])
-def test_on_a_preset_the_windows_ellipsoid_allows_for_the_arms_turns(seed: int) -> None:
+@pytest.mark.parametrize("seed", [3, 4, 6])
+def test_on_a_preset_the_windows_ellipsoid_allows_for_the_arms_turns_and_shifts(seed: int) -> None:
     # prostatectomy's arm joint offsets turn each arm's points about its centroid, which the window's
-    # weakly held rotation took up: its 95 % ellipsoid held the truth on 31 % and 42 % of these recordings'
-    # frames from 100 (ANEES 3.8, 2.4); with the turns at 1 deg per axis on 100 % (0.9, 0.8)
+    # weakly held rotation took up: its 95 % ellipsoid held the truth on 31 % and 42 % of seeds 3 and 4's
+    # frames from 100 (ANEES 3.8, 2.4); with the turns at 1 deg per axis on 100 % (0.9, 0.8). Seed 6's arms
+    # are apart within chance of the tests (0.26 mm), so the correction never turns on, but 3.65 mm apart
+    # along the camera's axis, which detections barely see and which moves the pose: with the arms' common
+    # shift alone in the covariance it held the truth on 23 % (ANEES 7.5); with each arm's shift at the
+    # 2 mm prior, through the pose's response, on 100 % (1.3)
     recording = simulate("prostatectomy", frames=600, seed=seed)
     estimate = GtsamWindowMethod().solve(recording)
-    d2 = truth_d2(estimate, recording)
-    assert np.mean(d2 <= CHI2_6_95) > 0.9
-
-
-def test_on_a_preset_the_windows_ellipsoid_allows_for_the_arms_shifts_while_the_correction_is_off() -> None:
-    # prostatectomy seed 6: its arms are apart within chance of the tests (0.26 mm), so the correction never
-    # turns on, but 3.65 mm apart along the camera's axis, which detections barely see and which moves the
-    # pose. With the arms' common shift alone in the covariance its 95 % ellipsoid held the truth on 23 % of
-    # the frames from 100; with each arm's shift at the 2 mm prior, through the pose's response, on 100 %
-    recording = simulate("prostatectomy", frames=600, seed=6)
-    estimate = GtsamWindowMethod().solve(recording)
-    assert not estimate.diagnostics["psm_correction_auto_on"]
+    assert estimate.diagnostics["psm_correction_auto_on"] == (seed != 6)
     d2 = truth_d2(estimate, recording)
     assert np.mean(d2 <= CHI2_6_95) > 0.9
 
