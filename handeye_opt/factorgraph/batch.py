@@ -65,6 +65,7 @@ from .graph import (
 from .initialise import MAX_START_STD_PX, UNCORRECTED_ARM_SIGMA_M, nominal_transform, pnp_initialisation
 from .motion_model import RandomWalk, pose_key, velocity_key
 from .selection import candidate_configs, choose, heldout_cost, poses
+from .serial import correlation_lags, long_run_variance_ratio, track_residuals
 from .time_offset import OFFSET_KEY, central_velocities, shifted_points
 
 logger = logging.getLogger(__name__)
@@ -98,7 +99,8 @@ class BatchConfig:
     3-vector in the ECM frame, estimated with this zero-mean prior (m); 0 leaves the kinematics as given,
     unless ``psm_correction_auto`` turns the correction on (2 mm) for arms apart beyond chance or more
     than 10 mm (:func:`~handeye_opt.factorgraph.arm_correction.disagreement_calls_for_correction`); not
-    with the graph's time offset.
+    with the graph's time offset. ``serial_correlation``: scale the detections' share of the covariances
+    by the residuals' long-run variance ratio (:mod:`.serial`).
     """
 
     graph: GraphConfig
@@ -110,6 +112,7 @@ class BatchConfig:
     nominal_tolerance_rad: float = math.radians(30.0)
     psm_correction_sigma_m: float = 0.0
     psm_correction_auto: bool = False
+    serial_correlation: bool = True
 
 
 @dataclass(frozen=True)
@@ -357,14 +360,22 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     covariance = None
     offset = offset_sigma = None
     correction_sigmas = None
+    inflation = 1.0  # the detections' information over independent ones' (:mod:`.serial`)
     if config.covariance or g.estimate_offset:
+        if config.serial_correlation:
+            offset_now = float(values.atVector(OFFSET_KEY)[0]) if g.estimate_offset else 0.0
+            tracks = track_residuals(recording, g, T, corrections, offset_now)
+            inflation = long_run_variance_ratio(tracks, correlation_lags(recording))
         linear = graph.linearize(values)
         ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
         marginals = linear.eliminateMultifrontal(ordering, gtsam.EliminateQR)
         if config.covariance:
             covariance = np.stack([_marginal_covariance(marginals, pose_key(t)) for t in range(n)])
             covariance = (
-                0.5 * (covariance + np.swapaxes(covariance, 1, 2)) * robust_covariance_scale(g.robust, g.robust_k)
+                0.5
+                * (covariance + np.swapaxes(covariance, 1, 2))
+                * robust_covariance_scale(g.robust, g.robust_k)
+                * inflation
             )
             arm_prior_m = _arm_prior_m(recording, config)
             if arm_prior_m > 0.0:  # the arms' errors the estimate does not take (:mod:`.arm_errors`)
@@ -377,10 +388,10 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
                 covariance += _arm_errors(linear, ordering, rows, recording, arm_prior_m)
         if g.estimate_offset:
             offset = float(values.atVector(OFFSET_KEY)[0])
-            offset_sigma = float(np.sqrt(_marginal_covariance(marginals, OFFSET_KEY)[0, 0]))
+            offset_sigma = float(np.sqrt(inflation * _marginal_covariance(marginals, OFFSET_KEY)[0, 0]))
         if corrections is not None:
             correction_sigmas = {
-                psm: np.sqrt(np.diag(_marginal_covariance(marginals, key)))
+                psm: np.sqrt(inflation * np.diag(_marginal_covariance(marginals, key)))
                 for psm, key in correction_keys(recording).items()
             }
     elapsed = time.perf_counter() - start
@@ -390,6 +401,7 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
         **solve_info,
         **counts.as_dict(),
         **counters.as_dict(),
+        "residual_correlation_factor": inflation,
     }
     if corrections is not None:
         diagnostics["psm_correction_mm"] = millimetres_by_psm(corrections)

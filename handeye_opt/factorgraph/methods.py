@@ -123,6 +123,10 @@ BATCH_PARAMS: dict[str, Param] = {
                                minimum=0.0, maximum=MAX_PSM_CORRECTION_SIGMA_MM),
     "select_drift": Param(True, "choose the smooth model's acceleration noise among 0.2, 1, 5 times a_rot/a_trans "
                           "by held-out (odd frames) robust reprojection cost", parse_bool),
+    "serial_correlation": Param(True, "scale the detections' share of the covariance by the residuals' long-run "
+                                "variance ratio over 3 s (serially correlated kinematic errors: 17-36 on the "
+                                "presets, 1 for independent noise); false takes the detections as independent",
+                                parse_bool),
     **COMMON_PARAMS,
     # the offline solve sees every frame, so its drift model can be as stiff as the drift is smooth
     # (a constant truth then reaches the Cramer-Rao bound); no jitter is needed with QR elimination
@@ -226,6 +230,7 @@ class GtsamBatchMethod(Method):
             select_drift=params["select_drift"],
             psm_correction_sigma_m=params["psm_correction_mm"] * 1e-3,
             psm_correction_auto=params["psm_correction_auto"],
+            serial_correlation=params["serial_correlation"],
             nominal_roll_rad=math.radians(params["nominal_roll_deg"]),
             nominal_tolerance_rad=math.radians(params["nominal_tolerance_deg"]),
         )
