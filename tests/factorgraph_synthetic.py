@@ -12,7 +12,10 @@ import dataclasses
 import numpy as np
 
 from handeye_opt.estimate import Estimate
+from handeye_opt.factorgraph.arm_errors import ARM_ROTATION_SIGMA_RAD
+from handeye_opt.factorgraph.methods import GtsamWindowMethod
 from handeye_opt.geometry import T_CAM_ISI, inverse, make_transform, se3_exp, se3_log, so3_exp, transform_points
+from handeye_opt.methods.base import StreamSpec
 from handeye_opt.recording import Keypoint, Recording, Truth
 from handeye_opt.sim.cameras import CAMERA_MODELS
 
@@ -165,10 +168,6 @@ def window_arm_errors(recording: Recording, **params) -> tuple[np.ndarray, np.nd
     ``K`` by finite differences (each arm's points turned by 1 mrad about the session's centre for it, and
     shifted by 0.1 mm; the automatic correction's 2 mm prior); the exact arms' covariances; and the
     session's diagnostics."""
-    from handeye_opt.factorgraph.arm_errors import ARM_ROTATION_SIGMA_RAD
-    from handeye_opt.factorgraph.methods import GtsamWindowMethod
-    from handeye_opt.methods.base import StreamSpec
-
     method = GtsamWindowMethod()
     session = method.open_session(StreamSpec.from_recording(recording), **params)
     outputs = [session.update(frame) for frame in recording.frames()]

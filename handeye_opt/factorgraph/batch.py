@@ -358,13 +358,12 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
     T = poses(values, n)
     corrections = corrections_of(recording, values)
     covariance = None
-    offset = offset_sigma = None
-    correction_sigmas = None
+    offset = float(values.atVector(OFFSET_KEY)[0]) if g.estimate_offset else None
+    offset_sigma = correction_sigmas = None
     inflation = 1.0  # the detections' information over independent ones' (:mod:`.serial`)
     if config.covariance or g.estimate_offset:
         if config.serial_correlation:
-            offset_now = float(values.atVector(OFFSET_KEY)[0]) if g.estimate_offset else 0.0
-            tracks = track_residuals(recording, g, T, corrections, offset_now)
+            tracks = track_residuals(recording, g, T, rows, corrections, offset or 0.0)
             inflation = long_run_variance_ratio(tracks, correlation_lags(recording))
         linear = graph.linearize(values)
         ordering = gtsam.Ordering.ColamdGaussianFactorGraph(linear)
@@ -387,7 +386,6 @@ def solve_batch(recording: Recording, config: BatchConfig) -> BatchResult:
                     arm_prior_m = 0.0
                 covariance += _arm_errors(linear, ordering, rows, recording, arm_prior_m)
         if g.estimate_offset:
-            offset = float(values.atVector(OFFSET_KEY)[0])
             offset_sigma = float(np.sqrt(inflation * _marginal_covariance(marginals, OFFSET_KEY)[0, 0]))
         if corrections is not None:
             correction_sigmas = {

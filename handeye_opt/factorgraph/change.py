@@ -81,11 +81,12 @@ class ChangeConfig:
 
 @dataclass(frozen=True)
 class ConsistencyCheck:
-    """One check: the recent pose ``(4, 4)``, its covariance ``(6, 6)`` and the test statistics.
+    """One check: the recent pose ``(4, 4)``, its covariance ``(6, 6)``, the test statistics and the block of
+    detections the pose was fitted to.
 
     When most recent detections were inliers of the window's predictions (``window_inlier_fraction``)
-    the check passes without a fit: the pose, its covariance, ``distance2`` and
-    ``recent_inlier_fraction`` are then None / NaN.
+    the check passes without a fit: the pose, its covariance, ``distance2``, ``recent_inlier_fraction``
+    and the block are then None / NaN.
     """
 
     T_recent: NDArray[np.float64] | None
@@ -96,6 +97,7 @@ class ConsistencyCheck:
     detections: int
     ransac: bool
     failed: bool
+    block: DetectionBlock | None = None
 
 
 class ChangeDetector:
@@ -238,8 +240,9 @@ class ChangeDetector:
         recent_fraction = float(mask.mean())
         failed = distance2 > self._threshold  # the kernel has let go, the data agree on a pose: is it another?
         return ConsistencyCheck(
-            T_recent, cov_recent, distance2, recent_fraction, window_fraction, len(block.points), ransac, failed
-        )
+            T_recent, cov_recent, distance2, recent_fraction, window_fraction, len(block.points), ransac, failed,
+            block,
+        )  # fmt: skip
 
     def restart_pose(
         self, T_window: NDArray[np.float64], check: ConsistencyCheck, motion: MotionModel
@@ -256,7 +259,7 @@ class ChangeDetector:
         pose has); their covariance, inflated ``_RESTART_INFLATION`` times for the uncertain split and
         the constant-pose assumption, plus the motion noise over them, is the restart's prior. The frame
         index is that of the first frame after the split (the estimated onset of the change). Where they
-        cannot be refitted, the check's recent pose, fitted to the last M frames.
+        cannot be refitted, the check's recent pose and the last M frames' block it was fitted to.
         """
         frames = [f for f in self._frames if len(f)]
         split = self._change_point(T_window, check.T_recent, frames)
@@ -273,8 +276,7 @@ class ChangeDetector:
                     prior = _RESTART_INFLATION * cov + block_noise(motion, float(block.ages.max()))
                     return refined[0], 0.5 * (prior + prior.T), int(frames[split][0, 7]), block
         prior = _RESTART_INFLATION * check.covariance + block_noise(motion, self._clock - float(frames[0][0, 6]))
-        recent = DetectionBlock.of([f for f in list(self._frames)[-self.config.window_frames :] if len(f)], self._clock)
-        return check.T_recent, 0.5 * (prior + prior.T), int(frames[0][0, 7]), recent
+        return check.T_recent, 0.5 * (prior + prior.T), int(frames[0][0, 7]), check.block
 
     def _change_point(self, T_before: NDArray[np.float64], T_after: NDArray[np.float64], frames: list[_Frame]) -> int:
         """Index of the first frame after the change: the split of least total cost (see ``restart_pose``)."""

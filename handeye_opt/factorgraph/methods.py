@@ -124,7 +124,7 @@ BATCH_PARAMS: dict[str, Param] = {
     "select_drift": Param(True, "choose the smooth model's acceleration noise among 0.2, 1, 5 times a_rot/a_trans "
                           "by held-out (odd frames) robust reprojection cost", parse_bool),
     "serial_correlation": Param(True, "scale the detections' share of the covariance by the residuals' long-run "
-                                "variance ratio over 3 s (serially correlated kinematic errors: 17-36 on the "
+                                "variance ratio over 3 s (serially correlated kinematic errors: 15-42 on the "
                                 "presets, 1 for independent noise); false takes the detections as independent",
                                 parse_bool),
     **COMMON_PARAMS,

@@ -39,28 +39,34 @@ def track_residuals(
     recording: Recording,
     config: GraphConfig,
     T_cam_ecm: NDArray[np.float64],
+    rows: list[tuple[int, int, int]],
     corrections: dict[str, NDArray[np.float64]] | None = None,
     time_offset_s: float = 0.0,
 ) -> NDArray[np.float64]:
-    """Each keypoint track's whitened residuals ``(K, N, 2)`` at the poses ``T_cam_ecm (N, 4, 4)``, with the
-    arms' ``corrections`` ``{psm: (3,)}`` m and the video's ``time_offset_s`` applied (as the graph's
-    factors are); NaN where a detection is missing, below ``min_confidence``, behind the camera, or an
-    outlier (:data:`OUTLIER_SCALES`)."""
+    """Each keypoint track's whitened residuals ``(K, N, 2)`` at the poses ``T_cam_ecm (N, 4, 4)`` for the
+    graph's reprojection factors ``rows`` (``(index, frame, keypoint)``, from
+    :func:`~handeye_opt.factorgraph.batch.build_graph`), with the arms' ``corrections`` ``{psm: (3,)}`` m and
+    the video's ``time_offset_s`` applied as the factors apply them; NaN where the graph has no factor,
+    behind the camera, or an outlier (:data:`OUTLIER_SCALES`)."""
     names = tuple(recording.keypoints)
     points = np.stack([recording.points_ecm(name) for name in names], axis=1)  # (N, K, 3)
     if config.estimate_offset:
         points, _ = shifted_points(points, recording.time, time_offset_s)
+    if corrections is not None:
+        points = points + np.stack([corrections[recording.keypoints[name].psm] for name in names])
+    frames, keypoints = (np.array([row[i] for row in rows], dtype=np.intp) for i in (1, 2))
     tracks = np.full((len(names), recording.n_frames, 2), np.nan)
-    for k, name in enumerate(names):
-        keypoint = recording.keypoints[name]
-        p_ecm = points[:, k] + (0.0 if corrections is None else corrections[keypoint.psm])
-        use = keypoint.detected & (keypoint.confidence >= config.min_confidence) & np.isfinite(p_ecm).all(axis=1)
-        p_cam = np.einsum("nij,nj->ni", T_cam_ecm[use, :3, :3], p_ecm[use]) + T_cam_ecm[use, :3, 3]
-        in_front = p_cam[:, 2] > 0.0
-        pixels = recording.camera.project(p_cam[in_front])
-        sigmas = detection_sigmas(config, keypoint.confidence[use][in_front])
-        rows = np.flatnonzero(use)[in_front]
-        tracks[k, rows] = (pixels - keypoint.pixels[rows]) / sigmas[:, None]
+    if not len(frames):
+        return tracks
+    T = T_cam_ecm[frames]
+    p_cam = np.einsum("nij,nj->ni", T[:, :3, :3], points[frames, keypoints]) + T[:, :3, 3]
+    pixels = np.stack([recording.keypoints[name].pixels for name in names], axis=1)[frames, keypoints]
+    confidence = np.stack([recording.keypoints[name].confidence for name in names], axis=1)[frames, keypoints]
+    front = p_cam[:, 2] > 0.0
+    whitened = (recording.camera.project(p_cam[front]) - pixels[front]) / detection_sigmas(config, confidence[front])[
+        :, None
+    ]
+    tracks[keypoints[front], frames[front]] = whitened
     norms = np.linalg.norm(tracks, axis=2)
     if np.isfinite(norms).any():
         scale = float(np.nanmedian(norms)) / math.sqrt(2.0 * math.log(2.0))

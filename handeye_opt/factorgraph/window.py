@@ -296,8 +296,8 @@ class WindowSession:
         With the correction on, the shifts' mean ``c`` is what it cannot estimate: it moves every kinematic
         point alike, a translation of the hand-eye no detection determines
         (:func:`.arm_correction.common_shift_covariance`). With it off (not yet on, or never), each arm's
-        shift at the prior, through the output's response to it, which holds the common shift's
-        (``-I`` in the translation): the arms' difference along the camera's axis, which the automatic
+        shift at the prior, through the output's response to it, which holds the common shift's: the
+        arms' difference along the camera's axis, which the automatic
         correction's tests barely see, moves the pose too (prostatectomy seed 6, the correction never on:
         its ellipsoid held the truth on 23 % of the frames with the common shift alone). Before the
         window starts, the common shift. Before this was on every frame, the presets' frames before the
